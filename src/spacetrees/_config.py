@@ -1,0 +1,51 @@
+"""Numba options for every compiled kernel of spacetrees, in one place.
+
+Kernels are compiled with ``cache=True`` so that the second import of the package costs no compile
+time, ``nogil=True`` so that callers may run queries from several Python threads, and the NumPy error
+model so that ``1/0.0`` is ``inf`` (the slab test relies on IEEE semantics) instead of raising.
+``parallel=True`` is only used on the outer loop over rays or queries (see :func:`parallel_kernel`).
+
+Set ``SPACETREES_NUMBA_CACHE=0`` to compile without the on-disk cache (for debugging).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numba
+
+CACHE = os.environ.get("SPACETREES_NUMBA_CACHE", "1") != "0"
+
+_COMMON = dict(cache=CACHE, nogil=True, error_model="numpy", boundscheck=False, fastmath=False)
+
+#: Rays are processed in chunks of this many per parallel task, so that per-task scratch memory
+#: (traversal stacks) is allocated once per chunk instead of once per ray.
+RAY_CHUNK = 64
+
+
+def kernel(fn):
+    """Compile ``fn`` as a serial kernel (``@njit`` with the project's options)."""
+    return numba.njit(**_COMMON)(fn)
+
+
+def parallel_kernel(fn):
+    """Compile ``fn`` as a kernel whose outer ``prange`` loop runs in parallel."""
+    return numba.njit(parallel=True, **_COMMON)(fn)
+
+
+def set_threads(threads):
+    """Set the number of Numba threads for the next query; returns the previous count.
+
+    Parameters
+    ----------
+    threads : int or None
+        ``None`` keeps the current setting. Values above the number of cores Numba was started with
+        are clipped.
+    """
+    previous = numba.get_num_threads()
+    if threads is None:
+        return previous
+    if isinstance(threads, bool) or not isinstance(threads, (int,)) or threads < 1:
+        raise ValueError(f"threads must be a positive int or None, got {threads!r}")
+    numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
+    return previous

@@ -1,0 +1,406 @@
+"""The one ray-query interface that every ray accelerator implements, and the structure registry.
+
+A structure subclasses :class:`Accelerator`, declares its ``NAME``, its ``OPTIONS`` (defaults) and four
+compiled kernels with a common calling convention (see :class:`Accelerator`), and registers itself with
+:func:`register`. Validation, broadcasting, threading, statistics, result packaging and
+serialisation are written once, here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from . import _config
+from ._validate import check_dtype, check_options, prepare_rays
+from .scene import Scene
+
+FORMAT_VERSION = 1
+_REGISTRY: dict[str, type] = {}
+
+
+class Hits(NamedTuple):
+    """Closest hits of a batch of rays of shape ``(...)``.
+
+    Attributes
+    ----------
+    t : (...) float64
+        Hit distance along the (unnormalised) direction, ``inf`` on a miss.
+    prim : (...) int64
+        Triangle index in the scene, ``-1`` on a miss.
+    u, v : (...) float64
+        Barycentrics of the hit: ``p = (1-u-v)*v0 + u*v1 + v*v2`` (0 on a miss).
+    geom : (...) int32
+        Geometry id of the triangle hit, ``-1`` on a miss.
+    normal : (..., 3) float64
+        Unit geometric normal ``(v1-v0) x (v2-v0)`` of the triangle hit (0 on a miss).
+    """
+
+    t: np.ndarray
+    prim: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    geom: np.ndarray
+    normal: np.ndarray
+
+    @property
+    def hit(self):
+        """(...) bool: where a ray hit something."""
+        return self.prim >= 0
+
+
+class AllHits(NamedTuple):
+    """Every hit of a batch of rays, as flat arrays sorted by ray, then ``t``, then ``prim``.
+
+    Attributes
+    ----------
+    ray : (k,) int64
+        Flat index of the ray (into the broadcast ray shape, C order).
+    prim : (k,) int64
+        Triangle index; each triangle appears at most once per ray.
+    t : (k,) float64
+        Hit distance.
+    """
+
+    ray: np.ndarray
+    prim: np.ndarray
+    t: np.ndarray
+
+
+class RayStats(NamedTuple):
+    """Per-ray work counters, for checking the cost model ``n*B + m*I`` against measurements.
+
+    Attributes
+    ----------
+    nodes : (...) int64
+        Bounding-volume (or cell) tests: the ``n`` of the cost model.
+    tests : (...) int64
+        Ray/primitive tests actually carried out: the ``m`` of the cost model.
+    mailbox_skips : (...) int64
+        Primitive tests avoided by mailboxing (0 for structures that list each primitive once).
+    """
+
+    nodes: np.ndarray
+    tests: np.ndarray
+    mailbox_skips: np.ndarray
+
+    def summary(self):
+        """Mean counters per ray as a dict."""
+        return {f: float(np.mean(getattr(self, f))) if getattr(self, f).size else 0.0 for f in self._fields}
+
+
+def register(cls):
+    """Class decorator: add a structure to the registry under ``cls.NAME``."""
+    _REGISTRY[cls.NAME] = cls
+    return cls
+
+
+def structures():
+    """Names of the registered ray structures, in registration order."""
+    _load_all()
+    return list(_REGISTRY)
+
+
+def _load_all():
+    # Importing the structure packages registers them.
+    from . import brute, bvh  # noqa: F401
+
+    for optional in ("grid", "octree", "kdtree", "bsp"):
+        try:
+            __import__(f"{__package__}.{optional}")
+        except ModuleNotFoundError as exc:  # a structure not written yet
+            if exc.name != f"{__package__}.{optional}":
+                raise
+
+
+def build(scene, structure="bvh", **options):
+    """Build a ray accelerator over ``scene``.
+
+    Parameters
+    ----------
+    scene : Scene or trimesh.Trimesh or str
+        The triangles (a path is read with :func:`spacetrees.load`).
+    structure : str
+        One of :func:`structures`.
+    **options
+        Structure options (``dtype="float32"`` or ``"float64"`` for all of them); an unknown option
+        is a ``ValueError`` that lists the valid ones.
+
+    Returns
+    -------
+    Accelerator
+    """
+    _load_all()
+    if structure not in _REGISTRY:
+        raise ValueError(f"unknown structure {structure!r}; valid structures: {', '.join(_REGISTRY)}")
+    scene = _as_scene(scene)
+    return _REGISTRY[structure](scene, **options)
+
+
+def _as_scene(scene):
+    if isinstance(scene, Scene):
+        return scene
+    if isinstance(scene, (str, os.PathLike)):
+        from .scene import load
+
+        return load(scene)
+    try:
+        import trimesh
+
+        if isinstance(scene, (trimesh.Trimesh, trimesh.Scene)):
+            return Scene.from_trimesh(scene)
+    except ImportError:  # pragma: no cover
+        pass
+    raise TypeError(f"scene must be a spacetrees.Scene, a trimesh mesh or a path, got {type(scene).__name__}")
+
+
+class Accelerator:
+    """Base class of every ray accelerator (closest hit, any hit, all hits, counts).
+
+    Subclasses set ``NAME`` and ``OPTIONS`` and implement :meth:`_build` (fill ``self.layout``, a
+    NamedTuple of flat arrays) and :meth:`_kernel_args` (the layout arrays passed first to each
+    kernel). The four kernels are class attributes with these signatures, after the layout arrays::
+
+        _k_closest(O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters)
+        _k_any(O, D, TMIN, TMAX, out_prim, counters)
+        _k_count(O, D, TMIN, TMAX, out_count, counters)
+        _k_fill(O, D, TMIN, TMAX, offsets, out_prim, out_t)
+
+    ``O, D`` are (n, 3) float64 rays, ``TMIN, TMAX`` (n,) float64; ``counters`` is (n, 3) int64
+    (nodes, tests, mailbox skips) or (0, 3) when statistics are not wanted. Primitive ids written
+    by the kernels are scene triangle indices.
+    """
+
+    NAME = "abstract"
+    OPTIONS: dict = {"dtype": "float32"}
+
+    def __init__(self, scene, **options):
+        self.options = check_options(self.NAME, options, self.OPTIONS)
+        self.dtype = check_dtype(self.options["dtype"])
+        self.options["dtype"] = np.dtype(self.dtype).name
+        self.scene = scene
+        t0 = time.perf_counter()
+        self._build(scene, self.options)
+        self.build_seconds = time.perf_counter() - t0
+        self._normals = None
+
+    # ------------------------------------------------------------------ to implement
+    def _build(self, scene, options):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _kernel_args(self):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _info(self):
+        return {}
+
+    # ------------------------------------------------------------------ queries
+    def intersect(self, origins, directions, tmin=0.0, tmax=np.inf, *, stats=False, threads=None):
+        """Closest hit of each ray.
+
+        Parameters
+        ----------
+        origins, directions : (..., 3) float
+            Rays (broadcastable; one origin with many directions is fine). Directions need not be
+            unit length: ``t`` is measured in units of the direction. A ray with a NaN/inf component
+            or a zero direction misses.
+        tmin, tmax : float or (...) float
+            Closed interval of accepted distances.
+        stats : bool
+            Also return :class:`RayStats`.
+        threads : int, optional
+            Numba threads for this query (default: all).
+
+        Returns
+        -------
+        Hits, or (Hits, RayStats) when ``stats``.
+        """
+        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
+        n = len(O)
+        t = np.empty(n)
+        prim = np.empty(n, np.int64)
+        u = np.empty(n)
+        v = np.empty(n)
+        counters = np.zeros((n if stats else 0, 3), np.int64)
+        if n:
+            self._run(self._k_closest, threads, O, D, TMIN, TMAX, t, prim, u, v, counters)
+        hits = self._package(t, prim, u, v, shape)
+        return (hits, self._stats(counters, shape)) if stats else hits
+
+    def occluded(self, origins, directions, tmin=0.0, tmax=np.inf, *, stats=False, threads=None):
+        """Any-hit query (shadow rays): True where some triangle lies in ``[tmin, tmax]``.
+
+        Parameters are those of :meth:`intersect`. Returns a (...) bool array (and :class:`RayStats`
+        when ``stats``).
+        """
+        prim, counters, shape = self._any(origins, directions, tmin, tmax, stats, threads)
+        result = (prim >= 0).reshape(shape)
+        return (result, self._stats(counters, shape)) if stats else result
+
+    def occluder(self, origins, directions, tmin=0.0, tmax=np.inf, *, threads=None):
+        """Like :meth:`occluded` but returns the id of *a* blocking triangle (not the nearest), -1 if none."""
+        prim, _, shape = self._any(origins, directions, tmin, tmax, False, threads)
+        return prim.reshape(shape)
+
+    def _any(self, origins, directions, tmin, tmax, stats, threads):
+        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
+        n = len(O)
+        prim = np.full(n, -1, np.int64)
+        counters = np.zeros((n if stats else 0, 3), np.int64)
+        if n:
+            self._run(self._k_any, threads, O, D, TMIN, TMAX, prim, counters)
+        return prim, counters, shape
+
+    def count(self, origins, directions, tmin=0.0, tmax=np.inf, *, stats=False, threads=None):
+        """Number of distinct triangles each ray meets in ``[tmin, tmax]``: a (...) int64 array."""
+        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
+        n = len(O)
+        out = np.zeros(n, np.int64)
+        counters = np.zeros((n if stats else 0, 3), np.int64)
+        if n:
+            self._run(self._k_count, threads, O, D, TMIN, TMAX, out, counters)
+        result = out.reshape(shape)
+        return (result, self._stats(counters, shape)) if stats else result
+
+    def intersect_all(self, origins, directions, tmin=0.0, tmax=np.inf, *, stats=False, threads=None):
+        """Every hit of every ray, as :class:`AllHits` (flat, sorted by ray, then t, then prim)."""
+        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
+        n = len(O)
+        counts = np.zeros(n, np.int64)
+        counters = np.zeros((n if stats else 0, 3), np.int64)
+        if n:
+            self._run(self._k_count, threads, O, D, TMIN, TMAX, counts, counters)
+        offsets = np.zeros(n + 1, np.int64)
+        np.cumsum(counts, out=offsets[1:])
+        total = int(offsets[-1])
+        prim = np.empty(total, np.int64)
+        t = np.empty(total)
+        if total:
+            self._run(self._k_fill, threads, O, D, TMIN, TMAX, offsets, prim, t)
+        ray = np.repeat(np.arange(n, dtype=np.int64), counts)
+        result = AllHits(ray, prim, t)
+        return (result, self._stats(counters, shape)) if stats else result
+
+    # ------------------------------------------------------------------ helpers
+    def _run(self, kernel, threads, *args):
+        previous = _config.set_threads(threads)
+        try:
+            kernel(*self._kernel_args(), *args)
+        finally:
+            if threads is not None:
+                _config.set_threads(previous)
+
+    def _package(self, t, prim, u, v, shape):
+        miss = prim < 0
+        geom = np.where(miss, -1, self.scene.geom[np.where(miss, 0, prim)] if len(self.scene.geom) else -1)
+        if self._normals is None:
+            self._normals = self.scene.normals()
+        normal = np.zeros((len(prim), 3))
+        if len(self._normals):
+            normal[~miss] = self._normals[prim[~miss]]
+        u = np.where(miss, 0.0, u)
+        v = np.where(miss, 0.0, v)
+        return Hits(
+            t.reshape(shape), prim.reshape(shape), u.reshape(shape), v.reshape(shape),
+            geom.astype(np.int32).reshape(shape), normal.reshape(shape + (3,)),
+        )
+
+    @staticmethod
+    def _stats(counters, shape):
+        return RayStats(*(np.ascontiguousarray(counters[:, k]).reshape(shape) for k in range(3)))
+
+    # ------------------------------------------------------------------ description
+    @property
+    def nbytes(self):
+        """Bytes held by the structure's arrays (the layout, including its copy of the triangles)."""
+        return int(sum(a.nbytes for a in self.layout if isinstance(a, np.ndarray)))
+
+    def info(self):
+        """Description of the built structure: sizes, depth, node and leaf counts, costs."""
+        out = {
+            "structure": self.NAME,
+            "triangles": int(self.scene.n_triangles),
+            "build_seconds": self.build_seconds,
+            "nbytes": self.nbytes,
+            "bytes_per_triangle": self.nbytes / max(1, self.scene.n_triangles),
+            "options": dict(self.options),
+        }
+        out.update(self._info())
+        return out
+
+    def __repr__(self):
+        return f"<spacetrees {self.NAME} over {self.scene.n_triangles} triangles, {self.nbytes / 1e6:.1f} MB>"
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path):
+        """Write the structure to a versioned ``.npz`` file (read it with :func:`load_structure`)."""
+        arrays = {f"layout_{k}": v for k, v in self.layout._asdict().items()}
+        meta = {
+            "format": "spacetrees", "version": FORMAT_VERSION, "structure": self.NAME,
+            "options": self.options, "build_seconds": self.build_seconds,
+            "layout_fields": list(self.layout._fields), "names": self.scene.names,
+        }
+        np.savez_compressed(
+            path, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8),
+            scene_vertices=self.scene.vertices, scene_faces=self.scene.faces, scene_geom=self.scene.geom,
+            **arrays,
+        )
+
+    @classmethod
+    def _from_saved(cls, scene, options, layout_arrays, build_seconds):
+        self = cls.__new__(cls)
+        self.options = options
+        self.dtype = check_dtype(options["dtype"])
+        self.scene = scene
+        self.build_seconds = build_seconds
+        self._normals = None
+        self.layout = self.Layout(**layout_arrays)
+        self._restore()
+        return self
+
+    def _restore(self):
+        """Hook for subclasses that derive attributes from ``self.layout`` after loading."""
+
+
+def load_structure(path):
+    """Read a structure written by :meth:`Accelerator.save`.
+
+    Raises
+    ------
+    ValueError
+        When the file is not a spacetrees structure, is corrupt, or was written by another format
+        version.
+    """
+    _load_all()
+    path = os.fspath(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(bytes(data["meta"]).decode())
+            files = {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        raise
+    except Exception as exc:
+        raise ValueError(f"{path!r} is not a readable spacetrees structure file: {exc}") from exc
+    if meta.get("format") != "spacetrees":
+        raise ValueError(f"{path!r} is not a spacetrees structure file")
+    if meta.get("version") != FORMAT_VERSION:
+        raise ValueError(
+            f"{path!r} has format version {meta.get('version')!r}; this spacetrees reads version {FORMAT_VERSION}"
+        )
+    name = meta.get("structure")
+    if name not in _REGISTRY:
+        raise ValueError(f"{path!r} holds unknown structure {name!r}")
+    cls = _REGISTRY[name]
+    fields = meta["layout_fields"]
+    if list(cls.Layout._fields) != fields:
+        raise ValueError(f"{path!r}: layout fields {fields} do not match structure {name!r}")
+    try:
+        scene = Scene(files["scene_vertices"], files["scene_faces"], files["scene_geom"], meta.get("names"))
+        layout = {k: files[f"layout_{k}"] for k in fields}
+    except KeyError as exc:
+        raise ValueError(f"{path!r} is corrupt: missing array {exc}") from None
+    return cls._from_saved(scene, meta["options"], layout, meta.get("build_seconds", float("nan")))

@@ -1,0 +1,50 @@
+"""``brute``: every ray against every triangle. The compiled oracle that all structures are checked against."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..accel import Accelerator, register
+from .._common import triangle_arrays
+from . import _traverse
+
+
+class BruteLayout(NamedTuple):
+    """Arrays of the brute-force "structure".
+
+    Attributes
+    ----------
+    tris : (m, 9) float32 or float64
+        Every triangle of the scene, in scene order (degenerate ones included; they never hit).
+    """
+
+    tris: np.ndarray
+
+
+@register
+class Brute(Accelerator):
+    """Test every ray against every triangle (O(n·m)); exact reference for the other structures."""
+
+    NAME = "brute"
+    OPTIONS = {"dtype": "float64"}
+    Layout = BruteLayout
+    _k_closest = staticmethod(_traverse.closest)
+    _k_any = staticmethod(_traverse.any_hit)
+    _k_count = staticmethod(_traverse.count)
+    _k_fill = staticmethod(_traverse.fill)
+
+    def _build(self, scene, options):
+        tris, _ = triangle_arrays(scene, self.dtype)
+        self.layout = BruteLayout(tris)
+
+    def _kernel_args(self):
+        return (self.layout.tris,)
+
+    def _restore(self):
+        if self.layout.tris.ndim != 2 or self.layout.tris.shape[1] != 9:
+            raise ValueError("corrupt brute structure: tris must be (m, 9)")
+
+    def _info(self):
+        return {"depth": 0, "nodes": 0, "leaves": 1}

@@ -1,0 +1,268 @@
+"""Top-down BVH builders: binned SAH (Wald 2007) and spatial-median splits.
+
+I. Wald, "On fast Construction of SAH-based Bounding Volume Hierarchies", IEEE Symposium on
+Interactive Ray Tracing, 2007. Centroids are binned into ``bins`` equal intervals per axis; the split
+minimising ``C_t + C_i * (A_L N_L + A_R N_R) / A_P`` is taken, or a leaf when that is no cheaper than
+``C_i * N`` and ``N <= max_leaf_size``. Depth is bounded by ``max_depth``: a node at that depth becomes
+a leaf whatever its size, so traversal stacks can be sized from the bound.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._config import kernel
+
+
+@kernel
+def _area(b0, b1, b2, b3, b4, b5):
+    dx = b3 - b0
+    dy = b4 - b1
+    dz = b5 - b2
+    if dx < 0.0 or dy < 0.0 or dz < 0.0:
+        return 0.0
+    return 2.0 * (dx * dy + dy * dz + dz * dx)
+
+
+@kernel
+def build_tree(lo, hi, max_leaf, max_depth, nbins, use_sah, cost_t, cost_i):
+    """Build a binary BVH over boxes ``lo, hi`` ((m, 3) float64).
+
+    Returns
+    -------
+    bounds : (k, 6) float64
+        Node boxes; children of an interior node are adjacent (``first``, ``first + 1``).
+    meta : (k, 2) int32
+        ``(first, count)``: a leaf when ``count > 0`` (primitives ``order[first:first+count]``),
+        otherwise an interior node whose children are ``first`` and ``first + 1``.
+    order : (m,) int32
+        Primitive permutation in leaf order.
+    depth : int
+        Depth of the deepest leaf (root = 0).
+    """
+    m = lo.shape[0]
+    order = np.arange(m).astype(np.int32)
+    cap = max(2 * m - 1, 1)
+    bounds = np.empty((cap, 6))
+    meta = np.zeros((cap, 2), np.int32)
+    if m == 0:
+        return bounds[:0], meta[:0], order, 0
+    cent = np.empty((m, 3))
+    for i in range(m):
+        for a in range(3):
+            cent[i, a] = 0.5 * (lo[i, a] + hi[i, a])
+    stack_node = np.empty(2 * max_depth + 8, np.int64)
+    stack_start = np.empty(2 * max_depth + 8, np.int64)
+    stack_end = np.empty(2 * max_depth + 8, np.int64)
+    stack_depth = np.empty(2 * max_depth + 8, np.int64)
+    sp = 0
+    stack_node[0] = 0
+    stack_start[0] = 0
+    stack_end[0] = m
+    stack_depth[0] = 0
+    sp = 1
+    n_nodes = 1
+    deepest = 0
+    bin_count = np.empty((3, nbins), np.int64)
+    bin_box = np.empty((3, nbins, 6))
+    right_area = np.empty(nbins)
+    right_count = np.empty(nbins, np.int64)
+    bin_of = np.empty(m, np.int32)
+    while sp > 0:
+        sp -= 1
+        node = stack_node[sp]
+        start = stack_start[sp]
+        end = stack_end[sp]
+        depth = stack_depth[sp]
+        n = end - start
+        # node bounds and centroid bounds
+        b0 = b1 = b2 = np.inf
+        b3 = b4 = b5 = -np.inf
+        c0 = c1 = c2 = np.inf
+        c3 = c4 = c5 = -np.inf
+        for k in range(start, end):
+            p = order[k]
+            b0 = min(b0, lo[p, 0])
+            b1 = min(b1, lo[p, 1])
+            b2 = min(b2, lo[p, 2])
+            b3 = max(b3, hi[p, 0])
+            b4 = max(b4, hi[p, 1])
+            b5 = max(b5, hi[p, 2])
+            c0 = min(c0, cent[p, 0])
+            c1 = min(c1, cent[p, 1])
+            c2 = min(c2, cent[p, 2])
+            c3 = max(c3, cent[p, 0])
+            c4 = max(c4, cent[p, 1])
+            c5 = max(c5, cent[p, 2])
+        bounds[node, 0] = b0
+        bounds[node, 1] = b1
+        bounds[node, 2] = b2
+        bounds[node, 3] = b3
+        bounds[node, 4] = b4
+        bounds[node, 5] = b5
+        if depth > deepest:
+            deepest = depth
+        if n <= 1 or depth >= max_depth:
+            meta[node, 0] = start
+            meta[node, 1] = n
+            continue
+        ext0 = c3 - c0
+        ext1 = c4 - c1
+        ext2 = c5 - c2
+        best_axis = -1
+        best_bin = -1
+        best_cost = np.inf
+        mid = start + n // 2
+        if ext0 <= 0.0 and ext1 <= 0.0 and ext2 <= 0.0:
+            # all centroids coincide: split by index to keep the depth logarithmic
+            if n <= max_leaf:
+                meta[node, 0] = start
+                meta[node, 1] = n
+                continue
+        elif use_sah:
+            for a in range(3):
+                cmin = c0 if a == 0 else (c1 if a == 1 else c2)
+                ext = ext0 if a == 0 else (ext1 if a == 1 else ext2)
+                if ext <= 0.0:
+                    continue
+                scale = nbins / ext
+                for b in range(nbins):
+                    bin_count[a, b] = 0
+                    bin_box[a, b, 0] = np.inf
+                    bin_box[a, b, 1] = np.inf
+                    bin_box[a, b, 2] = np.inf
+                    bin_box[a, b, 3] = -np.inf
+                    bin_box[a, b, 4] = -np.inf
+                    bin_box[a, b, 5] = -np.inf
+                for k in range(start, end):
+                    p = order[k]
+                    b = int((cent[p, a] - cmin) * scale)
+                    if b >= nbins:
+                        b = nbins - 1
+                    if b < 0:
+                        b = 0
+                    bin_count[a, b] += 1
+                    for q in range(3):
+                        if lo[p, q] < bin_box[a, b, q]:
+                            bin_box[a, b, q] = lo[p, q]
+                        if hi[p, q] > bin_box[a, b, 3 + q]:
+                            bin_box[a, b, 3 + q] = hi[p, q]
+                # sweep from the right
+                r0 = r1 = r2 = np.inf
+                r3 = r4 = r5 = -np.inf
+                rc = 0
+                for b in range(nbins - 1, 0, -1):
+                    rc += bin_count[a, b]
+                    r0 = min(r0, bin_box[a, b, 0])
+                    r1 = min(r1, bin_box[a, b, 1])
+                    r2 = min(r2, bin_box[a, b, 2])
+                    r3 = max(r3, bin_box[a, b, 3])
+                    r4 = max(r4, bin_box[a, b, 4])
+                    r5 = max(r5, bin_box[a, b, 5])
+                    right_count[b] = rc
+                    right_area[b] = _area(r0, r1, r2, r3, r4, r5)
+                l0 = l1 = l2 = np.inf
+                l3 = l4 = l5 = -np.inf
+                lc = 0
+                for b in range(0, nbins - 1):
+                    lc += bin_count[a, b]
+                    l0 = min(l0, bin_box[a, b, 0])
+                    l1 = min(l1, bin_box[a, b, 1])
+                    l2 = min(l2, bin_box[a, b, 2])
+                    l3 = max(l3, bin_box[a, b, 3])
+                    l4 = max(l4, bin_box[a, b, 4])
+                    l5 = max(l5, bin_box[a, b, 5])
+                    rcount = right_count[b + 1]
+                    if lc == 0 or rcount == 0:
+                        continue
+                    cost = _area(l0, l1, l2, l3, l4, l5) * lc + right_area[b + 1] * rcount
+                    if cost < best_cost:
+                        best_cost = cost
+                        best_axis = a
+                        best_bin = b
+            parent_area = _area(b0, b1, b2, b3, b4, b5)
+            if best_axis >= 0 and parent_area > 0.0:
+                split_cost = cost_t + cost_i * best_cost / parent_area
+            else:
+                split_cost = np.inf
+            if n <= max_leaf and cost_i * n <= split_cost:
+                meta[node, 0] = start
+                meta[node, 1] = n
+                continue
+            if best_axis >= 0:
+                cmin = c0 if best_axis == 0 else (c1 if best_axis == 1 else c2)
+                ext = ext0 if best_axis == 0 else (ext1 if best_axis == 1 else ext2)
+                scale = nbins / ext
+                i = start
+                j = end - 1
+                while i <= j:
+                    p = order[i]
+                    b = int((cent[p, best_axis] - cmin) * scale)
+                    if b >= nbins:
+                        b = nbins - 1
+                    if b <= best_bin:
+                        i += 1
+                    else:
+                        order[i] = order[j]
+                        order[j] = p
+                        j -= 1
+                if i > start and i < end:
+                    mid = i
+        else:
+            if n <= max_leaf:
+                meta[node, 0] = start
+                meta[node, 1] = n
+                continue
+            # spatial median of the centroid bounds on the widest axis
+            a = 0
+            if ext1 > ext0 and ext1 >= ext2:
+                a = 1
+            elif ext2 > ext0 and ext2 > ext1:
+                a = 2
+            split = 0.5 * ((c0 if a == 0 else (c1 if a == 1 else c2)) + (c3 if a == 0 else (c4 if a == 1 else c5)))
+            i = start
+            j = end - 1
+            while i <= j:
+                p = order[i]
+                if cent[p, a] < split:
+                    i += 1
+                else:
+                    order[i] = order[j]
+                    order[j] = p
+                    j -= 1
+            if i > start and i < end:
+                mid = i
+        left = n_nodes
+        n_nodes += 2
+        meta[node, 0] = left
+        meta[node, 1] = 0
+        # push right then left so the left subtree is laid out first
+        stack_node[sp] = left + 1
+        stack_start[sp] = mid
+        stack_end[sp] = end
+        stack_depth[sp] = depth + 1
+        sp += 1
+        stack_node[sp] = left
+        stack_start[sp] = start
+        stack_end[sp] = mid
+        stack_depth[sp] = depth + 1
+        sp += 1
+    return bounds[:n_nodes], meta[:n_nodes], order, deepest
+
+
+@kernel
+def sah_cost(bounds, meta, cost_t, cost_i):
+    """SAH cost of a built tree: sum of node areas (relative to the root) times their costs."""
+    if bounds.shape[0] == 0:
+        return 0.0
+    root = _area(bounds[0, 0], bounds[0, 1], bounds[0, 2], bounds[0, 3], bounds[0, 4], bounds[0, 5])
+    if root <= 0.0:
+        root = 1.0
+    total = 0.0
+    for k in range(bounds.shape[0]):
+        a = _area(bounds[k, 0], bounds[k, 1], bounds[k, 2], bounds[k, 3], bounds[k, 4], bounds[k, 5]) / root
+        if meta[k, 1] > 0:
+            total += a * cost_i * meta[k, 1]
+        else:
+            total += a * cost_t
+    return total

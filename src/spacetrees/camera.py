@@ -1,0 +1,93 @@
+"""A pinhole camera that produces primary rays in scanline order."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._validate import as_float_array, check_float, check_int
+
+
+class Camera:
+    """Pinhole camera.
+
+    Parameters
+    ----------
+    eye, target, up : (3,) float
+        Position, point looked at, and up hint (must not be parallel to ``target - eye``).
+    fov : float
+        Vertical field of view in degrees, in (0, 180).
+    width, height : int
+        Image size in pixels.
+    """
+
+    def __init__(self, eye, target, up=(0.0, 0.0, 1.0), fov=45.0, width=512, height=512):
+        self.eye = as_float_array(eye, "eye").reshape(-1)
+        self.target = as_float_array(target, "target").reshape(-1)
+        self.up = as_float_array(up, "up").reshape(-1)
+        for name, vec in (("eye", self.eye), ("target", self.target), ("up", self.up)):
+            if vec.shape != (3,):
+                raise ValueError(f"{name} must have shape (3,), got {vec.shape}")
+        self.fov = check_float("fov", fov)
+        if not 0 < self.fov < 180:
+            raise ValueError(f"fov must lie in (0, 180) degrees, got {fov}")
+        self.width = check_int("width", width, 1, 1 << 15)
+        self.height = check_int("height", height, 1, 1 << 15)
+        forward = self.target - self.eye
+        if not np.linalg.norm(forward) > 0:
+            raise ValueError("eye and target must differ")
+        self.forward = forward / np.linalg.norm(forward)
+        right = np.cross(self.forward, self.up)
+        if not np.linalg.norm(right) > 1e-12:
+            raise ValueError("up must not be parallel to the viewing direction")
+        self.right = right / np.linalg.norm(right)
+        self.true_up = np.cross(self.right, self.forward)
+
+    def rays(self, dtype=np.float64):
+        """Primary rays through the pixel centres.
+
+        Returns
+        -------
+        origins : (height*width, 3) float
+            All equal to ``eye``.
+        directions : (height*width, 3) float
+            Unit directions, row 0 at the top of the image, left to right (scanline order).
+        """
+        h, w = self.height, self.width
+        half = np.tan(np.radians(self.fov) / 2)
+        aspect = w / h
+        ys = (1 - 2 * (np.arange(h) + 0.5) / h) * half
+        xs = (2 * (np.arange(w) + 0.5) / w - 1) * half * aspect
+        d = (self.forward[None, None, :] + xs[None, :, None] * self.right[None, None, :]
+             + ys[:, None, None] * self.true_up[None, None, :]).reshape(-1, 3)
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        o = np.broadcast_to(self.eye, d.shape).astype(dtype)
+        return np.ascontiguousarray(o), np.ascontiguousarray(d.astype(dtype))
+
+    def project(self, points):
+        """Pixel coordinates ``(x, y)`` and depth along the view axis of (n, 3) points."""
+        p = np.asarray(points, np.float64) - self.eye
+        z = p @ self.forward
+        half = np.tan(np.radians(self.fov) / 2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = (p @ self.right) / (z * half * self.width / self.height)
+            y = (p @ self.true_up) / (z * half)
+        px = (x + 1) * 0.5 * self.width
+        py = (1 - y) * 0.5 * self.height
+        return np.stack([px, py], axis=1), z
+
+    @classmethod
+    def default_for(cls, scene, width=512, height=512, fov=45.0, direction=(1.0, -1.6, 0.9)):
+        """A camera that frames ``scene`` (or its ``default_view`` when it has one)."""
+        view = getattr(scene, "default_view", None)
+        if view is not None:
+            return cls(view["eye"], view["target"], view.get("up", (0, 0, 1)), view.get("fov", fov), width, height)
+        lo, hi = scene.bounds
+        centre = (lo + hi) / 2
+        radius = max(float(np.linalg.norm(hi - lo)) / 2, 1e-9)
+        direction = np.asarray(direction, float)
+        direction /= np.linalg.norm(direction)
+        dist = radius / np.sin(np.radians(fov) / 2) * 1.05
+        return cls(centre + direction * dist, centre, (0, 0, 1), fov, width, height)
+
+    def __repr__(self):
+        return f"Camera(eye={self.eye.tolist()}, target={self.target.tolist()}, fov={self.fov}, {self.width}x{self.height})"

@@ -1,0 +1,170 @@
+"""Built-in procedural scenes, reachable by name through :func:`demo_scene`."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._validate import check_int
+from .scene import Scene
+
+
+def _icosphere(subdivisions):
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=subdivisions)
+    return np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64)
+
+
+def _grid_mesh(nu, nv):
+    """(nu+1)*(nv+1) vertices in [0,1]^2 and 2*nu*nv triangles."""
+    u, v = np.meshgrid(np.linspace(0, 1, nu + 1), np.linspace(0, 1, nv + 1), indexing="ij")
+    verts = np.stack([u.ravel(), v.ravel()], 1)
+    idx = np.arange((nu + 1) * (nv + 1)).reshape(nu + 1, nv + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    return verts, faces
+
+
+def _merge(parts):
+    verts, faces, geom, names = [], [], [], []
+    offset = 0
+    for gid, (name, v, f) in enumerate(parts):
+        verts.append(v)
+        faces.append(f + offset)
+        geom.append(np.full(len(f), gid, np.int32))
+        names.append(name)
+        offset += len(v)
+    return Scene(np.concatenate(verts), np.concatenate(faces), np.concatenate(geom), names)
+
+
+def sphere(triangles=1_300_000):
+    """One finely tessellated unit sphere (an icosphere with about ``triangles`` triangles).
+
+    The subdivision level is the one whose count ``20 * 4**k`` is nearest to ``triangles`` in
+    log scale, capped at level 9 (5.2M triangles).
+    """
+    triangles = check_int("triangles", triangles, 20, 6_000_000)
+    level = int(np.clip(np.round(np.log(triangles / 20) / np.log(4)), 0, 9))
+    v, f = _icosphere(level)
+    s = Scene(v, f, names=["sphere"])
+    s.default_view = {"eye": (2.2, -2.6, 1.4), "target": (0, 0, 0), "fov": 40.0}
+    return s
+
+
+def stadium(triangles=200_000, seed=0):
+    """The lecture's "teapot in a stadium": a dense small object inside a large, sparse enclosure.
+
+    A bumpy "teapot" blob of radius ~1 with most of the triangles sits at the centre of a stadium
+    about 200 units across (field, tiered stands and four floodlight towers), a few thousand large
+    triangles.
+    """
+    triangles = check_int("triangles", triangles, 1000, 10_000_000)
+    rng = np.random.default_rng(seed)
+    parts = []
+    # the field
+    gv, gf = _grid_mesh(8, 8)
+    field = np.column_stack([(gv - 0.5) * 140.0, np.zeros(len(gv))])
+    parts.append(("field", field, gf))
+    # tiered stands: a ring of sloped quads around the field
+    ring, tiers = 96, 12
+    ang = np.linspace(0, 2 * np.pi, ring + 1)
+    r = np.linspace(75.0, 110.0, tiers + 1)
+    z = np.linspace(0.0, 30.0, tiers + 1)
+    A, R = np.meshgrid(ang, r, indexing="ij")
+    _, Z = np.meshgrid(ang, z, indexing="ij")
+    stand = np.stack([R * np.cos(A), R * np.sin(A), Z], -1).reshape(-1, 3)
+    _, sf = _grid_mesh(ring, tiers)
+    parts.append(("stands", stand, sf))
+    # floodlight towers (thin boxes)
+    import trimesh
+
+    for k in range(4):
+        a = np.pi / 4 + k * np.pi / 2
+        box = trimesh.creation.box(extents=(3, 3, 60))
+        box.apply_translation((118 * np.cos(a), 118 * np.sin(a), 30))
+        parts.append((f"tower_{k}", np.asarray(box.vertices), np.asarray(box.faces)))
+    rest = sum(len(p[2]) for p in parts)
+    # the teapot: a bumpy blob (icosphere level chosen to reach the budget) with a spout and a handle
+    budget = max(triangles - rest, 80)
+    level = int(np.clip(np.floor(np.log(budget / 20) / np.log(4)), 1, 10))
+    v, f = _icosphere(level)
+    # top up to the budget with a finer spout when there is room
+    theta = np.arctan2(v[:, 1], v[:, 0])
+    phi = np.arccos(np.clip(v[:, 2], -1, 1))
+    bump = 1 + 0.06 * np.sin(7 * theta) * np.sin(5 * phi) + 0.03 * np.cos(13 * phi)
+    body = v * bump[:, None] * np.array([1.2, 1.2, 0.9]) + np.array([0, 0, 1.0])
+    parts.append(("teapot_body", body, f))
+    left = triangles - rest - len(f)
+    if left >= 80:
+        lev = int(np.clip(np.floor(np.log(left / 20) / np.log(4)), 0, 9))
+        sv, sfc = _icosphere(lev)
+        spout = sv * np.array([0.6, 0.18, 0.18]) + np.array([1.5, 0, 1.2])
+        parts.append(("teapot_spout", spout, sfc))
+    s = _merge(parts)
+    s.default_view = {"eye": (7.0, -9.0, 4.5), "target": (0.0, 0.0, 1.0), "fov": 40.0}
+    _ = rng
+    return s
+
+
+def uniform(objects=4096, subdivisions=1, seed=0):
+    """Many similar small objects (icospheres) spread evenly on a jittered 3-D lattice in a cube."""
+    objects = check_int("objects", objects, 1, 1_000_000)
+    subdivisions = check_int("subdivisions", subdivisions, 0, 4)
+    rng = np.random.default_rng(seed)
+    side = int(np.ceil(objects ** (1 / 3)))
+    v, f = _icosphere(subdivisions)
+    g = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1).reshape(-1, 3)[:objects].astype(float)
+    centres = (g + 0.5 + rng.uniform(-0.2, 0.2, g.shape)) / side * 2 - 1
+    radius = 0.3 / side
+    verts = (v[None, :, :] * radius + centres[:, None, :]).reshape(-1, 3)
+    faces = (f[None, :, :] + len(v) * np.arange(objects)[:, None, None]).reshape(-1, 3)
+    geom = np.repeat(np.arange(objects, dtype=np.int32), len(f))
+    s = Scene(verts, faces, geom, [f"object_{i}" for i in range(objects)])
+    s.default_view = {"eye": (2.6, -3.2, 2.0), "target": (0, 0, 0), "fov": 45.0}
+    return s
+
+
+def soup(triangles=500_000, size=0.02, seed=0):
+    """Random triangle soup: ``triangles`` small random triangles in the unit cube."""
+    triangles = check_int("triangles", triangles, 1, 20_000_000)
+    rng = np.random.default_rng(seed)
+    c = rng.uniform(0, 1, (triangles, 1, 3))
+    tri = c + rng.normal(scale=size, size=(triangles, 3, 3))
+    s = Scene(tri.reshape(-1, 3), np.arange(3 * triangles).reshape(-1, 3), names=["soup"])
+    s.default_view = {"eye": (1.9, -1.2, 1.5), "target": (0.5, 0.5, 0.5), "fov": 45.0}
+    return s
+
+
+def cornell(seed=0):
+    """A small closed box room with two blocks (a few dozen triangles), for quick tests."""
+    import trimesh
+
+    room = trimesh.creation.box(extents=(2, 2, 2))
+    room.invert()
+    a = trimesh.creation.box(extents=(0.6, 0.6, 1.2))
+    a.apply_translation((-0.4, 0.3, -0.4))
+    b = trimesh.creation.box(extents=(0.6, 0.6, 0.6))
+    b.apply_translation((0.4, -0.3, -0.7))
+    s = _merge([(n, np.asarray(m.vertices), np.asarray(m.faces)) for n, m in (("room", room), ("tall", a), ("short", b))])
+    s.default_view = {"eye": (0.0, -0.99, 0.0), "target": (0.0, 0.0, 0.0), "fov": 70.0}
+    return s
+
+
+_SCENES = {"stadium": stadium, "uniform": uniform, "sphere": sphere, "soup": soup, "cornell": cornell}
+
+
+def demo_scenes():
+    """Names of the built-in scenes."""
+    return list(_SCENES)
+
+
+def demo_scene(name, **params):
+    """A built-in procedural scene by name (see :func:`demo_scenes`), e.g. ``demo_scene("sphere", triangles=20000)``."""
+    if name not in _SCENES:
+        raise ValueError(f"unknown demo scene {name!r}; valid names: {', '.join(_SCENES)}")
+    return _SCENES[name](**params)
+
+
+def register_scene(name, factory):
+    """Add a procedural scene factory (used by other modules, e.g. the BSP building scene)."""
+    _SCENES[name] = factory
