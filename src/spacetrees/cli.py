@@ -1,0 +1,108 @@
+"""The ``spacetrees`` command line: ``demo``, ``render``, ``info``, ``bench`` and the subcommands that
+other modules add (each module with an ``add_commands(subparsers)`` function listed in ``_PLUGINS``)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+_PLUGINS = ("spacetrees.bench", "spacetrees.bsp._cli")
+
+
+def _size(text):
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 512x384, got {text!r}") from None
+    if w < 1 or h < 1:
+        raise argparse.ArgumentTypeError("size must be positive")
+    return w, h
+
+
+def _scene_arg(text):
+    """A mesh path or the name of a built-in scene."""
+    from .demo import demo_scene, demo_scenes
+    from .scene import load
+
+    if text in demo_scenes():
+        return demo_scene(text)
+    return load(text)
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog="spacetrees", description="Spatial data structures for ray tracing.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("demo", help="build every structure on the stadium scene, render demo.png, print a table")
+    p.add_argument("--scene", default="stadium", help="built-in scene name (default: stadium)")
+    p.add_argument("-o", "--output", default="demo.png")
+    p.add_argument("--size", type=_size, default=(512, 384), help="image size WxH (default 512x384)")
+    p.add_argument("--structures", default=None, help="comma-separated structures (default: all)")
+    p.add_argument("--threads", type=int, default=None)
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("render", help="ray trace a mesh file (or built-in scene) with shadows")
+    p.add_argument("mesh", help="mesh file (OBJ, PLY, STL, OFF, glTF...) or built-in scene name")
+    p.add_argument("-o", "--output", default="render.png")
+    p.add_argument("--structure", default="bvh")
+    p.add_argument("--size", type=_size, default=(512, 512))
+    p.add_argument("--bounces", type=int, default=1, help="mirror bounces of the recursive tracer")
+    p.add_argument("--threads", type=int, default=None)
+    p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("info", help="describe a mesh and the structures built over it")
+    p.add_argument("mesh")
+    p.add_argument("--structure", default="bvh")
+    p.set_defaults(func=_cmd_info)
+
+    for name in _PLUGINS:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name and name.startswith(exc.name):
+                continue
+            raise
+        module.add_commands(sub)
+    return parser
+
+
+def _cmd_demo(args):
+    from .render import run_demo
+
+    structures = args.structures.split(",") if args.structures else None
+    run_demo(args.scene, args.output, args.size, structures, args.threads)
+
+
+def _cmd_render(args):
+    from .render import render_to_file
+
+    scene = _scene_arg(args.mesh)
+    render_to_file(scene, args.output, args.structure, args.size, args.bounces, args.threads)
+
+
+def _cmd_info(args):
+    import json
+
+    from .accel import build
+
+    scene = _scene_arg(args.mesh)
+    lo, hi = scene.bounds
+    print(f"{args.mesh}: {len(scene.vertices)} vertices, {scene.n_triangles} triangles, "
+          f"{len(scene.names)} geometries; bounds {lo.round(4).tolist()} .. {hi.round(4).tolist()}")
+    accel = build(scene, args.structure)
+    print(json.dumps(accel.info(), indent=2, default=str))
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args) or 0
+    except (ValueError, TypeError, FileNotFoundError) as exc:
+        print(f"spacetrees {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
