@@ -152,5 +152,8 @@ def load(path):
     except Exception as exc:
         raise ValueError(f"cannot read {path!r} as a mesh: {exc}") from exc
     if isinstance(loaded, (trimesh.Trimesh, trimesh.Scene)):
-        return Scene.from_trimesh(loaded)
+        scene = Scene.from_trimesh(loaded)
+        if scene.n_triangles == 0:
+            raise ValueError(f"{path!r} holds no triangles")
+        return scene
     raise ValueError(f"{path!r} holds no triangles (trimesh read a {type(loaded).__name__})")

@@ -1,0 +1,153 @@
+"""Validation at the public boundary: every bad input is a ValueError/TypeError naming the argument."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import spacetrees as st
+
+
+def test_scene_validation():
+    v = np.zeros((3, 3))
+    with pytest.raises(ValueError, match="vertices"):
+        st.Scene(np.zeros((3, 2)), [[0, 1, 2]])
+    with pytest.raises(ValueError, match="vertices"):
+        st.Scene([[0, 0, np.nan], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    with pytest.raises(ValueError, match="vertices"):
+        st.Scene([[0, 0, np.inf], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    with pytest.raises(TypeError, match="vertices"):
+        st.Scene([["a", "b", "c"]], [[0, 0, 0]])
+    with pytest.raises(ValueError, match="faces"):
+        st.Scene(v, [[0, 1, 3]])
+    with pytest.raises(ValueError, match="faces"):
+        st.Scene(v, [[0, 1, -1]])
+    with pytest.raises(ValueError, match="faces"):
+        st.Scene(v, [[0, 1]])
+    with pytest.raises(TypeError, match="faces"):
+        st.Scene(v, [[0.5, 1, 2]])
+    with pytest.raises(ValueError, match="geom"):
+        st.Scene(v, [[0, 1, 2]], geom=[0, 1])
+    s = st.Scene(v.astype(np.float16), np.array([[0, 1, 2]], np.uint8))
+    assert s.vertices.dtype == np.float64 and s.faces.dtype == np.int64
+
+
+def test_build_validation():
+    s = st.demo_scene("cornell")
+    with pytest.raises(ValueError, match="valid structures"):
+        st.build(s, "quadtree")
+    with pytest.raises(ValueError, match="max_leaf_size"):
+        st.build(s, "bvh", max_leaf_size=0)
+    with pytest.raises(ValueError, match=r"unknown option.*'leafsize'.*valid options"):
+        st.build(s, "bvh", leafsize=4)
+    with pytest.raises(ValueError, match="dtype"):
+        st.build(s, "bvh", dtype="float16")
+    with pytest.raises(ValueError, match="method"):
+        st.build(s, "bvh", method="lbvh2")
+    with pytest.raises(TypeError, match="scene"):
+        st.build(42, "bvh")
+    assert "bvh" in st.structures() and "brute" in st.structures()
+
+
+def test_ray_validation():
+    a = st.build(st.demo_scene("cornell"), "bvh")
+    with pytest.raises(ValueError, match="origins"):
+        a.intersect(np.zeros((4, 2)), np.ones((4, 3)))
+    with pytest.raises(ValueError, match="directions"):
+        a.intersect(np.zeros((4, 3)), np.ones((4, 4)))
+    with pytest.raises(ValueError, match="broadcast"):
+        a.intersect(np.zeros((4, 3)), np.ones((5, 3)))
+    with pytest.raises(TypeError, match="origins"):
+        a.intersect(np.array([["a", "b", "c"]]), np.ones((1, 3)))
+    with pytest.raises(ValueError, match="tmax"):
+        a.intersect(np.zeros((4, 3)), np.ones((4, 3)), 0.0, np.ones(5))
+    with pytest.raises(ValueError, match="threads"):
+        a.intersect(np.zeros((4, 3)), np.ones((4, 3)), threads=0)
+    # empty batches give typed empty results
+    h = a.intersect(np.zeros((0, 3)), np.zeros((0, 3)))
+    assert h.t.shape == (0,) and h.prim.dtype == np.int64
+    assert a.occluded(np.zeros((0, 3)), np.zeros((0, 3))).dtype == bool
+    # float32 rays, a single ray, tmin > tmax
+    h = a.intersect(np.zeros(3, np.float32), np.array([1, 0.1, 0.2], np.float32))
+    assert h.t.shape == () and h.prim >= 0
+    assert a.intersect(np.zeros(3), [1.0, 0, 0], 2.0, 1.0).prim == -1
+
+
+def test_load_files_and_errors(tmp_path):
+    import trimesh
+
+    with pytest.raises(FileNotFoundError):
+        st.load(tmp_path / "missing.obj")
+    bad = tmp_path / "bad.obj"
+    bad.write_text("this is not a mesh\n")
+    with pytest.raises(ValueError):
+        st.load(bad)
+    box = trimesh.creation.box()
+    for ext in ("obj", "ply", "stl", "off", "glb"):
+        path = tmp_path / f"box.{ext}"
+        box.export(path)
+        scene = st.load(path)
+        assert scene.n_triangles == 12, ext
+    # several objects keep a geometry id per triangle
+    multi = trimesh.Scene()
+    multi.add_geometry(trimesh.creation.box(), node_name="a", geom_name="a")
+    other = trimesh.creation.icosphere(1)
+    other.apply_translation((3, 0, 0))
+    multi.add_geometry(other, node_name="b", geom_name="b")
+    path = tmp_path / "multi.glb"
+    multi.export(path)
+    scene = st.load(path)
+    assert scene.n_triangles == 12 + 80 and set(np.unique(scene.geom)) == {0, 1}
+    hits = st.build(scene, "bvh").intersect([3, 0, 5.0], [0, 0, -1.0])
+    assert scene.names[hits.geom] in ("b",) and hits.geom == scene.geom[hits.prim]
+
+
+def test_structure_files(tmp_path):
+    a = st.build(st.demo_scene("cornell"), "bvh")
+    path = tmp_path / "a.npz"
+    a.save(path)
+    b = st.load_structure(path)
+    assert b.info()["nodes"] == a.info()["nodes"]
+    corrupt = tmp_path / "corrupt.npz"
+    corrupt.write_bytes(b"PK\x03\x04garbage")
+    with pytest.raises(ValueError, match="not a readable"):
+        st.load_structure(corrupt)
+    import json
+
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(bytes(arrays["meta"]).decode())
+    meta["version"] = 999
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+    np.savez(tmp_path / "future.npz", **arrays)
+    with pytest.raises(ValueError, match="version"):
+        st.load_structure(tmp_path / "future.npz")
+    meta["version"] = 1
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+    arrays["layout_meta"] = arrays["layout_meta"] + 10_000  # indices out of range
+    np.savez(tmp_path / "broken.npz", **arrays)
+    with pytest.raises(ValueError, match="corrupt"):
+        st.load_structure(tmp_path / "broken.npz")
+
+
+def test_camera_validation():
+    with pytest.raises(ValueError, match="fov"):
+        st.Camera((0, 0, 0), (1, 0, 0), fov=0)
+    with pytest.raises(ValueError, match="up"):
+        st.Camera((0, 0, 0), (0, 0, 1), up=(0, 0, 1))
+    with pytest.raises(ValueError, match="eye"):
+        st.Camera((0, 0), (0, 0, 1))
+    o, d = st.Camera((0, 0, 0), (1, 0, 0), width=4, height=3).rays()
+    assert o.shape == (12, 3) and np.allclose(np.linalg.norm(d, axis=1), 1)
+    # scanline order: row 0 is the top of the image
+    assert d[0, 2] > d[-1, 2] and d[0, 1] > d[3, 1]
+
+
+def test_demo_scenes():
+    assert {"stadium", "uniform", "sphere", "soup"} <= set(st.demo_scenes())
+    with pytest.raises(ValueError, match="valid names"):
+        st.demo_scene("moon")
+    s = st.demo_scene("sphere", triangles=5000)
+    assert 1000 < s.n_triangles < 25000
+    stadium = st.demo_scene("stadium", triangles=20000)
+    assert 10000 < stadium.n_triangles < 40000
