@@ -1,0 +1,400 @@
+"""``grid`` and ``nested_grid``: uniform and nested grids of cells with 3-D DDA traversal and mailboxing.
+
+The lecture's second family of structures (space subdivision): a 3-D array of cells tiling the scene
+bounds, each listing the triangles that really overlap it (Akenine-Möller's exact triangle/box test),
+traversed cell by cell with the DDA of Amanatides and Woo (1987). The nested grid refines every
+crowded cell into its own finer grid, recursively, for clumpy scenes such as the teapot in a stadium.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..accel import Accelerator, register
+from .._common import triangle_arrays
+from .._validate import check_float, check_int
+from . import _build, _traverse
+
+#: Default cells per triangle, chosen from ``benchmarks/grid_resolution.py`` (see its report).
+DEFAULT_DENSITY = 2.0
+#: Default limit on the total number of cells (about 12 bytes each).
+DEFAULT_MAX_CELLS = 1 << 25
+#: Triangle references allowed per allowed cell (the pair arrays cost 12 bytes per reference).
+REFS_PER_CELL = 4
+#: Minimum thickness of a grid along a flat axis, relative to its largest extent.
+MIN_THICKNESS = 1e-3
+
+
+class GridLayout(NamedTuple):
+    """Flat arrays of a uniform or nested grid (a uniform grid is a nested grid of one level).
+
+    Attributes
+    ----------
+    grid_box : (g, 6) float64
+        Box ``lox, loy, loz, hix, hiy, hiz`` of each grid; grid 0 is the root. Cell ``(i, j, k)`` of
+        a grid spans ``lo + (i, j, k) * cs`` to ``lo + (i+1, j+1, k+1) * cs`` with
+        ``cs = (hi - lo) / (nx, ny, nz)``; a child grid's box is the cell box of its parent cell.
+    grid_dims : (g, 4) int64
+        ``nx, ny, nz, first``: the grid's resolution and its first cell in the cell arrays (cells of a
+        grid are consecutive, x fastest: ``first + (k*ny + j)*nx + i``).
+    cell_start : (c + 1,) int64
+        CSR offsets: cell ``q`` lists ``items[cell_start[q]:cell_start[q+1]]``.
+    cell_child : (c,) int32
+        Grid index of the finer grid a cell holds (its own list is then empty), ``-1`` otherwise.
+        A child always comes after its parent in the grid order.
+    items : (k,) int32
+        Rows of ``tris`` listed by the cells, ascending within a cell.
+    tris : (m', 9) float32 or float64
+        Non-degenerate triangles, in scene order.
+    prim_ids : (m',) int64
+        Scene triangle index of each row of ``tris`` (ascending).
+    params : (2,) int64
+        ``mailbox`` entries (0 or a power of two) and the number of grid levels.
+    """
+
+    grid_box: np.ndarray
+    grid_dims: np.ndarray
+    cell_start: np.ndarray
+    cell_child: np.ndarray
+    items: np.ndarray
+    tris: np.ndarray
+    prim_ids: np.ndarray
+    params: np.ndarray
+
+
+def auto_resolution(extent, cells):
+    """Resolutions with (nearly) cubic cells and about ``cells`` cells per box.
+
+    Parameters
+    ----------
+    extent : (k, 3) float
+        Box extents (all positive).
+    cells : (k,) float
+        Wanted number of cells of each box.
+
+    Returns
+    -------
+    (k, 3) int64
+        ``n_a = max(1, round(extent_a / s))`` for the cube side ``s`` that gives ``cells`` cells when
+        every axis is at least one cell thick (axes thinner than ``s`` get one cell and the side is
+        recomputed over the others, so flat boxes get square cells).
+    """
+    ext = np.asarray(extent, np.float64).reshape(-1, 3)
+    want = np.maximum(np.asarray(cells, np.float64).reshape(-1), 1.0)
+    active = np.ones(ext.shape, bool)
+    for _ in range(3):
+        k = active.sum(axis=1)
+        vol = np.prod(np.where(active, ext, 1.0), axis=1)
+        side = (vol / want) ** (1.0 / np.maximum(k, 1))
+        newly = active & (ext < side[:, None])
+        if not newly.any():
+            break
+        active &= ~newly
+    res = np.where(active, np.rint(ext / side[:, None]), 1.0)
+    return np.clip(res, 1, 1 << 20).astype(np.int64)
+
+
+def _root_box(tris):
+    """Bounds of the triangles, with a minimum thickness on flat axes and a tiny margin."""
+    t = tris.astype(np.float64).reshape(-1, 3)
+    lo, hi = t.min(axis=0), t.max(axis=0)
+    ext = hi - lo
+    big = max(float(ext.max()), 1e-300)
+    thin = np.maximum(MIN_THICKNESS * big - ext, 0.0) * 0.5
+    margin = 1e-6 * big + 1e-12 * np.abs(np.concatenate([lo, hi])).max()
+    return lo - thin - margin, hi + thin + margin
+
+
+def _check_cells(total, max_cells, what):
+    if total > max_cells:
+        raise ValueError(
+            f"{what} needs {int(total):,} cells, more than max_cells={max_cells:,}; "
+            "lower the resolution/density or raise max_cells"
+        )
+
+
+def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells):
+    """Bin ``tris`` into a root grid of ``resolution`` and, while ``max_depth`` allows, a finer grid in
+    every cell listing more than ``threshold`` triangles (``sub_density`` cells per triangle of it).
+
+    Returns the layout arrays ``grid_box, grid_dims, cell_start, cell_child, items`` and the number of
+    levels built.
+    """
+    m = len(tris)
+    lo, hi = _root_box(tris)
+    scale = float(np.abs(np.concatenate([lo, hi])).max())
+    res = np.asarray(resolution, np.int64)
+    total = int(np.prod(res))
+    _check_cells(total, max_cells, f"a {res[0]}x{res[1]}x{res[2]} grid")
+    boxes = [np.concatenate([lo, hi])[None, :]]
+    dims = [np.array([[res[0], res[1], res[2], 0]], np.int64)]
+    task_tri = np.arange(m, dtype=np.int32)
+    task_grid = np.zeros(m, np.int64)
+    level_grids = np.array([0], np.int64)  # grids of the level being binned
+    level_cells = (0, total)  # its cell range
+    per_level = []  # (counts, items, child) per level
+    levels = 0
+    while True:
+        levels += 1
+        grid_box = np.ascontiguousarray(np.concatenate(boxes))
+        grid_dims = np.ascontiguousarray(np.concatenate(dims))
+        counts = np.empty(len(task_tri), np.int64)
+        _build.count_pass(tris, task_tri, task_grid, grid_box, grid_dims, scale, counts)
+        offsets = np.zeros(len(task_tri) + 1, np.int64)
+        np.cumsum(counts, out=offsets[1:])
+        refs = int(offsets[-1])
+        if refs > REFS_PER_CELL * max_cells:
+            raise ValueError(
+                f"the grid would hold {refs:,} triangle references, more than {REFS_PER_CELL} per allowed "
+                f"cell (max_cells={max_cells:,}); lower the resolution/density or raise max_cells"
+            )
+        pair_cell = np.empty(refs, np.int64)
+        pair_tri = np.empty(refs, np.int32)
+        _build.fill_pass(tris, task_tri, task_grid, grid_box, grid_dims, scale, offsets, pair_cell, pair_tri)
+        c0, c1 = level_cells
+        cell_counts, items = _build.sort_pairs(pair_cell, pair_tri, c0, c1 - c0)
+        del pair_cell, pair_tri
+        child = np.full(c1 - c0, -1, np.int32)
+        crowded = np.flatnonzero(cell_counts > threshold) if levels <= max_depth else np.zeros(0, np.int64)
+        per_level.append([cell_counts, items, child])
+        if len(crowded) == 0:
+            break
+        # the crowded cells' boxes become the next level's grids
+        firsts = grid_dims[level_grids, 3]
+        owner = level_grids[np.searchsorted(firsts, crowded + c0, side="right") - 1]
+        local = crowded + c0 - grid_dims[owner, 3]
+        n = grid_dims[owner, :3]
+        idx = np.stack([local % n[:, 0], (local // n[:, 0]) % n[:, 1], local // (n[:, 0] * n[:, 1])], 1)
+        glo = grid_box[owner, :3]
+        cs = (grid_box[owner, 3:] - glo) / n
+        clo = glo + idx * cs
+        chi = glo + (idx + 1) * cs
+        sub = auto_resolution(chi - clo, sub_density * cell_counts[crowded])
+        n_sub = np.prod(sub, axis=1)
+        _check_cells(total + int(n_sub.sum()), max_cells, f"a nested grid of {levels + 1} levels")
+        first_grid = len(grid_dims)
+        new_ids = first_grid + np.arange(len(crowded), dtype=np.int64)
+        child[crowded] = new_ids
+        sub_first = total + np.concatenate([[0], np.cumsum(n_sub)[:-1]])
+        boxes.append(np.concatenate([clo, chi], axis=1))
+        dims.append(np.concatenate([sub, sub_first[:, None]], axis=1).astype(np.int64))
+        # tasks: the triangles of each crowded cell, binned into its child grid
+        starts = np.concatenate([[0], np.cumsum(cell_counts)[:-1]])[crowded]
+        cnt = cell_counts[crowded]
+        run = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+        pos = np.repeat(starts - run, cnt) + np.arange(int(cnt.sum()))
+        task_tri = np.ascontiguousarray(items[pos])
+        task_grid = np.repeat(new_ids, cnt)
+        level_grids = new_ids
+        level_cells = (total, total + int(n_sub.sum()))
+        total = level_cells[1]
+    # assemble: crowded cells give their lists to their child grids
+    all_counts, all_items, all_child = [], [], []
+    for cell_counts, items, child in per_level:
+        keep = child < 0
+        all_items.append(items[np.repeat(keep, cell_counts)])
+        all_counts.append(np.where(keep, cell_counts, 0))
+        all_child.append(child)
+    counts = np.concatenate(all_counts)
+    cell_start = np.zeros(len(counts) + 1, np.int64)
+    np.cumsum(counts, out=cell_start[1:])
+    return (
+        np.ascontiguousarray(np.concatenate(boxes)), np.ascontiguousarray(np.concatenate(dims)),
+        cell_start, np.ascontiguousarray(np.concatenate(all_child)),
+        np.ascontiguousarray(np.concatenate(all_items)), levels,
+    )
+
+
+class _GridBase(Accelerator):
+    """Shared build, validation and description of :class:`Grid` and :class:`NestedGrid`."""
+
+    Layout = GridLayout
+    _k_closest = staticmethod(_traverse.closest)
+    _k_any = staticmethod(_traverse.any_hit)
+    _k_count = staticmethod(_traverse.count)
+    _k_fill = staticmethod(_traverse.fill)
+
+    def _nesting(self, o):  # (sub_density, threshold, max_depth)
+        return 1.0, 1, 0
+
+    def _build(self, scene, o):
+        max_cells = check_int("max_cells", o["max_cells"], 1, 1 << 40)
+        mailbox = check_int("mailbox", o["mailbox"], 0, 1 << 12)
+        if mailbox & (mailbox - 1):
+            raise ValueError(f"mailbox must be 0 or a power of two, got {mailbox}")
+        sub_density, threshold, max_depth = self._nesting(o)
+        res_opt, dens_opt = o["resolution"], o["density"]
+        if res_opt is not None and dens_opt is not None:
+            raise ValueError("give resolution or density, not both")
+        if res_opt is not None:
+            if isinstance(res_opt, (int, np.integer)) and not isinstance(res_opt, bool):
+                res_opt = (res_opt,) * 3
+            try:
+                res = [check_int("resolution", r, 1, 1 << 20) for r in res_opt]
+            except TypeError:
+                raise TypeError(f"resolution must be an int or 3 ints (nx, ny, nz), got {res_opt!r}") from None
+            if len(res) != 3:
+                raise ValueError(f"resolution must be 3 ints (nx, ny, nz), got {res_opt!r}")
+            o["resolution"] = res
+            _check_cells(int(np.prod(res)), max_cells, f"a {res[0]}x{res[1]}x{res[2]} grid")
+        else:
+            density = self.DEFAULT_DENSITY if dens_opt is None else check_float("density", dens_opt, 0.0)
+            if not density > 0:
+                raise ValueError(f"density must be > 0 cells per triangle, got {dens_opt!r}")
+        tris, valid = triangle_arrays(scene, self.dtype)
+        ids = np.flatnonzero(valid).astype(np.int64)
+        tris = np.ascontiguousarray(tris[ids])
+        if len(tris) == 0:
+            e = np.zeros
+            self.layout = GridLayout(e((0, 6)), e((0, 4), np.int64), e(1, np.int64), e(0, np.int32),
+                                     e(0, np.int32), tris, ids, np.array([mailbox, 0], np.int64))
+            self._restore()
+            return
+        if res_opt is None:
+            lo, hi = _root_box(tris)
+            want = density * len(tris)
+            _check_cells(want, max_cells, f"density {density} over {len(tris):,} triangles")
+            res = auto_resolution((hi - lo)[None], [want])[0]
+            _check_cells(int(np.prod(res)), max_cells, f"density {density} over {len(tris):,} triangles")
+        grid_box, grid_dims, cell_start, cell_child, items, levels = build_grids(
+            tris, res, sub_density, threshold, max_depth, max_cells)
+        self.layout = GridLayout(grid_box, grid_dims, cell_start, cell_child, items, tris, ids,
+                                 np.array([mailbox, levels], np.int64))
+        self._restore()
+
+    def _kernel_args(self):
+        return tuple(self.layout)
+
+    def _restore(self):
+        L = self.layout
+
+        def fail(why):
+            raise ValueError(f"corrupt {self.NAME} structure: {why}")
+
+        want = {"grid_box": (np.float64, 2), "grid_dims": (np.int64, 2), "cell_start": (np.int64, 1),
+                "cell_child": (np.int32, 1), "items": (np.int32, 1), "prim_ids": (np.int64, 1),
+                "params": (np.int64, 1)}
+        for name, (dt, nd) in want.items():
+            a = getattr(L, name)
+            if not isinstance(a, np.ndarray) or a.dtype != dt or a.ndim != nd:
+                fail(f"{name} must be a {nd}-D {np.dtype(dt).name} array")
+        if L.tris.dtype != np.dtype(self.dtype) or L.tris.ndim != 2 or L.tris.shape[1] != 9:
+            fail(f"tris must be (m, 9) {np.dtype(self.dtype).name}")
+        g = len(L.grid_box)
+        c = len(L.cell_child)
+        if L.grid_box.shape != (g, 6) or L.grid_dims.shape != (g, 4) or L.cell_start.shape != (c + 1,):
+            fail("grid and cell arrays have inconsistent shapes")
+        if L.prim_ids.shape != (len(L.tris),) or L.params.shape != (2,):
+            fail("prim_ids or params have the wrong shape")
+        mb, levels = int(L.params[0]), int(L.params[1])
+        if mb < 0 or mb > 1 << 12 or (mb & (mb - 1)) or not 0 <= levels <= _traverse.MAX_LEVELS:
+            fail("params out of range")
+        if not np.isfinite(L.grid_box).all() or np.any(L.grid_box[:, 3:] <= L.grid_box[:, :3]):
+            fail("grid boxes must be finite and non-empty")
+        if g and (np.any(L.grid_dims[:, :3] < 1) or np.any(L.grid_dims[:, 3] < 0)):
+            fail("grid resolutions must be positive")
+        if g and np.any(np.prod(L.grid_dims[:, :3].astype(np.float64), axis=1) + L.grid_dims[:, 3] > c):
+            fail("a grid's cells lie outside the cell arrays")
+        if L.cell_start[0] != 0 or L.cell_start[-1] != len(L.items) or np.any(np.diff(L.cell_start) < 0):
+            fail("cell offsets are not a CSR index into items")
+        if len(L.items) and (L.items.min() < 0 or L.items.max() >= len(L.tris)):
+            fail("cell items out of range")
+        if c and (L.cell_child.min() < -1 or L.cell_child.max() >= g):
+            fail("cell children out of range")
+        if len(L.prim_ids) and (L.prim_ids.min() < 0 or L.prim_ids.max() >= self.scene.n_triangles):
+            fail("prim_ids out of range")
+        if (g == 0) != (c == 0):
+            fail("cells without grids")
+        depth = _build.grid_depths(L.grid_dims, L.cell_child)
+        if g and (depth.min() < 0 or depth.max() >= _traverse.MAX_LEVELS):
+            fail("grid nesting is inconsistent or deeper than the traversal supports")
+        self.depth = int(depth.max()) if g else 0
+
+    def _info(self):
+        L = self.layout
+        counts = np.diff(L.cell_start)
+        leaf = L.cell_child < 0
+        nonempty = counts > 0
+        out = {
+            "depth": self.depth,
+            "grids": int(len(L.grid_box)),
+            "cells": int(len(L.cell_child)),
+            "nonempty_cells": int(nonempty.sum()),
+            "empty_cell_fraction": float(1 - nonempty.sum() / max(1, leaf.sum())),
+            "references": int(len(L.items)),
+            "references_per_triangle": float(len(L.items) / max(1, len(L.tris))),
+            "mean_triangles_per_nonempty_cell": float(counts[nonempty].mean()) if nonempty.any() else 0.0,
+            "max_triangles_per_cell": int(counts.max()) if len(counts) else 0,
+            "cells_per_triangle": float(len(L.cell_child) / max(1, len(L.tris))),
+            "mailbox": int(L.params[0]),
+        }
+        if len(L.grid_box):
+            n = L.grid_dims[0, :3]
+            out["resolution"] = [int(x) for x in n]
+            out["cell_size"] = [float(x) for x in (L.grid_box[0, 3:] - L.grid_box[0, :3]) / n]
+            out["bounds"] = [float(x) for x in L.grid_box[0]]
+        return out
+
+
+@register
+class Grid(_GridBase):
+    """Uniform grid: a 3-D array of cells tiling the scene bounds, each listing the triangles that
+    really overlap it; 3-D DDA traversal (Amanatides and Woo 1987) with a per-ray mailbox.
+
+    Options
+    -------
+    resolution : (3,) int or int, optional
+        Cells along x, y, z. Default: from ``density``.
+    density : float, optional
+        Cells per (non-degenerate) triangle, ``cells = density * N``, with (nearly) cubic cells.
+        Default :data:`DEFAULT_DENSITY`, chosen from the rays/s curve of
+        ``benchmarks/grid_resolution.py``.
+    max_cells : int
+        Largest number of cells a build may allocate (a larger request is a ``ValueError``); triangle
+        references are limited to ``4 * max_cells``.
+    mailbox : int
+        Entries of the per-ray mailbox (a power of two; 0 disables mailboxing).
+    dtype : {"float32", "float64"}
+        Storage precision of the triangles (arithmetic is float64 either way).
+    """
+
+    NAME = "grid"
+    DEFAULT_DENSITY = DEFAULT_DENSITY
+    OPTIONS = {"resolution": None, "density": None, "max_cells": DEFAULT_MAX_CELLS, "mailbox": 16,
+               "dtype": "float32"}
+
+
+@register
+class NestedGrid(_GridBase):
+    """Nested grid: a coarse uniform grid whose crowded cells hold their own finer grid, recursively;
+    3-D DDA at every level (the lecture's answer to clumpy scenes, e.g. the teapot in a stadium).
+
+    Options
+    -------
+    resolution, density : optional
+        Of the root grid, as for :class:`Grid` (default density :data:`NestedGrid.DEFAULT_DENSITY`).
+    threshold : int
+        A cell listing more than this many triangles gets a finer grid (while ``max_depth`` allows).
+    sub_density : float
+        Cells per triangle of a refined cell's own grid.
+    max_depth : int
+        Levels of refinement below the root (0 = a uniform grid); at most
+        ``spacetrees.grid._traverse.MAX_LEVELS - 1``.
+    max_cells, mailbox, dtype
+        As for :class:`Grid` (``max_cells`` counts the cells of all levels).
+    """
+
+    NAME = "nested_grid"
+    DEFAULT_DENSITY = 1.0
+    OPTIONS = {"resolution": None, "density": None, "threshold": 16, "sub_density": 2.0, "max_depth": 3,
+               "max_cells": DEFAULT_MAX_CELLS, "mailbox": 16, "dtype": "float32"}
+
+    def _nesting(self, o):
+        sub = check_float("sub_density", o["sub_density"], 0.0)
+        if not sub > 0:
+            raise ValueError(f"sub_density must be > 0, got {o['sub_density']!r}")
+        threshold = check_int("threshold", o["threshold"], 1)
+        depth = check_int("max_depth", o["max_depth"], 0, _traverse.MAX_LEVELS - 1)
+        return sub, threshold, depth
