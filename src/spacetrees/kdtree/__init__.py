@@ -1,0 +1,172 @@
+"""``kdtree``: k-d tree of axis-aligned splitting planes, SAH-built (Wald & Havran 2006) or spatial median."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..accel import Accelerator, register
+from .._common import triangle_arrays, triangle_boxes
+from .._validate import check_choice, check_float, check_int
+from . import _build, _traverse
+
+#: Largest accepted ``max_depth`` (the traversal stack holds ``STACK_SIZE`` entries, one per level).
+MAX_DEPTH = _traverse.STACK_SIZE - 8
+
+
+class KDLayout(NamedTuple):
+    """Flat arrays of a k-d tree.
+
+    Attributes
+    ----------
+    box : (6,) float64
+        Root box ``lo, hi`` (bounds of the stored triangles).
+    split : (k,) float64
+        Splitting-plane position of each interior node (unused for leaves).
+    meta : (k, 2) int32
+        Interior node: ``(axis, left)``, the right child being ``left + 1`` (children come after
+        their parent). Leaf: ``(-1 - count, first)``, listing ``leaf_ids[first:first+count]``.
+        Node 0 is the root; no nodes for an empty scene.
+    leaf_ids : (r,) int32
+        Rows of ``tris`` referenced by the leaves (a triangle may appear in several leaves).
+    tris : (m', 9) float32 or float64
+        Non-degenerate triangles.
+    prim_ids : (m',) int64
+        Scene triangle index of each row of ``tris``.
+    """
+
+    box: np.ndarray
+    split: np.ndarray
+    meta: np.ndarray
+    leaf_ids: np.ndarray
+    tris: np.ndarray
+    prim_ids: np.ndarray
+
+
+def default_depth(n):
+    """Depth bound ``8 + 1.3 log2(n)`` (Wald & Havran 2006), capped at :data:`MAX_DEPTH`."""
+    return int(min(MAX_DEPTH, 8 + 1.3 * np.log2(max(n, 1))))
+
+
+@register
+class KDTree(Accelerator):
+    """k-d tree with front-to-back near/far traversal.
+
+    Options
+    -------
+    method : {"sah", "median"}
+        ``"sah"``: the O(N log N) event sweep of Wald & Havran (2006) with perfect split clipping,
+        planar-event handling, empty-space bonus and SAH leaf termination. ``"median"``: the middle
+        of the node's longest axis, until ``max_leaf_size``.
+    max_depth : int or None
+        Depth bound; ``None`` means ``8 + 1.3 log2(N)`` (at most :data:`MAX_DEPTH`).
+    max_leaf_size : int
+        Leaf size of the median build (the SAH decides leaves by cost).
+    traversal_cost, intersection_cost : float
+        ``C_t`` and ``C_i`` of the SAH.
+    empty_bonus : float
+        Factor ``lambda`` in ``(0, 1]`` applied to the cost of a split with an empty side.
+    dtype : {"float32", "float64"}
+        Storage precision of the triangles (arithmetic is float64 either way).
+    """
+
+    NAME = "kdtree"
+    OPTIONS = {
+        "method": "sah", "max_depth": None, "max_leaf_size": 8, "traversal_cost": 1.0,
+        "intersection_cost": 1.5, "empty_bonus": 0.8, "dtype": "float32",
+    }
+    Layout = KDLayout
+    _k_closest = staticmethod(_traverse.closest)
+    _k_any = staticmethod(_traverse.any_hit)
+    _k_count = staticmethod(_traverse.count)
+    _k_fill = staticmethod(_traverse.fill)
+
+    def _build(self, scene, o):
+        check_choice("method", o["method"], ("sah", "median"))
+        leaf = check_int("max_leaf_size", o["max_leaf_size"], 1, 1 << 20)
+        ct = check_float("traversal_cost", o["traversal_cost"], 0.0)
+        ci = check_float("intersection_cost", o["intersection_cost"], 1e-12)
+        bonus = check_float("empty_bonus", o["empty_bonus"], 1e-6)
+        if bonus > 1.0:
+            raise ValueError(f"empty_bonus must be <= 1, got {bonus}")
+        tris, valid = triangle_arrays(scene, self.dtype)
+        ids = np.flatnonzero(valid).astype(np.int64)
+        tris = np.ascontiguousarray(tris[ids])
+        m = len(ids)
+        if o["max_depth"] is None:
+            depth = default_depth(m)
+        else:
+            depth = check_int("max_depth", o["max_depth"], 0, MAX_DEPTH)
+        if m == 0:
+            self.layout = KDLayout(np.zeros(6), np.zeros(0), np.zeros((0, 2), np.int32), np.zeros(0, np.int32),
+                                   tris, ids)
+            self.depth = 0
+            return
+        lo, hi = triangle_boxes(tris)
+        root = np.concatenate([lo.min(axis=0), hi.max(axis=0)])
+        pos, code, off = _build.initial_events(lo, hi)
+        scale = float(np.abs(root).max())
+        pad = 8.0 * np.finfo(np.float64).eps * scale
+        ref_cap = 64 * m + (1 << 20)
+        split, meta, leaf_ids, deepest = _build.build(
+            np.ascontiguousarray(tris.astype(np.float64)), pos, code, off, root, o["method"] == "sah", depth, leaf,
+            ct, ci, bonus, ref_cap, pad,
+        )
+        self.depth = int(deepest)
+        self.layout = KDLayout(root, np.ascontiguousarray(split), np.ascontiguousarray(meta),
+                               np.ascontiguousarray(leaf_ids), tris, ids)
+
+    def _kernel_args(self):
+        L = self.layout
+        return (L.box, L.split, L.meta, L.leaf_ids, L.tris, L.prim_ids)
+
+    def _restore(self):
+        L = self.layout
+        k = len(L.meta) if L.meta.ndim == 2 else -1
+        ok = L.box.shape == (6,) and L.box.dtype == np.float64 and np.isfinite(L.box).all()
+        ok = ok and L.meta.ndim == 2 and L.meta.shape[1] == 2 and L.meta.dtype == np.int32
+        ok = ok and L.split.shape == (k,) and L.split.dtype == np.float64
+        ok = ok and L.leaf_ids.ndim == 1 and L.leaf_ids.dtype == np.int32
+        ok = ok and L.tris.ndim == 2 and L.tris.shape[1] == 9 and L.tris.dtype == np.dtype(self.dtype)
+        ok = ok and L.prim_ids.shape == (len(L.tris),) and L.prim_ids.dtype == np.int64
+        depth = 0
+        if ok and k > 0:
+            a = L.meta[:, 0].astype(np.int64)
+            b = L.meta[:, 1].astype(np.int64)
+            inner = a >= 0
+            leaf = ~inner
+            cnt = -1 - a[leaf]
+            ok = bool(np.all(a <= 2) and np.all(b[inner] > np.flatnonzero(inner)) and np.all(b[inner] + 1 < k))
+            ok = ok and bool(np.all(b[leaf] >= 0) and np.all(b[leaf] + cnt <= len(L.leaf_ids)))
+            ok = ok and bool(np.all((L.leaf_ids >= 0) & (L.leaf_ids < len(L.tris))))
+            ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_triangles)))
+            ok = ok and bool(np.isfinite(L.split[inner]).all())
+            if ok:
+                depth = _depths(L.meta).max()
+                ok = depth <= MAX_DEPTH
+        if not ok:
+            raise ValueError("corrupt kdtree structure: node arrays are inconsistent")
+        self.depth = int(depth)
+
+    def _info(self):
+        L = self.layout
+        leaves = L.meta[:, 0] < 0 if len(L.meta) else np.zeros(0, bool)
+        sizes = (-1 - L.meta[leaves, 0]).astype(np.int64)
+        m = max(1, len(L.tris))
+        return {
+            "depth": self.depth,
+            "max_depth": self.options["max_depth"] if self.options["max_depth"] is not None else default_depth(len(L.tris)),
+            "nodes": int(len(L.meta)),
+            "leaves": int(leaves.sum()),
+            "empty_leaves": int((sizes == 0).sum()),
+            "references": int(len(L.leaf_ids)),
+            "references_per_triangle": float(len(L.leaf_ids) / m),
+            "mean_leaf_size": float(sizes[sizes > 0].mean()) if (sizes > 0).any() else 0.0,
+            "max_leaf_size": int(sizes.max()) if sizes.size else 0,
+        }
+
+
+def _depths(meta):
+    """Depth of every node (children always come after their parent)."""
+    return _build.node_depths(meta)

@@ -1,0 +1,360 @@
+"""k-d tree traversal: front-to-back near/far child order with the ray's parametric interval.
+
+The classic recursive ray traversal of a k-d tree (Jansen 1986; Havran 2000, "Heuristic Ray Shooting
+Algorithms", algorithm TA_rec_B in its stack form): at an interior node the interval ``[tn, tf]`` is
+split at the plane crossing (:func:`spacetrees.kdtree._shared.plane_split`); the near child is visited
+first and the far one pushed with its interval. Closest hit stops at the first leaf whose hit lies
+safely inside that leaf's interval (``widen(best_t) < tf - err``) and otherwise skips pushed nodes
+that start beyond the best hit (widened by the ray's slack). Triangles listed in several leaves are
+tested once per ray where a small direct-mapped mailbox remembers them (skips in ``counters[:, 2]``),
+and ``count``/``intersect_all`` report each triangle once exactly (hits are de-duplicated).
+
+The stack holds at most one entry per level, so ``STACK_SIZE > max_depth`` (checked at build and on
+load) means it can never overflow.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from .._config import RAY_CHUNK, kernel, parallel_kernel
+from .._geometry import INF, closer, ray_interval_box, ray_setup, ray_slack, tri_hit, widen
+from ._shared import MAILBOX, mailbox_seen, plane_split, push_hit, t_err, unique_hits
+
+#: Traversal stack entries; the builder caps ``max_depth`` below this.
+STACK_SIZE = 72
+
+
+@kernel
+def _scale(box):
+    s = 0.0
+    for q in range(6):
+        s = max(s, abs(box[q]))
+    return s
+
+
+@kernel
+def _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
+    lo = (box[0], box[1], box[2])
+    hi = (box[3], box[4], box[5])
+    ok, t0, t1 = ray_interval_box(lo, hi, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+    t0 = max(tmin, t0 - t_err(t0, slack))
+    return ok, t0, t1
+
+
+@kernel
+def _descend(split, meta, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack, stack, stack_t0,
+             stack_t1, sp):
+    """From ``node`` go down to a leaf along the near children, pushing far children.
+
+    Returns ``(leaf, tn, tf, sp, visits, ok)``; ``ok`` is False when the interval emptied.
+    """
+    visits = 0
+    while True:
+        a = meta[node, 0]
+        if a < 0:
+            return node, tn, tf, sp, visits, True
+        visits += 1
+        p = split[node]
+        first = meta[node, 1]
+        if a == 0:
+            near, vn, ntf, vf, ftn = plane_split(ox, dx, ix, p, tn, tf, slack)
+        elif a == 1:
+            near, vn, ntf, vf, ftn = plane_split(oy, dy, iy, p, tn, tf, slack)
+        else:
+            near, vn, ntf, vf, ftn = plane_split(oz, dz, iz, p, tn, tf, slack)
+        if vn and vf:
+            stack[sp] = first + 1 - near
+            stack_t0[sp] = ftn
+            stack_t1[sp] = tf
+            sp += 1
+            node = first + near
+            tf = ntf
+        elif vn:
+            node = first + near
+            tf = ntf
+        elif vf:
+            node = first + 1 - near
+            tn = ftn
+        else:
+            return node, tn, tf, sp, visits, False
+
+
+@parallel_kernel
+def closest(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
+            counters):
+    n = O.shape[0]
+    want = counters.shape[0] > 0
+    empty = meta.shape[0] == 0
+    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    scale = _scale(box)
+    for c in prange(n_chunks):
+        stack = np.empty(STACK_SIZE, np.int64)
+        stack_t0 = np.empty(STACK_SIZE)
+        stack_t1 = np.empty(STACK_SIZE)
+        mbox = np.empty(MAILBOX, np.int64)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            best_t = INF
+            best_p = -1
+            bu = 0.0
+            bv = 0.0
+            visits = 0
+            tests = 0
+            skips = 0
+            tmin = TMIN[i]
+            tmax = TMAX[i]
+            ox = O[i, 0]
+            oy = O[i, 1]
+            oz = O[i, 2]
+            dx = D[i, 0]
+            dy = D[i, 1]
+            dz = D[i, 2]
+            ix = 1.0 / dx
+            iy = 1.0 / dy
+            iz = 1.0 / dz
+            ok = (tmin <= tmax) and not empty
+            slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
+            tn = 0.0
+            tf = 0.0
+            if ok:
+                ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+            if ok:
+                kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
+                okx = O[i, kx]
+                oky = O[i, ky]
+                okz = O[i, kz]
+                mbox[:] = -1
+                node = 0
+                sp = 0
+                while True:
+                    node, tn, tf, sp, vis, live = _descend(split, meta, node, ox, oy, oz, dx, dy, dz, ix, iy,
+                                                           iz, tn, tf, slack, stack, stack_t0, stack_t1, sp)
+                    visits += vis
+                    if live:
+                        visits += 1
+                        cnt = -1 - meta[node, 0]
+                        first = meta[node, 1]
+                        for q in range(first, first + cnt):
+                            j = leaf_ids[q]
+                            if mailbox_seen(mbox, j):
+                                skips += 1
+                                continue
+                            tests += 1
+                            t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+                            if t < INF:
+                                p = prim_ids[j]
+                                if closer(t, p, best_t, best_p):
+                                    best_t = t
+                                    best_p = p
+                                    bu = u
+                                    bv = v
+                                    tmax = t
+                        # the first hit safely inside this leaf's interval is the closest
+                        if best_p >= 0 and widen(best_t, slack) < tf - 2.0 * t_err(tf, slack):
+                            break
+                    found = False
+                    wt = widen(best_t, slack)
+                    while sp > 0:
+                        sp -= 1
+                        if stack_t0[sp] <= wt:
+                            node = stack[sp]
+                            tn = stack_t0[sp]
+                            tf = stack_t1[sp]
+                            found = True
+                            break
+                    if not found:
+                        break
+            out_t[i] = best_t
+            out_prim[i] = best_p
+            out_u[i] = bu
+            out_v[i] = bv
+            if want:
+                counters[i, 0] = visits
+                counters[i, 1] = tests
+                counters[i, 2] = skips
+
+
+@parallel_kernel
+def any_hit(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
+    n = O.shape[0]
+    want = counters.shape[0] > 0
+    empty = meta.shape[0] == 0
+    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    scale = _scale(box)
+    for c in prange(n_chunks):
+        stack = np.empty(STACK_SIZE, np.int64)
+        stack_t0 = np.empty(STACK_SIZE)
+        stack_t1 = np.empty(STACK_SIZE)
+        mbox = np.empty(MAILBOX, np.int64)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            found_p = -1
+            visits = 0
+            tests = 0
+            skips = 0
+            tmin = TMIN[i]
+            tmax = TMAX[i]
+            ox = O[i, 0]
+            oy = O[i, 1]
+            oz = O[i, 2]
+            dx = D[i, 0]
+            dy = D[i, 1]
+            dz = D[i, 2]
+            ix = 1.0 / dx
+            iy = 1.0 / dy
+            iz = 1.0 / dz
+            ok = (tmin <= tmax) and not empty
+            slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
+            tn = 0.0
+            tf = 0.0
+            if ok:
+                ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+            if ok:
+                kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
+                okx = O[i, kx]
+                oky = O[i, ky]
+                okz = O[i, kz]
+                mbox[:] = -1
+                node = 0
+                sp = 0
+                while True:
+                    node, tn, tf, sp, vis, live = _descend(split, meta, node, ox, oy, oz, dx, dy, dz, ix, iy,
+                                                           iz, tn, tf, slack, stack, stack_t0, stack_t1, sp)
+                    visits += vis
+                    if live:
+                        visits += 1
+                        cnt = -1 - meta[node, 0]
+                        first = meta[node, 1]
+                        for q in range(first, first + cnt):
+                            j = leaf_ids[q]
+                            if mailbox_seen(mbox, j):
+                                skips += 1
+                                continue
+                            tests += 1
+                            t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+                            if t < INF:
+                                found_p = prim_ids[j]
+                                break
+                        if found_p >= 0:
+                            break
+                    if sp == 0:
+                        break
+                    sp -= 1
+                    node = stack[sp]
+                    tn = stack_t0[sp]
+                    tf = stack_t1[sp]
+            out_prim[i] = found_p
+            if want:
+                counters[i, 0] = visits
+                counters[i, 1] = tests
+                counters[i, 2] = skips
+
+
+@kernel
+def _walk_all(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
+              mbox, buf_p, buf_t):
+    """Every hit of ray ``i`` in ``[tmin, tmax]``, de-duplicated and sorted by ``(t, prim)`` in the buffers.
+
+    Returns ``(nh, buf_p, buf_t, visits, tests, skips)`` (the buffers may have been reallocated).
+    """
+    visits = 0
+    tests = 0
+    skips = 0
+    nh = 0
+    tmin = TMIN[i]
+    tmax = TMAX[i]
+    if meta.shape[0] == 0 or not (tmin <= tmax):
+        return 0, buf_p, buf_t, 0, 0, 0
+    ox = O[i, 0]
+    oy = O[i, 1]
+    oz = O[i, 2]
+    dx = D[i, 0]
+    dy = D[i, 1]
+    dz = D[i, 2]
+    ix = 1.0 / dx
+    iy = 1.0 / dy
+    iz = 1.0 / dz
+    slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
+    ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+    if not ok:
+        return 0, buf_p, buf_t, 0, 0, 0
+    kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
+    okx = O[i, kx]
+    oky = O[i, ky]
+    okz = O[i, kz]
+    mbox[:] = -1
+    node = 0
+    sp = 0
+    while True:
+        node, tn, tf, sp, vis, live = _descend(split, meta, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf,
+                                               slack, stack, stack_t0, stack_t1, sp)
+        visits += vis
+        if live:
+            visits += 1
+            cnt = -1 - meta[node, 0]
+            first = meta[node, 1]
+            for q in range(first, first + cnt):
+                j = leaf_ids[q]
+                if mailbox_seen(mbox, j):
+                    skips += 1
+                    continue
+                tests += 1
+                t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+                if t < INF:
+                    buf_p, buf_t = push_hit(buf_p, buf_t, nh, prim_ids[j], t)
+                    nh += 1
+        if sp == 0:
+            break
+        sp -= 1
+        node = stack[sp]
+        tn = stack_t0[sp]
+        tf = stack_t1[sp]
+    nh = unique_hits(buf_p, buf_t, nh)
+    return nh, buf_p, buf_t, visits, tests, skips
+
+
+@parallel_kernel
+def count(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
+    n = O.shape[0]
+    want = counters.shape[0] > 0
+    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    scale = _scale(box)
+    for c in prange(n_chunks):
+        stack = np.empty(STACK_SIZE, np.int64)
+        stack_t0 = np.empty(STACK_SIZE)
+        stack_t1 = np.empty(STACK_SIZE)
+        mbox = np.empty(MAILBOX, np.int64)
+        buf_p = np.empty(64, np.int64)
+        buf_t = np.empty(64)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN,
+                                                            TMAX, i, scale, stack, stack_t0, stack_t1, mbox,
+                                                            buf_p, buf_t)
+            out_count[i] = nh
+            if want:
+                counters[i, 0] = vis
+                counters[i, 1] = tests
+                counters[i, 2] = skips
+
+
+@parallel_kernel
+def fill(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
+    n = O.shape[0]
+    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    scale = _scale(box)
+    for c in prange(n_chunks):
+        stack = np.empty(STACK_SIZE, np.int64)
+        stack_t0 = np.empty(STACK_SIZE)
+        stack_t1 = np.empty(STACK_SIZE)
+        mbox = np.empty(MAILBOX, np.int64)
+        buf_p = np.empty(64, np.int64)
+        buf_t = np.empty(64)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            if offsets[i + 1] > offsets[i]:
+                nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, split, meta, leaf_ids, tris, prim_ids, O, D,
+                                                                TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
+                                                                mbox, buf_p, buf_t)
+                k = min(nh, offsets[i + 1] - offsets[i])
+                for q in range(k):
+                    out_prim[offsets[i] + q] = buf_p[q]
+                    out_t[offsets[i] + q] = buf_t[q]
