@@ -1,0 +1,153 @@
+"""The benchmark runner ``spacetrees bench`` on tiny configurations: schema and contents, never speed."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from spacetrees import bench, peers
+
+TINY = ["--scenes", "cornell,sphere:triangles=320", "--structures", "bvh", "--camera", "24x16",
+        "--random-rays", "500", "--stats-rays", "200", "--repeats", "1", "--no-progress"]
+RAY_KEYS = {"query", "n", "seconds", "seconds_all", "mrays_per_s", "kernel_mrays_per_s", "nodes_per_ray",
+            "tests_per_ray", "mailbox_skips_per_ray", "stats_rays", "hit_fraction", "measured_ns_per_ray"}
+
+
+def _config(**kw):
+    base = dict(scenes=["cornell", "sphere:triangles=320"], structures=["bvh"], camera=(16, 12), random_rays=300,
+                stats_rays=100, repeats=1, progress=False, plot=False, peers=[], embree_processes=False)
+    base.update(kw)
+    return bench.make_config(**base)
+
+
+def test_main_writes_json_plot_and_table(tmp_path, capsys):
+    assert bench.main(TINY + ["--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert "Throughput" in printed and "Bars" in printed and "bvh" in printed
+    assert (tmp_path / "bench.png").stat().st_size > 1000
+    res = json.loads((tmp_path / "bench.json").read_text())
+    assert {"created", "config", "machine", "first_call", "scenes", "rows", "cost_model", "bars", "notes"} <= set(res)
+    m = res["machine"]
+    assert {"cpu", "cores", "numba", "numpy", "embreex", "open3d", "threads"} <= set(m)
+    assert res["config"]["threads"] == m["threads"] >= 1
+    assert [s["scene"] for s in res["scenes"]] == ["cornell", "sphere:triangles=320"]  # smallest first
+    assert res["scenes"][1]["triangles"] == 320 and res["scenes"][1]["rays"]["coherent"] == 24 * 16
+    assert "build_seconds" in res["first_call"]["bvh"]
+    by = {(r["scene"], r["structure"]): r for r in res["rows"]}
+    for scene in ("cornell", "sphere:triangles=320"):
+        row = by[(scene, "bvh")]
+        assert row["status"] == "ok" and row["kind"] == "spacetrees" and row["threads"] == m["threads"]
+        assert row["build_seconds"] > 0 and row["bytes_per_triangle"] > 0 and row["info"]["sah_cost"] > 0
+        assert set(row["rays"]) == {"coherent", "incoherent", "shadow"}
+        for name, e in row["rays"].items():
+            assert RAY_KEYS <= set(e), name
+            assert e["mrays_per_s"] > 0 and e["nodes_per_ray"] > 0
+            assert e["query"] == ("occluded" if name == "shadow" else "closest")
+        assert row["rays"]["incoherent"]["n"] == 500
+        for peer in ("embree", "open3d"):
+            p = by[(scene, peer)]
+            assert p["kind"] == "peer"
+            if p["status"] != "ok":  # the bench extra is not installed
+                assert p["status"].startswith("unavailable: ")
+                continue
+            assert p["build_seconds"] > 0 and p["rays"]["coherent"]["mrays_per_s"] > 0
+            assert row["rays"]["coherent"][f"ratio_vs_{peer}"] > 0
+        if by[(scene, "embree")]["status"] == "ok":
+            emb = by[(scene, "embree")]["rays"]
+            assert emb["coherent"]["basis"] in ("1 thread", f"{m['threads']} processes")
+            assert "mrays_per_s_1thread" in emb["incoherent"]
+            for name, e in row["rays"].items():
+                a = e["agreement"]
+                assert a["reference"] == "embree" and a["rays"] == e["n"]
+                assert a["hit_mismatch_fraction"] <= 0.02, (scene, name, a)
+                if name != "shadow":
+                    assert a["t_rel_err_max"] < 1e-3
+            assert row["build_ratio_vs_embree"] > 0
+    cm = res["cost_model"]
+    assert cm["B_ns"] >= 0 and cm["I_ns"] >= 0 and cm["rows"] == 4
+    assert all("model_ns_per_ray" in e for r in res["rows"] if r["kind"] == "spacetrees"
+               for k, e in r["rays"].items() if k != "shadow")
+    assert {b["bar"] for b in res["bars"]} >= {"bvh-vs-embree", "bvh-build"}
+
+
+def test_peer_unavailable_skips_and_limits(monkeypatch):
+    def broken(self):
+        raise ImportError("no embreex here")
+
+    monkeypatch.setattr(peers.Embree, "_import", broken)
+    res = bench.run(_config(peers=["embree"], max_triangles={"bvh": 100}, max_query_seconds=0.0))
+    by = {(r["scene"], r["structure"]): r for r in res["rows"]}
+    assert by[("cornell", "embree")]["status"] == "unavailable: ImportError: no embreex here"
+    assert any("embree unavailable" in n for n in res["notes"])
+    assert by[("sphere:triangles=320", "bvh")]["status"] == "skipped (320 triangles > limit 100 for bvh)"
+    row = by[("cornell", "bvh")]
+    assert row["status"] == "ok"
+    for e in row["rays"].values():  # every set over the (zero) time limit: counters only
+        assert e["status"].startswith("skipped (estimated") and e["nodes_per_ray"] > 0
+        assert "mrays_per_s" not in e and "agreement" not in e
+    assert res["scenes"][0]["shadow_rays_from"] == "bvh"
+    text = bench.format_report(res)
+    assert "skipped (320 triangles" in text and "unavailable: ImportError" in text
+
+
+def test_cost_model_fit_recovers_known_costs():
+    rng = np.random.default_rng(1)
+    nodes, tests = rng.uniform(5, 100, 12), rng.uniform(1, 50, 12)
+    fit = bench.fit_cost_model(list(zip(nodes, tests, 3e-9 * nodes + 7e-9 * tests)))
+    assert fit["B_ns"] == pytest.approx(3.0) and fit["I_ns"] == pytest.approx(7.0) and fit["rows"] == 12
+    assert fit["median_rel_err"] < 1e-9
+    # a negative unconstrained coefficient is clamped: the model stays physical
+    fit = bench.fit_cost_model([(10, 1, 1e-8), (20, 1, 2e-8), (1, 100, 1e-8)])
+    assert fit["B_ns"] >= 0 and fit["I_ns"] >= 0
+    assert bench.fit_cost_model([(1, 1, 1e-9)]) is None
+
+
+def test_agreement_counts_mismatches():
+    t_ref = np.array([1.0, 2.0, np.inf, 4.0])
+    p_ref = np.array([0, 1, -1, 3])
+    a = bench.agreement(np.array([1.0, 2.0 * (1 + 1e-6), 5.0, np.inf]), np.array([0, 2, 7, -1]), t_ref, p_ref, "x")
+    assert a["hit_mismatches"] == 2 and a["only_here"] == 1 and a["only_reference"] == 1
+    assert a["t_rel_err_max"] == pytest.approx(1e-6) and a["prim_differs_fraction"] == 0.5
+    o = bench.occlusion_agreement(np.array([True, False]), np.array([True, True]), "x")
+    assert o["hit_mismatches"] == 1 and o["only_reference"] == 1
+
+
+def test_scene_specs(tmp_path):
+    import trimesh
+
+    assert bench.parse_scene_spec("uniform:objects=8:subdivisions=0") == ("uniform", {"objects": 8, "subdivisions": 0})
+    with pytest.raises(ValueError, match="key=value"):
+        bench.parse_scene_spec("sphere:20000")
+    with pytest.raises(ValueError, match="unknown scene"):
+        bench.resolve_scenes(["nosuchscene"], str(tmp_path))
+    scenes, notes = bench.resolve_scenes(["meshes"], str(tmp_path / "absent"))
+    assert scenes == [] and "no mesh files" in notes[0]
+    trimesh.creation.box().export(tmp_path / "box.obj")
+    scenes, notes = bench.resolve_scenes(["meshes", "box", str(tmp_path / "box.obj"), "cornell"], str(tmp_path))
+    assert [s[0] for s in scenes] == ["box", "cornell"] and notes == []
+    assert scenes[0][2]().n_triangles == 12
+
+
+def test_rays_are_float32_and_seeded():
+    from spacetrees import demo_scene
+
+    s = demo_scene("cornell")
+    O, D = bench.random_rays(s, 100, 3)
+    O2, _ = bench.random_rays(s, 100, 3)
+    assert O.dtype == D.dtype == np.float32 and np.array_equal(O, O2)
+    lo, hi = s.bounds
+    assert np.all(O >= lo.astype(np.float32) - 1e-6) and np.all(O <= hi.astype(np.float32) + 1e-6)
+    np.testing.assert_allclose(np.linalg.norm(D, axis=1), 1, rtol=1e-6)
+    assert len(bench.strided(10, 100)) == 10 and bench.strided(1000, 10)[-1] == 900
+
+
+def test_cli_has_bench():
+    from spacetrees import cli
+
+    args = cli.build_parser().parse_args(["bench", "--quick", "--threads", "1"])
+    assert args.func is bench._cmd_bench and args.quick and args.threads == 1
+    cfg = bench.config_from_args(args)
+    assert cfg["camera"] == (256, 256) and cfg["repeats"] == 1 and cfg["scenes"] == list(bench.QUICK_SCENES)
+    assert cli.main(["bench", "--threads", "0"]) == 2
