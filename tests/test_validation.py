@@ -124,7 +124,7 @@ def test_structure_files(tmp_path):
         st.load_structure(tmp_path / "future.npz")
     meta["version"] = 1
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-    arrays["layout_meta"] = arrays["layout_meta"] + 10_000  # indices out of range
+    arrays["layout_prim_ids"] = arrays["layout_prim_ids"] + 10_000  # indices out of range
     np.savez(tmp_path / "broken.npz", **arrays)
     with pytest.raises(ValueError, match="corrupt"):
         st.load_structure(tmp_path / "broken.npz")

@@ -13,24 +13,26 @@ from . import _build, _traverse
 
 
 class BVHLayout(NamedTuple):
-    """Flat arrays of a binary BVH.
+    """Flat arrays of a wide BVH (``W`` = 2 or 4 children per node).
 
     Attributes
     ----------
-    bounds : (k, 6) float32 or float64
-        Node boxes ``lox, loy, loz, hix, hiy, hiz`` (exact in the storage precision: they are the
-        extremes of the stored vertices). Node 0 is the root.
-    meta : (k, 2) int32
-        ``(first, count)``. ``count > 0``: a leaf holding ``tris[first:first+count]``.
-        ``count == 0``: an interior node with children ``first`` and ``first + 1``.
+    root : (6,) float32 or float64
+        Box of the whole tree ``lox, loy, loz, hix, hiy, hiz``.
+    nodes : (r, 8 W) float32 or float64
+        One row per interior node: columns ``6 s .. 6 s + 5`` hold the box of child slot ``s`` (exact
+        in the storage precision: extremes of the stored vertices; an unused slot holds an inverted
+        box); columns ``6 W + 2 s`` and ``6 W + 2 s + 1`` hold the slot's ``(index, count)`` as integers
+        of the same item size (read through ``nodes.view(int32 or int64)``): ``count > 0`` is a leaf of
+        ``tris[index:index+count]``, ``count == 0`` is the row ``index``. Row 0 is the root.
     tris : (m', 9) float32 or float64
         Non-degenerate triangles in leaf order.
     prim_ids : (m',) int64
         Scene triangle index of each row of ``tris``.
     """
 
-    bounds: np.ndarray
-    meta: np.ndarray
+    root: np.ndarray
+    nodes: np.ndarray
     tris: np.ndarray
     prim_ids: np.ndarray
 
@@ -46,7 +48,9 @@ class BVH(Accelerator):
     max_leaf_size : int
         Largest leaf the SAH may choose to keep (larger nodes are always split while they can be).
     max_depth : int
-        Depth bound (<= 100); nodes at this depth become leaves.
+        Depth bound of the binary build (<= 100); nodes at this depth become leaves.
+    width : {2, 4}
+        Children per node of the traversed tree (the binary tree is collapsed into it).
     bins : int
         SAH bins per axis.
     traversal_cost, intersection_cost : float
@@ -57,7 +61,7 @@ class BVH(Accelerator):
 
     NAME = "bvh"
     OPTIONS = {
-        "method": "sah", "max_leaf_size": 8, "max_depth": 64, "bins": 16,
+        "method": "sah", "max_leaf_size": 8, "max_depth": 64, "bins": 16, "width": 4,
         "traversal_cost": 1.0, "intersection_cost": 1.0, "dtype": "float32",
     }
     Layout = BVHLayout
@@ -69,7 +73,8 @@ class BVH(Accelerator):
     def _build(self, scene, o):
         check_choice("method", o["method"], ("sah", "median"))
         leaf = check_int("max_leaf_size", o["max_leaf_size"], 1, 1 << 16)
-        depth = check_int("max_depth", o["max_depth"], 1, _traverse.STACK_SIZE - 28)
+        depth = check_int("max_depth", o["max_depth"], 1, _traverse.MAX_DEPTH)
+        width = check_choice("width", o["width"], (2, 4))
         bins = check_int("bins", o["bins"], 2, 256)
         ct = check_float("traversal_cost", o["traversal_cost"], 0.0)
         ci = check_float("intersection_cost", o["intersection_cost"], 1e-12)
@@ -78,50 +83,98 @@ class BVH(Accelerator):
         tris = tris[ids]
         lo, hi = triangle_boxes(tris)
         bounds, meta, order, deepest = _build.build_tree(lo, hi, leaf, depth, bins, o["method"] == "sah", ct, ci)
-        self.depth = int(deepest)
+        self.binary_depth = int(deepest)
+        self._sah = float(_build.sah_cost(bounds, meta, ct, ci))
+        boxes, refs = _build.collapse(bounds, meta, width)
+        nodes = np.empty((len(boxes), 8 * width), self.dtype)
+        ints = nodes.view(_int_type(self.dtype))
+        nodes[:, : 6 * width] = boxes.reshape(len(boxes), 6 * width)
+        ints[:, 6 * width:] = refs.reshape(len(refs), 2 * width)
+        root = bounds[0] if len(bounds) else np.array([np.inf] * 3 + [-np.inf] * 3)
         self.layout = BVHLayout(
-            np.ascontiguousarray(bounds.astype(self.dtype)), np.ascontiguousarray(meta),
+            np.ascontiguousarray(root.astype(self.dtype)), nodes,
             np.ascontiguousarray(tris[order]), np.ascontiguousarray(ids[order]),
         )
+        self.depth = _row_depth(nodes)
 
     def _kernel_args(self):
         L = self.layout
-        return (L.bounds, L.meta, L.tris, L.prim_ids)
+        return (L.root, L.nodes, L.nodes.view(_int_type(L.nodes.dtype)), L.tris, L.prim_ids)
 
     def _restore(self):
         L = self.layout
-        k = len(L.bounds)
-        ok = L.bounds.ndim == 2 and L.bounds.shape[1] == 6 and L.meta.shape == (k, 2)
+        ok = L.root.shape == (6,) and L.nodes.ndim == 2 and L.nodes.shape[1] in (16, 32)
+        ok = ok and L.nodes.dtype == L.root.dtype == L.tris.dtype and L.nodes.flags.c_contiguous
         ok = ok and L.tris.ndim == 2 and L.tris.shape[1] == 9 and L.prim_ids.shape == (len(L.tris),)
-        if ok and k:
-            leaf = L.meta[:, 1] > 0
-            first, cnt = L.meta[:, 0].astype(np.int64), L.meta[:, 1].astype(np.int64)
-            ok = bool(np.all(first >= 0) and np.all(first[leaf] + cnt[leaf] <= len(L.tris)))
-            ok = ok and bool(np.all(first[~leaf] + 1 < k) and np.all(first[~leaf] > np.flatnonzero(~leaf)))
+        if ok and len(L.nodes):
+            W = L.nodes.shape[1] // 8
+            refs = L.nodes.view(_int_type(L.nodes.dtype))[:, 6 * W:].reshape(-1, W, 2).astype(np.int64)
+            leaf = refs[..., 1] > 0
+            rows = np.arange(len(L.nodes))[:, None].repeat(W, 1)
+            idx, cnt = refs[..., 0], refs[..., 1]
+            ok = bool(np.all(cnt >= 0) and np.all(idx >= 0) and np.all(idx[leaf] + cnt[leaf] <= max(len(L.tris), 1)))
+            ok = ok and bool(np.all(idx[~leaf] < len(L.nodes)) and np.all(idx[~leaf] > rows[~leaf]))
             ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_triangles)))
         if not ok:
             raise ValueError("corrupt bvh structure: node arrays are inconsistent")
-        self.depth = _depth(L.meta)
+        self.depth = _row_depth(L.nodes)
+        self.binary_depth = None
+        self._sah = None
 
     def _info(self):
         L = self.layout
-        leaves = L.meta[:, 1] > 0
-        o = self.options
+        W = L.nodes.shape[1] // 8 if L.nodes.ndim == 2 and L.nodes.shape[1] else 0
+        refs = L.nodes.view(_int_type(L.nodes.dtype))[:, 6 * W:].reshape(-1, W, 2) if W else np.zeros((0, 1, 2))
+        real = np.all(np.isfinite(L.nodes[:, : 6 * W].reshape(-1, W, 6)), axis=-1) if W else np.zeros((0, 1), bool)
+        leaves = real & (refs[..., 1] > 0)
         return {
+            "width": W,
             "depth": self.depth,
-            "nodes": int(len(L.meta)),
+            "binary_depth": self.binary_depth,
+            "nodes": int(len(L.nodes)),
             "leaves": int(leaves.sum()),
-            "mean_leaf_size": float(L.meta[leaves, 1].mean()) if leaves.any() else 0.0,
-            "sah_cost": float(_build.sah_cost(L.bounds.astype(np.float64), L.meta,
-                                              float(o["traversal_cost"]), float(o["intersection_cost"]))),
+            "mean_leaf_size": float(refs[..., 1][leaves].mean()) if leaves.any() else 0.0,
+            "sah_cost": self._sah,
+            "sah_cost_wide": _wide_sah(L.root, L.nodes, refs, real, float(self.options["traversal_cost"]),
+                                       float(self.options["intersection_cost"])),
         }
 
 
-def _depth(meta):
-    if len(meta) == 0:
+def _area(box):
+    e = np.maximum(box[..., 3:] - box[..., :3], 0)
+    return 2 * (e[..., 0] * e[..., 1] + e[..., 1] * e[..., 2] + e[..., 2] * e[..., 0])
+
+
+def _wide_sah(root, nodes, refs, real, ct, ci):
+    """SAH cost of the tree as traversed: each row costs ``W * C_t`` box tests weighted by the
+    probability of reaching it (its box area over the root's), each leaf ``C_i * count``."""
+    if len(nodes) == 0:
+        return 0.0
+    W = nodes.shape[1] // 8
+    boxes = nodes[:, : 6 * W].reshape(-1, W, 6).astype(np.float64)
+    a_root = max(float(_area(root.astype(np.float64))), 1e-300)
+    area = np.where(real, _area(np.where(real[..., None], boxes, 0)), 0.0)
+    leaf = real & (refs[..., 1] > 0)
+    row_area = np.zeros(len(nodes))
+    row_area[0] = a_root
+    inner = real & (refs[..., 1] == 0)
+    row_area[refs[..., 0][inner]] = area[inner]
+    return float((row_area.sum() * W * ct + (area[leaf] * refs[..., 1][leaf]).sum() * ci) / a_root)
+
+
+def _int_type(dtype):
+    return np.int32 if np.dtype(dtype).itemsize == 4 else np.int64
+
+
+def _row_depth(nodes):
+    """Depth of the row tree (root row = 0; leaves below the deepest row count one more)."""
+    if len(nodes) == 0:
         return 0
-    depth = np.zeros(len(meta), np.int64)
-    for k in range(len(meta)):  # children always come after their parent
-        if meta[k, 1] == 0:
-            depth[meta[k, 0]] = depth[meta[k, 0] + 1] = depth[k] + 1
-    return int(depth.max())
+    W = nodes.shape[1] // 8
+    refs = nodes.view(_int_type(nodes.dtype))[:, 6 * W:].reshape(-1, W, 2)
+    depth = np.zeros(len(nodes), np.int64)
+    for r in range(len(nodes)):  # children rows always come after their parent
+        for s in range(W):
+            if refs[r, s, 1] == 0:
+                depth[refs[r, s, 0]] = depth[r] + 1
+    return int(depth.max()) + 1

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._config import kernel
+from numba import prange
+
+from .._config import kernel, parallel_kernel
 
 
 @kernel
@@ -25,55 +27,54 @@ def _area(b0, b1, b2, b3, b4, b5):
 
 
 @kernel
-def build_tree(lo, hi, max_leaf, max_depth, nbins, use_sah, cost_t, cost_i):
-    """Build a binary BVH over boxes ``lo, hi`` ((m, 3) float64).
+def _build_range(lo, hi, cent, order, bounds, meta, root, start0, end0, depth0, node_base, max_leaf,
+                 max_depth, nbins, use_sah, cost_t, cost_i, max_tasks, task_out):
+    """Build the subtree of node ``root`` over ``order[start0:end0]``, allocating new nodes from
+    ``node_base`` on. With ``max_tasks > 0``, stop splitting nodes of more than ``max_tasks``... (see
+    :func:`build_tree`): nodes that would be split are instead written to ``task_out`` as
+    ``(node, start, end, depth)`` rows, breadth first, until that many are pending.
 
-    Returns
-    -------
-    bounds : (k, 6) float64
-        Node boxes; children of an interior node are adjacent (``first``, ``first + 1``).
-    meta : (k, 2) int32
-        ``(first, count)``: a leaf when ``count > 0`` (primitives ``order[first:first+count]``),
-        otherwise an interior node whose children are ``first`` and ``first + 1``.
-    order : (m,) int32
-        Primitive permutation in leaf order.
-    depth : int
-        Depth of the deepest leaf (root = 0).
+    Returns ``(nodes allocated end, deepest depth, number of tasks written)``.
     """
-    m = lo.shape[0]
-    order = np.arange(m).astype(np.int32)
-    cap = max(2 * m - 1, 1)
-    bounds = np.empty((cap, 6))
-    meta = np.zeros((cap, 2), np.int32)
-    if m == 0:
-        return bounds[:0], meta[:0], order, 0
-    cent = np.empty((m, 3))
-    for i in range(m):
-        for a in range(3):
-            cent[i, a] = 0.5 * (lo[i, a] + hi[i, a])
     stack_node = np.empty(2 * max_depth + 8, np.int64)
     stack_start = np.empty(2 * max_depth + 8, np.int64)
     stack_end = np.empty(2 * max_depth + 8, np.int64)
     stack_depth = np.empty(2 * max_depth + 8, np.int64)
-    sp = 0
-    stack_node[0] = 0
-    stack_start[0] = 0
-    stack_end[0] = m
-    stack_depth[0] = 0
+    stack_node[0] = root
+    stack_start[0] = start0
+    stack_end[0] = end0
+    stack_depth[0] = depth0
     sp = 1
-    n_nodes = 1
-    deepest = 0
+    n_nodes = node_base
+    deepest = depth0
+    n_tasks = 0
+    head = 0  # breadth-first queue mode (max_tasks > 0) uses the stack arrays as a FIFO
     bin_count = np.empty((3, nbins), np.int64)
     bin_box = np.empty((3, nbins, 6))
     right_area = np.empty(nbins)
     right_count = np.empty(nbins, np.int64)
-    bin_of = np.empty(m, np.int32)
-    while sp > 0:
-        sp -= 1
-        node = stack_node[sp]
-        start = stack_start[sp]
-        end = stack_end[sp]
-        depth = stack_depth[sp]
+    while sp > head:
+        if max_tasks > 0:
+            if sp - head + n_tasks >= max_tasks:
+                # enough independent subtrees: hand the pending ones over
+                for q in range(head, sp):
+                    task_out[n_tasks, 0] = stack_node[q]
+                    task_out[n_tasks, 1] = stack_start[q]
+                    task_out[n_tasks, 2] = stack_end[q]
+                    task_out[n_tasks, 3] = stack_depth[q]
+                    n_tasks += 1
+                break
+            node = stack_node[head]
+            start = stack_start[head]
+            end = stack_end[head]
+            depth = stack_depth[head]
+            head += 1
+        else:
+            sp -= 1
+            node = stack_node[sp]
+            start = stack_start[sp]
+            end = stack_end[sp]
+            depth = stack_depth[sp]
         n = end - start
         # node bounds and centroid bounds
         b0 = b1 = b2 = np.inf
@@ -236,6 +237,15 @@ def build_tree(lo, hi, max_leaf, max_depth, nbins, use_sah, cost_t, cost_i):
         n_nodes += 2
         meta[node, 0] = left
         meta[node, 1] = 0
+        if max_tasks > 0 and sp + 2 > stack_node.shape[0]:
+            # FIFO full: compact it to the front
+            for q in range(head, sp):
+                stack_node[q - head] = stack_node[q]
+                stack_start[q - head] = stack_start[q]
+                stack_end[q - head] = stack_end[q]
+                stack_depth[q - head] = stack_depth[q]
+            sp -= head
+            head = 0
         # push right then left so the left subtree is laid out first
         stack_node[sp] = left + 1
         stack_start[sp] = mid
@@ -247,22 +257,181 @@ def build_tree(lo, hi, max_leaf, max_depth, nbins, use_sah, cost_t, cost_i):
         stack_end[sp] = mid
         stack_depth[sp] = depth + 1
         sp += 1
-    return bounds[:n_nodes], meta[:n_nodes], order, deepest
+    return n_nodes, deepest, n_tasks
+
+
+@parallel_kernel
+def build_tree(lo, hi, max_leaf, max_depth, nbins, use_sah, cost_t, cost_i):
+    """Build a binary BVH over boxes ``lo, hi`` ((m, 3) float64).
+
+    The top of the tree is built breadth first until 16 independent subtrees are pending; those are
+    then built in parallel, each into its own block of ``2 n - 1`` node slots (unused slots are left
+    out by :func:`collapse`, which only follows references from the root).
+
+    Returns
+    -------
+    bounds : (k, 6) float64
+        Node boxes; children of an interior node are adjacent (``first``, ``first + 1``).
+    meta : (k, 2) int32
+        ``(first, count)``: a leaf when ``count > 0`` (primitives ``order[first:first+count]``),
+        otherwise an interior node whose children are ``first`` and ``first + 1``; ``(0, -1)`` for an
+        unused slot.
+    order : (m,) int32
+        Primitive permutation in leaf order.
+    depth : int
+        Depth of the deepest leaf (root = 0).
+    """
+    m = lo.shape[0]
+    order = np.arange(m).astype(np.int32)
+    cent = np.empty((m, 3))
+    for i in prange(m):
+        for a in range(3):
+            cent[i, a] = 0.5 * (lo[i, a] + hi[i, a])
+    n_top_tasks = 16 if m > 4096 else 0
+    cap = max(2 * m - 1, 1) + 2 * max(n_top_tasks, 1) + 2
+    bounds = np.empty((cap, 6))
+    meta = np.zeros((cap, 2), np.int32)
+    if m == 0:
+        return bounds[:0], meta[:0], order, 0
+    tasks = np.zeros((max(n_top_tasks, 1) + 2, 4), np.int64)
+    if n_top_tasks == 0:
+        used, deepest, nt = _build_range(lo, hi, cent, order, bounds, meta, 0, 0, m, 0, 1, max_leaf, max_depth,
+                                         nbins, use_sah, cost_t, cost_i, 0, tasks)
+        return bounds[:used], meta[:used], order, deepest
+    used, deepest, nt = _build_range(lo, hi, cent, order, bounds, meta, 0, 0, m, 0, 1, max_leaf, max_depth,
+                                     nbins, use_sah, cost_t, cost_i, n_top_tasks, tasks)
+    if nt == 0:
+        return bounds[:used], meta[:used], order, deepest
+    base = np.empty(nt + 1, np.int64)
+    base[0] = used
+    for q in range(nt):
+        base[q + 1] = base[q] + max(2 * (tasks[q, 2] - tasks[q, 1]) - 2, 0)
+    total = base[nt]
+    if total > bounds.shape[0]:
+        grown_b = np.empty((total, 6))
+        grown_m = np.zeros((total, 2), np.int32)
+        grown_b[:used] = bounds[:used]
+        grown_m[:used] = meta[:used]
+        bounds = grown_b
+        meta = grown_m
+    for k in range(used, total):
+        meta[k, 1] = -1
+    deep = np.zeros(nt, np.int64)
+    dummy = np.zeros((1, 4), np.int64)
+    for q in prange(nt):
+        u, dq, _ = _build_range(lo, hi, cent, order, bounds, meta, tasks[q, 0], tasks[q, 1], tasks[q, 2],
+                                tasks[q, 3], base[q], max_leaf, max_depth, nbins, use_sah, cost_t, cost_i, 0, dummy)
+        deep[q] = dq
+    return bounds[:total], meta[:total], order, max(deepest, deep.max())
+
+
 
 
 @kernel
 def sah_cost(bounds, meta, cost_t, cost_i):
-    """SAH cost of a built tree: sum of node areas (relative to the root) times their costs."""
+    """SAH cost of a built tree: node areas relative to the root's, times their costs (from the root)."""
     if bounds.shape[0] == 0:
         return 0.0
     root = _area(bounds[0, 0], bounds[0, 1], bounds[0, 2], bounds[0, 3], bounds[0, 4], bounds[0, 5])
     if root <= 0.0:
         root = 1.0
     total = 0.0
-    for k in range(bounds.shape[0]):
+    stack = np.empty(256, np.int64)
+    stack[0] = 0
+    sp = 1
+    while sp > 0:
+        sp -= 1
+        k = stack[sp]
         a = _area(bounds[k, 0], bounds[k, 1], bounds[k, 2], bounds[k, 3], bounds[k, 4], bounds[k, 5]) / root
         if meta[k, 1] > 0:
             total += a * cost_i * meta[k, 1]
         else:
             total += a * cost_t
+            stack[sp] = meta[k, 0]
+            stack[sp + 1] = meta[k, 0] + 1
+            sp += 2
     return total
+
+
+@kernel
+def collapse(bounds, meta, width):
+    """Collapse a binary BVH into rows of ``width`` child slots (a BVH2 with child boxes stored in the
+    parent when ``width == 2``, a BVH4 when ``width == 4``).
+
+    Each binary interior node that becomes a row takes its two children, then repeatedly replaces the
+    interior child of largest surface area by that child's two children until it has ``width`` slots
+    or only leaves (the usual greedy collapse, e.g. Wald, Benthin and Boulos 2008, "Getting rid of
+    packets"; Dammertz et al. 2008, "Shallow bounding volume hierarchies").
+
+    Returns
+    -------
+    boxes : (r, width, 6) float64
+        Child boxes per row; unused slots hold an inverted box (``lo = inf, hi = -inf``) that no ray
+        can hit.
+    refs : (r, width, 2) int64
+        ``(index, count)`` per slot: a leaf of ``count > 0`` triangles starting at ``index``, or
+        (``count == 0``) the row ``index``.
+    """
+    k = meta.shape[0]
+    n_inner = 0
+    for r in range(k):
+        if meta[r, 1] == 0:
+            n_inner += 1
+    rows = max(n_inner, 1)
+    boxes = np.empty((rows, width, 6))
+    refs = np.zeros((rows, width, 2), np.int64)
+    for r in range(rows):
+        for s in range(width):
+            for q in range(3):
+                boxes[r, s, q] = np.inf
+                boxes[r, s, 3 + q] = -np.inf
+            refs[r, s, 1] = 1  # an unreachable one-triangle leaf
+    if k == 0:
+        return boxes[:0], refs[:0]
+    if meta[0, 1] > 0:  # the whole tree is one leaf
+        for q in range(6):
+            boxes[0, 0, q] = bounds[0, q]
+        refs[0, 0, 0] = meta[0, 0]
+        refs[0, 0, 1] = meta[0, 1]
+        return boxes[:1], refs[:1]
+    queue = np.empty(rows, np.int64)
+    queue[0] = 0
+    n_rows = 1
+    head = 0
+    kids = np.empty(width, np.int64)
+    while head < n_rows:
+        node = queue[head]
+        row = head
+        head += 1
+        kids[0] = meta[node, 0]
+        kids[1] = meta[node, 0] + 1
+        nk = 2
+        while nk < width:
+            best = -1
+            best_area = -1.0
+            for s in range(nk):
+                c = kids[s]
+                if meta[c, 1] == 0:
+                    a = _area(bounds[c, 0], bounds[c, 1], bounds[c, 2], bounds[c, 3], bounds[c, 4], bounds[c, 5])
+                    if a > best_area:
+                        best_area = a
+                        best = s
+            if best < 0:
+                break
+            c = kids[best]
+            kids[best] = meta[c, 0]
+            kids[nk] = meta[c, 0] + 1
+            nk += 1
+        for s in range(nk):
+            c = kids[s]
+            for q in range(6):
+                boxes[row, s, q] = bounds[c, q]
+            if meta[c, 1] > 0:
+                refs[row, s, 0] = meta[c, 0]
+                refs[row, s, 1] = meta[c, 1]
+            else:
+                refs[row, s, 0] = n_rows
+                refs[row, s, 1] = 0
+                queue[n_rows] = c
+                n_rows += 1
+    return boxes[:n_rows], refs[:n_rows]

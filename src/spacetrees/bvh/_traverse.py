@@ -1,9 +1,15 @@
-"""BVH traversal kernels: ordered, stack-based, rays in parallel chunks.
+"""Traversal kernels of the wide BVH: ordered, stack-based, rays in parallel chunks.
 
-At an interior node both children's boxes are tested against ``[tmin, best_t]``; the nearer child is
-visited first and the farther one pushed with its entry distance, so that it is skipped on pop when a
-closer hit has been found meanwhile. The stack is sized from the tree's depth bound
-(``STACK_SIZE > max_depth``): at most one entry is pushed per level.
+A row (node) stores the boxes of its ``W`` children (``W`` = 2 or 4) and their references in one
+contiguous record, so visiting a node touches one or two cache lines. All ``W`` child boxes are tested
+against ``[tmin, best_t]``; the hit children are sorted by entry distance, the nearest is visited next
+and the others are pushed farthest first with their entry distance, so that on pop a subtree that
+starts beyond the closest hit found meanwhile is skipped. At most ``W - 1`` entries are pushed per
+level, so the stack is sized from the depth bound (``STACK_SIZE``).
+
+Row layout (``nodes``, shape ``(r, 8 W)``, storage dtype; ``refs`` is the same memory viewed as an
+integer array of the same item size): columns ``6 s .. 6 s + 5`` hold the box of slot ``s``; columns
+``6 W + 2 s`` and ``6 W + 2 s + 1`` hold the slot's ``(index, count)``.
 """
 
 from __future__ import annotations
@@ -11,23 +17,64 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .._config import RAY_CHUNK, parallel_kernel
-from .._geometry import INF, closer, ray_setup, ray_slack, slab, sort_hits, tri_hit, widen
+from .._config import RAY_CHUNK, kernel, parallel_kernel
+from .._geometry import INF, closer, ray_setup, ray_slack, slab, slab_at, sort_hits, tri_hit, widen
 
-#: Traversal stack entries; the builder caps ``max_depth`` below this.
-STACK_SIZE = 128
+#: Deepest tree the builder makes (``max_depth`` option bound).
+MAX_DEPTH = 100
+#: Traversal stack entries: at most ``W - 1 <= 3`` pushes per level.
+STACK_SIZE = 3 * MAX_DEPTH + 8
+
+
+@kernel
+def _scale(root):
+    s = 0.0
+    for q in range(6):
+        v = abs(np.float64(root[q]))
+        if v < np.inf and v > s:
+            s = v
+    return s
+
+
+@kernel
+def _visit_row(nodes, refs, row, W, ox, oy, oz, ix, iy, iz, tmin, tmax, slack, hit_t, hit_i, hit_c):
+    """Test the ``W`` child boxes of ``row``; return how many were hit, sorted by entry distance into
+    ``hit_t, hit_i, hit_c``."""
+    nh = 0
+    base = 6 * W
+    for s in range(W):
+        h, tn = slab_at(nodes, row, 6 * s, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+        if h:
+            idx = refs[row, base + 2 * s]
+            cnt = refs[row, base + 2 * s + 1]
+            q = nh
+            while q > 0 and hit_t[q - 1] > tn:
+                hit_t[q] = hit_t[q - 1]
+                hit_i[q] = hit_i[q - 1]
+                hit_c[q] = hit_c[q - 1]
+                q -= 1
+            hit_t[q] = tn
+            hit_i[q] = idx
+            hit_c[q] = cnt
+            nh += 1
+    return nh
 
 
 @parallel_kernel
-def closest(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
+def closest(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
     n = O.shape[0]
+    W = nodes.shape[1] // 8
     want = counters.shape[0] > 0
-    empty = bounds.shape[0] == 0
+    empty = nodes.shape[0] == 0
+    scale = _scale(root)
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    scale = _scale(bounds)
     for c in prange(n_chunks):
-        stack = np.empty(STACK_SIZE, np.int32)
+        stack_i = np.empty(STACK_SIZE, np.int64)
+        stack_c = np.empty(STACK_SIZE, np.int64)
         stack_t = np.empty(STACK_SIZE)
+        hit_t = np.empty(4)
+        hit_i = np.empty(4, np.int64)
+        hit_c = np.empty(4, np.int64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
             best_t = INF
             best_p = -1
@@ -46,23 +93,22 @@ def closest(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out
             ix = 1.0 / dx
             iy = 1.0 / dy
             iz = 1.0 / dz
-            ok = (tmin <= tmax) and not empty
             slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
+            ok = (tmin <= tmax) and not empty
             if ok:
                 visits += 1
-                ok, tn = slab(bounds, 0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+                ok, tn = slab(root.reshape(1, 6), 0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
             if ok:
                 kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
                 okx = O[i, kx]
                 oky = O[i, ky]
                 okz = O[i, kz]
-                node = 0
+                idx = 0
+                cnt = 0
                 sp = 0
                 while True:
-                    cnt = meta[node, 1]
-                    first = meta[node, 0]
                     if cnt > 0:
-                        for j in range(first, first + cnt):
+                        for j in range(idx, idx + cnt):
                             tests += 1
                             t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
                             if t < INF:
@@ -74,32 +120,25 @@ def closest(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out
                                     bv = v
                                     tmax = t
                     else:
-                        visits += 2
-                        h0, t0 = slab(bounds, first, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-                        h1, t1 = slab(bounds, first + 1, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-                        if h0 and h1:
-                            if t1 < t0:
-                                stack[sp] = first
-                                stack_t[sp] = t0
-                                node = first + 1
-                            else:
-                                stack[sp] = first + 1
-                                stack_t[sp] = t1
-                                node = first
-                            sp += 1
+                        visits += W
+                        nh = _visit_row(nodes, refs, idx, W, ox, oy, oz, ix, iy, iz, tmin, tmax, slack,
+                                        hit_t, hit_i, hit_c)
+                        if nh > 0:
+                            for q in range(nh - 1, 0, -1):
+                                stack_i[sp] = hit_i[q]
+                                stack_c[sp] = hit_c[q]
+                                stack_t[sp] = hit_t[q]
+                                sp += 1
+                            idx = hit_i[0]
+                            cnt = hit_c[0]
                             continue
-                        elif h0:
-                            node = first
-                            continue
-                        elif h1:
-                            node = first + 1
-                            continue
-                    # pop the next node that may still hold a closer hit
                     found = False
+                    limit = widen(tmax, slack)
                     while sp > 0:
                         sp -= 1
-                        if stack_t[sp] <= widen(tmax, slack):
-                            node = stack[sp]
+                        if stack_t[sp] <= limit:
+                            idx = stack_i[sp]
+                            cnt = stack_c[sp]
                             found = True
                             break
                     if not found:
@@ -115,14 +154,19 @@ def closest(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out
 
 
 @parallel_kernel
-def any_hit(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
+def any_hit(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
     n = O.shape[0]
+    W = nodes.shape[1] // 8
     want = counters.shape[0] > 0
-    empty = bounds.shape[0] == 0
+    empty = nodes.shape[0] == 0
+    scale = _scale(root)
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    scale = _scale(bounds)
     for c in prange(n_chunks):
-        stack = np.empty(STACK_SIZE, np.int32)
+        stack_i = np.empty(STACK_SIZE, np.int64)
+        stack_c = np.empty(STACK_SIZE, np.int64)
+        hit_t = np.empty(4)
+        hit_i = np.empty(4, np.int64)
+        hit_c = np.empty(4, np.int64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
             found_p = -1
             visits = 0
@@ -138,23 +182,22 @@ def any_hit(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
             ix = 1.0 / dx
             iy = 1.0 / dy
             iz = 1.0 / dz
-            ok = (tmin <= tmax) and not empty
             slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
+            ok = (tmin <= tmax) and not empty
             if ok:
                 visits += 1
-                ok, tn = slab(bounds, 0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+                ok, tn = slab(root.reshape(1, 6), 0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
             if ok:
                 kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
                 okx = O[i, kx]
                 oky = O[i, ky]
                 okz = O[i, kz]
-                node = 0
+                idx = 0
+                cnt = 0
                 sp = 0
                 while True:
-                    cnt = meta[node, 1]
-                    first = meta[node, 0]
                     if cnt > 0:
-                        for j in range(first, first + cnt):
+                        for j in range(idx, idx + cnt):
                             tests += 1
                             t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
                             if t < INF:
@@ -163,28 +206,22 @@ def any_hit(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
                         if found_p >= 0:
                             break
                     else:
-                        visits += 2
-                        h0, t0 = slab(bounds, first, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-                        h1, t1 = slab(bounds, first + 1, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-                        if h0 and h1:
-                            if t1 < t0:
-                                stack[sp] = first
-                                node = first + 1
-                            else:
-                                stack[sp] = first + 1
-                                node = first
-                            sp += 1
-                            continue
-                        elif h0:
-                            node = first
-                            continue
-                        elif h1:
-                            node = first + 1
+                        visits += W
+                        nh = _visit_row(nodes, refs, idx, W, ox, oy, oz, ix, iy, iz, tmin, tmax, slack,
+                                        hit_t, hit_i, hit_c)
+                        if nh > 0:
+                            for q in range(nh - 1, 0, -1):
+                                stack_i[sp] = hit_i[q]
+                                stack_c[sp] = hit_c[q]
+                                sp += 1
+                            idx = hit_i[0]
+                            cnt = hit_c[0]
                             continue
                     if sp == 0:
                         break
                     sp -= 1
-                    node = stack[sp]
+                    idx = stack_i[sp]
+                    cnt = stack_c[sp]
             out_prim[i] = found_p
             if want:
                 counters[i, 0] = visits
@@ -192,51 +229,17 @@ def any_hit(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
                 counters[i, 2] = 0
 
 
-@parallel_kernel
-def count(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
-    n = O.shape[0]
-    want = counters.shape[0] > 0
-    for i in prange(n):
-        hits, visits, tests = _walk_all(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, i, out_count, out_count, 0, False)
-        out_count[i] = hits
-        if want:
-            counters[i, 0] = visits
-            counters[i, 1] = tests
-            counters[i, 2] = 0
-
-
-@parallel_kernel
-def fill(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
-    n = O.shape[0]
-    for i in prange(n):
-        if offsets[i + 1] > offsets[i]:
-            _walk_all(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, i, out_prim, out_t, offsets[i], True)
-            sort_hits(out_t, out_prim, offsets[i], offsets[i + 1])
-
-
-from .._config import kernel  # noqa: E402
-
-
 @kernel
-def _scale(bounds):
-    """Largest absolute coordinate of the root box (0 for an empty tree)."""
-    if bounds.shape[0] == 0:
-        return 0.0
-    s = 0.0
-    for q in range(6):
-        s = max(s, abs(np.float64(bounds[0, q])))
-    return s
-
-
-@kernel
-def _walk_all(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, i, out_prim, out_t, offset, write):
-    """Visit every leaf the ray meets; count hits, or write them from ``offset`` when ``write``."""
+def _walk_all(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, out_prim, out_t, offset, write,
+              stack_i, stack_c, hit_t, hit_i, hit_c):
+    """Visit every leaf ray ``i`` meets; count its hits, or write them from ``offset`` when ``write``."""
+    W = nodes.shape[1] // 8
     hits = 0
     visits = 0
     tests = 0
     tmin = TMIN[i]
     tmax = TMAX[i]
-    if bounds.shape[0] == 0 or not (tmin <= tmax):
+    if nodes.shape[0] == 0 or not (tmin <= tmax):
         return 0, 0, 0
     ox = O[i, 0]
     oy = O[i, 1]
@@ -244,23 +247,21 @@ def _walk_all(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, i, out_prim, out_t
     ix = 1.0 / D[i, 0]
     iy = 1.0 / D[i, 1]
     iz = 1.0 / D[i, 2]
-    slack = ray_slack(ox, oy, oz, D[i, 0], D[i, 1], D[i, 2], _scale(bounds))
+    slack = ray_slack(ox, oy, oz, D[i, 0], D[i, 1], D[i, 2], _scale(root))
     visits += 1
-    ok, tn = slab(bounds, 0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+    ok, tn = slab(root.reshape(1, 6), 0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
     if not ok:
         return 0, visits, 0
     kx, ky, kz, sx, sy, sz = ray_setup(D[i, 0], D[i, 1], D[i, 2])
     okx = O[i, kx]
     oky = O[i, ky]
     okz = O[i, kz]
-    stack = np.empty(STACK_SIZE, np.int32)
     sp = 0
-    node = 0
+    idx = 0
+    cnt = 0
     while True:
-        cnt = meta[node, 1]
-        first = meta[node, 0]
         if cnt > 0:
-            for j in range(first, first + cnt):
+            for j in range(idx, idx + cnt):
                 tests += 1
                 t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
                 if t < INF:
@@ -269,22 +270,58 @@ def _walk_all(bounds, meta, tris, prim_ids, O, D, TMIN, TMAX, i, out_prim, out_t
                         out_t[offset + hits] = t
                     hits += 1
         else:
-            visits += 2
-            h0, t0 = slab(bounds, first, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-            h1, t1 = slab(bounds, first + 1, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-            if h0 and h1:
-                stack[sp] = first + 1
-                sp += 1
-                node = first
-                continue
-            elif h0:
-                node = first
-                continue
-            elif h1:
-                node = first + 1
+            visits += W
+            nh = _visit_row(nodes, refs, idx, W, ox, oy, oz, ix, iy, iz, tmin, tmax, slack, hit_t, hit_i, hit_c)
+            if nh > 0:
+                for q in range(nh - 1, 0, -1):
+                    stack_i[sp] = hit_i[q]
+                    stack_c[sp] = hit_c[q]
+                    sp += 1
+                idx = hit_i[0]
+                cnt = hit_c[0]
                 continue
         if sp == 0:
             break
         sp -= 1
-        node = stack[sp]
+        idx = stack_i[sp]
+        cnt = stack_c[sp]
     return hits, visits, tests
+
+
+@parallel_kernel
+def count(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
+    n = O.shape[0]
+    want = counters.shape[0] > 0
+    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    dummy_t = np.empty(0)
+    for c in prange(n_chunks):
+        stack_i = np.empty(STACK_SIZE, np.int64)
+        stack_c = np.empty(STACK_SIZE, np.int64)
+        hit_t = np.empty(4)
+        hit_i = np.empty(4, np.int64)
+        hit_c = np.empty(4, np.int64)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            hits, visits, tests = _walk_all(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, out_count,
+                                            dummy_t, 0, False, stack_i, stack_c, hit_t, hit_i, hit_c)
+            out_count[i] = hits
+            if want:
+                counters[i, 0] = visits
+                counters[i, 1] = tests
+                counters[i, 2] = 0
+
+
+@parallel_kernel
+def fill(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
+    n = O.shape[0]
+    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    for c in prange(n_chunks):
+        stack_i = np.empty(STACK_SIZE, np.int64)
+        stack_c = np.empty(STACK_SIZE, np.int64)
+        hit_t = np.empty(4)
+        hit_i = np.empty(4, np.int64)
+        hit_c = np.empty(4, np.int64)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            if offsets[i + 1] > offsets[i]:
+                _walk_all(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, out_prim, out_t, offsets[i],
+                          True, stack_i, stack_c, hit_t, hit_i, hit_c)
+                sort_hits(out_t, out_prim, offsets[i], offsets[i + 1])
