@@ -22,14 +22,15 @@ class KDLayout(NamedTuple):
     ----------
     box : (6,) float64
         Root box ``lo, hi`` (bounds of the stored triangles).
-    split : (k,) float64
-        Splitting-plane position of each interior node (unused for leaves).
-    meta : (k, 2) int32
-        Interior node: ``(axis, left)``, the right child being ``left + 1`` (children come after
-        their parent). Leaf: ``(-1 - count, first)``, listing ``leaf_ids[first:first+count]``.
-        Node 0 is the root; no nodes for an empty scene.
+    nodes : (k, 2) float64
+        One 16-byte record per node (one cache line touched per traversal step). Interior node:
+        ``(split, 4 * left + axis)``: the plane ``x[axis] = split``, children ``left`` (low side)
+        and ``left + 1``, always after their parent. Leaf: ``(first, -1 - count)``, listing
+        ``leaf_ids[first:first+count]``. Integers are stored exactly (< 2**53). Node 0 is the root;
+        no nodes for an empty scene.
     leaf_ids : (r,) int32
-        Rows of ``tris`` referenced by the leaves (a triangle may appear in several leaves).
+        Rows of ``tris`` referenced by the leaves (a triangle may appear in several leaves); rows
+        are numbered in order of first reference, so a leaf's triangles are mostly contiguous.
     tris : (m', 9) float32 or float64
         Non-degenerate triangles.
     prim_ids : (m',) int64
@@ -37,8 +38,7 @@ class KDLayout(NamedTuple):
     """
 
     box: np.ndarray
-    split: np.ndarray
-    meta: np.ndarray
+    nodes: np.ndarray
     leaf_ids: np.ndarray
     tris: np.ndarray
     prim_ids: np.ndarray
@@ -74,7 +74,7 @@ class KDTree(Accelerator):
     NAME = "kdtree"
     OPTIONS = {
         "method": "sah", "max_depth": None, "max_leaf_size": 8, "traversal_cost": 1.0,
-        "intersection_cost": 1.5, "empty_bonus": 0.8, "dtype": "float32",
+        "intersection_cost": 0.5, "empty_bonus": 0.8, "dtype": "float32",
     }
     Layout = KDLayout
     _k_closest = staticmethod(_traverse.closest)
@@ -99,8 +99,7 @@ class KDTree(Accelerator):
         else:
             depth = check_int("max_depth", o["max_depth"], 0, MAX_DEPTH)
         if m == 0:
-            self.layout = KDLayout(np.zeros(6), np.zeros(0), np.zeros((0, 2), np.int32), np.zeros(0, np.int32),
-                                   tris, ids)
+            self.layout = KDLayout(np.zeros(6), np.zeros((0, 2)), np.zeros(0, np.int32), tris, ids)
             self.depth = 0
             return
         lo, hi = triangle_boxes(tris)
@@ -114,50 +113,64 @@ class KDTree(Accelerator):
             ct, ci, bonus, ref_cap, pad,
         )
         self.depth = int(deepest)
-        self.layout = KDLayout(root, np.ascontiguousarray(split), np.ascontiguousarray(meta),
-                               np.ascontiguousarray(leaf_ids), tris, ids)
+        # number triangle rows in order of first reference (locality of the leaves' triangles)
+        first = np.full(m, len(leaf_ids), np.int64)
+        np.minimum.at(first, leaf_ids, np.arange(len(leaf_ids)))
+        order = np.argsort(first, kind="stable")
+        row = np.empty(m, np.int32)
+        row[order] = np.arange(m, dtype=np.int32)
+        self.layout = KDLayout(root, pack_nodes(split, meta), np.ascontiguousarray(row[leaf_ids]),
+                               np.ascontiguousarray(tris[order]), np.ascontiguousarray(ids[order]))
 
     def _kernel_args(self):
         L = self.layout
-        return (L.box, L.split, L.meta, L.leaf_ids, L.tris, L.prim_ids)
+        return (L.box, L.nodes, L.leaf_ids, L.tris, L.prim_ids)
 
     def _restore(self):
         L = self.layout
-        k = len(L.meta) if L.meta.ndim == 2 else -1
-        ok = L.box.shape == (6,) and L.box.dtype == np.float64 and np.isfinite(L.box).all()
-        ok = ok and L.meta.ndim == 2 and L.meta.shape[1] == 2 and L.meta.dtype == np.int32
-        ok = ok and L.split.shape == (k,) and L.split.dtype == np.float64
+        ok = L.box.shape == (6,) and L.box.dtype == np.float64 and bool(np.isfinite(L.box).all())
+        ok = ok and L.nodes.ndim == 2 and L.nodes.shape[1] == 2 and L.nodes.dtype == np.float64
         ok = ok and L.leaf_ids.ndim == 1 and L.leaf_ids.dtype == np.int32
         ok = ok and L.tris.ndim == 2 and L.tris.shape[1] == 9 and L.tris.dtype == np.dtype(self.dtype)
         ok = ok and L.prim_ids.shape == (len(L.tris),) and L.prim_ids.dtype == np.int64
         depth = 0
-        if ok and k > 0:
-            a = L.meta[:, 0].astype(np.int64)
-            b = L.meta[:, 1].astype(np.int64)
-            inner = a >= 0
-            leaf = ~inner
-            cnt = -1 - a[leaf]
-            ok = bool(np.all(a <= 2) and np.all(b[inner] > np.flatnonzero(inner)) and np.all(b[inner] + 1 < k))
-            ok = ok and bool(np.all(b[leaf] >= 0) and np.all(b[leaf] + cnt <= len(L.leaf_ids)))
-            ok = ok and bool(np.all((L.leaf_ids >= 0) & (L.leaf_ids < len(L.tris))))
-            ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_triangles)))
-            ok = ok and bool(np.isfinite(L.split[inner]).all())
+        if ok and len(L.nodes):
+            ok = bool(np.isfinite(L.nodes).all())
+            meta = None
             if ok:
-                depth = _depths(L.meta).max()
+                code = L.nodes[:, 1]
+                ok = bool(np.all(code == np.round(code)) and np.all(np.abs(code) < 2.0**52))
+            if ok:
+                split, meta = unpack_nodes(L.nodes)
+                k = len(meta)
+                a = meta[:, 0].astype(np.int64)
+                b = meta[:, 1].astype(np.int64)
+                inner = a >= 0
+                leaf = ~inner
+                cnt = -1 - a[leaf]
+                first = L.nodes[leaf, 0]
+                ok = bool(np.all(first == np.round(first)) and np.all(b[inner] > np.flatnonzero(inner)))
+                ok = ok and bool(np.all(b[inner] + 1 < k) and np.all(a <= 2))
+                ok = ok and bool(np.all(b[leaf] >= 0) and np.all(b[leaf] + cnt <= len(L.leaf_ids)))
+                ok = ok and bool(np.all((L.leaf_ids >= 0) & (L.leaf_ids < len(L.tris))))
+                ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_triangles)))
+            if ok:
+                depth = int(_build.node_depths(meta).max())
                 ok = depth <= MAX_DEPTH
         if not ok:
             raise ValueError("corrupt kdtree structure: node arrays are inconsistent")
-        self.depth = int(depth)
+        self.depth = depth
 
     def _info(self):
         L = self.layout
-        leaves = L.meta[:, 0] < 0 if len(L.meta) else np.zeros(0, bool)
-        sizes = (-1 - L.meta[leaves, 0]).astype(np.int64)
+        code = L.nodes[:, 1]
+        leaves = code < 0
+        sizes = (-1 - code[leaves]).astype(np.int64)
         m = max(1, len(L.tris))
         return {
             "depth": self.depth,
             "max_depth": self.options["max_depth"] if self.options["max_depth"] is not None else default_depth(len(L.tris)),
-            "nodes": int(len(L.meta)),
+            "nodes": int(len(L.nodes)),
             "leaves": int(leaves.sum()),
             "empty_leaves": int((sizes == 0).sum()),
             "references": int(len(L.leaf_ids)),
@@ -167,6 +180,22 @@ class KDTree(Accelerator):
         }
 
 
-def _depths(meta):
-    """Depth of every node (children always come after their parent)."""
-    return _build.node_depths(meta)
+def pack_nodes(split, meta):
+    """(k, 2) float64 node records from the builder's ``split`` (k,) and ``meta`` (k, 2) int32."""
+    a = meta[:, 0].astype(np.int64)
+    b = meta[:, 1].astype(np.int64)
+    inner = a >= 0
+    nodes = np.empty((len(meta), 2))
+    nodes[:, 0] = np.where(inner, split, b)
+    nodes[:, 1] = np.where(inner, 4 * b + a, a)
+    return nodes
+
+
+def unpack_nodes(nodes):
+    """Inverse of :func:`pack_nodes`: ``split`` (k,) float64 and ``meta`` (k, 2) int64."""
+    code = nodes[:, 1].astype(np.int64)
+    inner = code >= 0
+    meta = np.empty((len(nodes), 2), np.int64)
+    meta[:, 0] = np.where(inner, code & 3, code)
+    meta[:, 1] = np.where(inner, code >> 2, nodes[:, 0].astype(np.int64))
+    return np.where(inner, nodes[:, 0], 0.0), meta

@@ -44,7 +44,7 @@ def _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
 
 
 @kernel
-def _descend(split, meta, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack, stack, stack_t0,
+def _descend(nodes, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack, stack, stack_t0,
              stack_t1, sp):
     """From ``node`` go down to a leaf along the near children, pushing far children.
 
@@ -52,12 +52,14 @@ def _descend(split, meta, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slac
     """
     visits = 0
     while True:
-        a = meta[node, 0]
-        if a < 0:
+        code = nodes[node, 1]
+        if code < 0.0:
             return node, tn, tf, sp, visits, True
         visits += 1
-        p = split[node]
-        first = meta[node, 1]
+        p = nodes[node, 0]
+        c = np.int64(code)
+        a = c & 3
+        first = c >> 2
         if a == 0:
             near, vn, ntf, vf, ftn = plane_split(ox, dx, ix, p, tn, tf, slack)
         elif a == 1:
@@ -82,11 +84,11 @@ def _descend(split, meta, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slac
 
 
 @parallel_kernel
-def closest(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
+def closest(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
             counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
-    empty = meta.shape[0] == 0
+    empty = nodes.shape[0] == 0
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(box)
     for c in prange(n_chunks):
@@ -128,13 +130,13 @@ def closest(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t,
                 node = 0
                 sp = 0
                 while True:
-                    node, tn, tf, sp, vis, live = _descend(split, meta, node, ox, oy, oz, dx, dy, dz, ix, iy,
+                    node, tn, tf, sp, vis, live = _descend(nodes, node, ox, oy, oz, dx, dy, dz, ix, iy,
                                                            iz, tn, tf, slack, stack, stack_t0, stack_t1, sp)
                     visits += vis
                     if live:
                         visits += 1
-                        cnt = -1 - meta[node, 0]
-                        first = meta[node, 1]
+                        cnt = np.int64(-1.0 - nodes[node, 1])
+                        first = np.int64(nodes[node, 0])
                         for q in range(first, first + cnt):
                             j = leaf_ids[q]
                             if mailbox_seen(mbox, j):
@@ -176,10 +178,10 @@ def closest(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t,
 
 
 @parallel_kernel
-def any_hit(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
+def any_hit(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
-    empty = meta.shape[0] == 0
+    empty = nodes.shape[0] == 0
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(box)
     for c in prange(n_chunks):
@@ -218,13 +220,13 @@ def any_hit(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_pr
                 node = 0
                 sp = 0
                 while True:
-                    node, tn, tf, sp, vis, live = _descend(split, meta, node, ox, oy, oz, dx, dy, dz, ix, iy,
+                    node, tn, tf, sp, vis, live = _descend(nodes, node, ox, oy, oz, dx, dy, dz, ix, iy,
                                                            iz, tn, tf, slack, stack, stack_t0, stack_t1, sp)
                     visits += vis
                     if live:
                         visits += 1
-                        cnt = -1 - meta[node, 0]
-                        first = meta[node, 1]
+                        cnt = np.int64(-1.0 - nodes[node, 1])
+                        first = np.int64(nodes[node, 0])
                         for q in range(first, first + cnt):
                             j = leaf_ids[q]
                             if mailbox_seen(mbox, j):
@@ -251,7 +253,7 @@ def any_hit(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_pr
 
 
 @kernel
-def _walk_all(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
+def _walk_all(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
               mbox, buf_p, buf_t):
     """Every hit of ray ``i`` in ``[tmin, tmax]``, de-duplicated and sorted by ``(t, prim)`` in the buffers.
 
@@ -263,7 +265,7 @@ def _walk_all(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, s
     nh = 0
     tmin = TMIN[i]
     tmax = TMAX[i]
-    if meta.shape[0] == 0 or not (tmin <= tmax):
+    if nodes.shape[0] == 0 or not (tmin <= tmax):
         return 0, buf_p, buf_t, 0, 0, 0
     ox = O[i, 0]
     oy = O[i, 1]
@@ -286,13 +288,13 @@ def _walk_all(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, s
     node = 0
     sp = 0
     while True:
-        node, tn, tf, sp, vis, live = _descend(split, meta, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf,
+        node, tn, tf, sp, vis, live = _descend(nodes, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf,
                                                slack, stack, stack_t0, stack_t1, sp)
         visits += vis
         if live:
             visits += 1
-            cnt = -1 - meta[node, 0]
-            first = meta[node, 1]
+            cnt = np.int64(-1.0 - nodes[node, 1])
+            first = np.int64(nodes[node, 0])
             for q in range(first, first + cnt):
                 j = leaf_ids[q]
                 if mailbox_seen(mbox, j):
@@ -314,7 +316,7 @@ def _walk_all(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, s
 
 
 @parallel_kernel
-def count(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
+def count(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
@@ -327,7 +329,7 @@ def count(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_coun
         buf_p = np.empty(64, np.int64)
         buf_t = np.empty(64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN,
+            nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN,
                                                             TMAX, i, scale, stack, stack_t0, stack_t1, mbox,
                                                             buf_p, buf_t)
             out_count[i] = nh
@@ -338,7 +340,7 @@ def count(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_coun
 
 
 @parallel_kernel
-def fill(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
+def fill(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
     n = O.shape[0]
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(box)
@@ -351,7 +353,7 @@ def fill(box, split, meta, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, offsets, 
         buf_t = np.empty(64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
             if offsets[i + 1] > offsets[i]:
-                nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, split, meta, leaf_ids, tris, prim_ids, O, D,
+                nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, nodes, leaf_ids, tris, prim_ids, O, D,
                                                                 TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
                                                                 mbox, buf_p, buf_t)
                 k = min(nh, offsets[i + 1] - offsets[i])
