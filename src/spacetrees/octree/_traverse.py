@@ -1,0 +1,407 @@
+"""Octree traversal: children visited in the order the ray meets them, front to back.
+
+An interior cell is crossed as three implicit binary splits at its mid-planes (x, then y, then z),
+each handled like a k-d tree node (:func:`spacetrees.kdtree._shared.plane_split`: near side first,
+far side pushed with its parametric interval). This visits exactly the one to four children the ray
+pierces (a ray grazing a mid-plane within rounding visits both sides), in the order it meets them: an
+ordered scheme equivalent to the parametric traversal of Revelles, Urena and Lastra, "An Efficient
+Parametric Algorithm for Octree Traversal", WSCG 2000, but with robust handling of ``+-0.0``
+direction components and of origins on mid-planes. Closest hit stops at the first leaf holding a hit
+safely inside that leaf's interval; a direct-mapped per-ray mailbox avoids re-testing triangles that
+lie in several leaves (skips counted in ``counters[:, 2]``); ``count``/``intersect_all`` de-duplicate
+hits exactly.
+
+The stack holds at most three entries per level (one per mid-plane), so ``STACK_SIZE >= 3 * max_depth
++ 1`` (checked at build and on load) means it never overflows. ``counters[:, 0]`` counts cells entered.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from .._config import RAY_CHUNK, kernel, parallel_kernel
+from .._geometry import INF, closer, ray_interval_box, ray_setup, ray_slack, tri_hit, widen
+from ..kdtree._shared import MAILBOX, mailbox_seen, plane_split, push_hit, t_err, unique_hits
+from ._build import child_center
+
+#: Largest accepted depth bound.
+MAX_DEPTH = 24
+#: Traversal stack entries (three per level).
+STACK_SIZE = 3 * MAX_DEPTH + 4
+
+
+@kernel
+def _scale(cube):
+    return max(abs(cube[0]), max(abs(cube[1]), abs(cube[2]))) + cube[3]
+
+
+@kernel
+def _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
+    h = cube[3]
+    lo = (cube[0] - h, cube[1] - h, cube[2] - h)
+    hi = (cube[0] + h, cube[1] + h, cube[2] + h)
+    ok, t0, t1 = ray_interval_box(lo, hi, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+    t0 = max(tmin, t0 - t_err(t0, slack))
+    return ok, t0, t1
+
+
+@kernel
+def _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack,
+             st_i, st_f, sp):
+    """Walk down from a (cell, mid-plane level) state to the next leaf, pushing far sides.
+
+    Returns ``(leaf, tn, tf, sp, visits, ok)``; ``ok`` is False when the interval emptied.
+    """
+    visits = 0
+    while True:
+        if level == 0:
+            visits += 1
+            if nodes[node, 1] >= 0:
+                return node, tn, tf, sp, visits, True
+        elif level == 3:
+            first = nodes[node, 0]
+            cx = child_center(cx, h, bits & 1)
+            cy = child_center(cy, h, (bits >> 1) & 1)
+            cz = child_center(cz, h, (bits >> 2) & 1)
+            h = 0.5 * h
+            node = first + bits
+            level = 0
+            bits = 0
+            continue
+        if level == 0:
+            near, vn, ntf, vf, ftn = plane_split(ox, dx, ix, cx, tn, tf, slack)
+        elif level == 1:
+            near, vn, ntf, vf, ftn = plane_split(oy, dy, iy, cy, tn, tf, slack)
+        else:
+            near, vn, ntf, vf, ftn = plane_split(oz, dz, iz, cz, tn, tf, slack)
+        if vn and vf:
+            st_i[sp, 0] = node
+            st_i[sp, 1] = level + 1
+            st_i[sp, 2] = bits | ((1 - near) << level)
+            st_f[sp, 0] = cx
+            st_f[sp, 1] = cy
+            st_f[sp, 2] = cz
+            st_f[sp, 3] = h
+            st_f[sp, 4] = ftn
+            st_f[sp, 5] = tf
+            sp += 1
+            bits = bits | (near << level)
+            tf = ntf
+        elif vn:
+            bits = bits | (near << level)
+            tf = ntf
+        elif vf:
+            bits = bits | ((1 - near) << level)
+            tn = ftn
+        else:
+            return node, tn, tf, sp, visits, False
+        level += 1
+
+
+@parallel_kernel
+def closest(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
+            counters):
+    n = O.shape[0]
+    want = counters.shape[0] > 0
+    empty = nodes.shape[0] == 0
+    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    scale = _scale(cube)
+    for c in prange(n_chunks):
+        st_i = np.empty((STACK_SIZE, 3), np.int64)
+        st_f = np.empty((STACK_SIZE, 6))
+        mbox = np.empty(MAILBOX, np.int64)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            best_t = INF
+            best_p = -1
+            bu = 0.0
+            bv = 0.0
+            visits = 0
+            tests = 0
+            skips = 0
+            tmin = TMIN[i]
+            tmax = TMAX[i]
+            ox = O[i, 0]
+            oy = O[i, 1]
+            oz = O[i, 2]
+            dx = D[i, 0]
+            dy = D[i, 1]
+            dz = D[i, 2]
+            ix = 1.0 / dx
+            iy = 1.0 / dy
+            iz = 1.0 / dz
+            ok = (tmin <= tmax) and not empty
+            slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
+            tn = 0.0
+            tf = 0.0
+            if ok:
+                ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+            if ok:
+                kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
+                okx = O[i, kx]
+                oky = O[i, ky]
+                okz = O[i, kz]
+                mbox[:] = -1
+                node = 0
+                level = 0
+                bits = 0
+                cx = cube[0]
+                cy = cube[1]
+                cz = cube[2]
+                h = cube[3]
+                sp = 0
+                while True:
+                    node, tn, tf, sp, vis, live = _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz, ix, iy,
+                                                           iz, tn, tf, slack, st_i, st_f, sp)
+                    visits += vis
+                    if live:
+                        cnt = nodes[node, 1]
+                        first = nodes[node, 0]
+                        for q in range(first, first + cnt):
+                            j = leaf_ids[q]
+                            if mailbox_seen(mbox, j):
+                                skips += 1
+                                continue
+                            tests += 1
+                            t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+                            if t < INF:
+                                p = prim_ids[j]
+                                if closer(t, p, best_t, best_p):
+                                    best_t = t
+                                    best_p = p
+                                    bu = u
+                                    bv = v
+                                    tmax = t
+                        # the first hit safely inside this leaf's interval is the closest
+                        if best_p >= 0 and widen(best_t, slack) < tf - 2.0 * t_err(tf, slack):
+                            break
+                    found = False
+                    wt = widen(best_t, slack)
+                    while sp > 0:
+                        sp -= 1
+                        if st_f[sp, 4] <= wt:
+                            node = st_i[sp, 0]
+                            level = st_i[sp, 1]
+                            bits = st_i[sp, 2]
+                            cx = st_f[sp, 0]
+                            cy = st_f[sp, 1]
+                            cz = st_f[sp, 2]
+                            h = st_f[sp, 3]
+                            tn = st_f[sp, 4]
+                            tf = st_f[sp, 5]
+                            found = True
+                            break
+                    if not found:
+                        break
+            out_t[i] = best_t
+            out_prim[i] = best_p
+            out_u[i] = bu
+            out_v[i] = bv
+            if want:
+                counters[i, 0] = visits
+                counters[i, 1] = tests
+                counters[i, 2] = skips
+
+
+@parallel_kernel
+def any_hit(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
+    n = O.shape[0]
+    want = counters.shape[0] > 0
+    empty = nodes.shape[0] == 0
+    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    scale = _scale(cube)
+    for c in prange(n_chunks):
+        st_i = np.empty((STACK_SIZE, 3), np.int64)
+        st_f = np.empty((STACK_SIZE, 6))
+        mbox = np.empty(MAILBOX, np.int64)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            found_p = -1
+            visits = 0
+            tests = 0
+            skips = 0
+            tmin = TMIN[i]
+            tmax = TMAX[i]
+            ox = O[i, 0]
+            oy = O[i, 1]
+            oz = O[i, 2]
+            dx = D[i, 0]
+            dy = D[i, 1]
+            dz = D[i, 2]
+            ix = 1.0 / dx
+            iy = 1.0 / dy
+            iz = 1.0 / dz
+            ok = (tmin <= tmax) and not empty
+            slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
+            tn = 0.0
+            tf = 0.0
+            if ok:
+                ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+            if ok:
+                kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
+                okx = O[i, kx]
+                oky = O[i, ky]
+                okz = O[i, kz]
+                mbox[:] = -1
+                node = 0
+                level = 0
+                bits = 0
+                cx = cube[0]
+                cy = cube[1]
+                cz = cube[2]
+                h = cube[3]
+                sp = 0
+                while True:
+                    node, tn, tf, sp, vis, live = _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz, ix, iy,
+                                                           iz, tn, tf, slack, st_i, st_f, sp)
+                    visits += vis
+                    if live:
+                        cnt = nodes[node, 1]
+                        first = nodes[node, 0]
+                        for q in range(first, first + cnt):
+                            j = leaf_ids[q]
+                            if mailbox_seen(mbox, j):
+                                skips += 1
+                                continue
+                            tests += 1
+                            t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+                            if t < INF:
+                                found_p = prim_ids[j]
+                                break
+                        if found_p >= 0:
+                            break
+                    if sp == 0:
+                        break
+                    sp -= 1
+                    node = st_i[sp, 0]
+                    level = st_i[sp, 1]
+                    bits = st_i[sp, 2]
+                    cx = st_f[sp, 0]
+                    cy = st_f[sp, 1]
+                    cz = st_f[sp, 2]
+                    h = st_f[sp, 3]
+                    tn = st_f[sp, 4]
+                    tf = st_f[sp, 5]
+            out_prim[i] = found_p
+            if want:
+                counters[i, 0] = visits
+                counters[i, 1] = tests
+                counters[i, 2] = skips
+
+
+@kernel
+def _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale, st_i, st_f,
+              mbox, buf_p, buf_t):
+    """Every hit of ray ``i`` in ``[tmin, tmax]``, de-duplicated and sorted by ``(t, prim)`` in the buffers.
+
+    Returns ``(nh, buf_p, buf_t, visits, tests, skips)`` (the buffers may have been reallocated).
+    """
+    visits = 0
+    tests = 0
+    skips = 0
+    nh = 0
+    tmin = TMIN[i]
+    tmax = TMAX[i]
+    if nodes.shape[0] == 0 or not (tmin <= tmax):
+        return 0, buf_p, buf_t, 0, 0, 0
+    ox = O[i, 0]
+    oy = O[i, 1]
+    oz = O[i, 2]
+    dx = D[i, 0]
+    dy = D[i, 1]
+    dz = D[i, 2]
+    ix = 1.0 / dx
+    iy = 1.0 / dy
+    iz = 1.0 / dz
+    slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
+    ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+    if not ok:
+        return 0, buf_p, buf_t, 0, 0, 0
+    kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
+    okx = O[i, kx]
+    oky = O[i, ky]
+    okz = O[i, kz]
+    mbox[:] = -1
+    node = 0
+    level = 0
+    bits = 0
+    cx = cube[0]
+    cy = cube[1]
+    cz = cube[2]
+    h = cube[3]
+    sp = 0
+    while True:
+        node, tn, tf, sp, vis, live = _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf,
+                                               slack, st_i, st_f, sp)
+        visits += vis
+        if live:
+            cnt = nodes[node, 1]
+            first = nodes[node, 0]
+            for q in range(first, first + cnt):
+                j = leaf_ids[q]
+                if mailbox_seen(mbox, j):
+                    skips += 1
+                    continue
+                tests += 1
+                t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+                if t < INF:
+                    buf_p, buf_t = push_hit(buf_p, buf_t, nh, prim_ids[j], t)
+                    nh += 1
+        if sp == 0:
+            break
+        sp -= 1
+        node = st_i[sp, 0]
+        level = st_i[sp, 1]
+        bits = st_i[sp, 2]
+        cx = st_f[sp, 0]
+        cy = st_f[sp, 1]
+        cz = st_f[sp, 2]
+        h = st_f[sp, 3]
+        tn = st_f[sp, 4]
+        tf = st_f[sp, 5]
+    nh = unique_hits(buf_p, buf_t, nh)
+    return nh, buf_p, buf_t, visits, tests, skips
+
+
+@parallel_kernel
+def count(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
+    n = O.shape[0]
+    want = counters.shape[0] > 0
+    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    scale = _scale(cube)
+    for c in prange(n_chunks):
+        st_i = np.empty((STACK_SIZE, 3), np.int64)
+        st_f = np.empty((STACK_SIZE, 6))
+        mbox = np.empty(MAILBOX, np.int64)
+        buf_p = np.empty(64, np.int64)
+        buf_t = np.empty(64)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            nh, buf_p, buf_t, vis, tests, skips = _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN,
+                                                            TMAX, i, scale, st_i, st_f, mbox,
+                                                            buf_p, buf_t)
+            out_count[i] = nh
+            if want:
+                counters[i, 0] = vis
+                counters[i, 1] = tests
+                counters[i, 2] = skips
+
+
+@parallel_kernel
+def fill(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
+    n = O.shape[0]
+    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    scale = _scale(cube)
+    for c in prange(n_chunks):
+        st_i = np.empty((STACK_SIZE, 3), np.int64)
+        st_f = np.empty((STACK_SIZE, 6))
+        mbox = np.empty(MAILBOX, np.int64)
+        buf_p = np.empty(64, np.int64)
+        buf_t = np.empty(64)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            if offsets[i + 1] > offsets[i]:
+                nh, buf_p, buf_t, vis, tests, skips = _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D,
+                                                                TMIN, TMAX, i, scale, st_i, st_f,
+                                                                mbox, buf_p, buf_t)
+                k = min(nh, offsets[i + 1] - offsets[i])
+                for q in range(k):
+                    out_prim[offsets[i] + q] = buf_p[q]
+                    out_t[offsets[i] + q] = buf_t[q]
