@@ -28,6 +28,16 @@ def kernel(fn):
     return numba.njit(**_COMMON)(fn)
 
 
+def inline_kernel(fn):
+    """Compile ``fn`` as a small kernel that is inlined into its callers at the Numba IR level.
+
+    Numba compiles every ``@njit`` function on its own and LLVM does not reliably inline them across
+    those boundaries; for the per-ray primitives (ray/box and ray/triangle tests) the call overhead
+    costs up to half of the traversal time, so they are inlined into each traversal kernel.
+    """
+    return numba.njit(inline="always", **_COMMON)(fn)
+
+
 def parallel_kernel(fn):
     """Compile ``fn`` as a kernel whose outer ``prange`` loop runs in parallel."""
     return numba.njit(parallel=True, **_COMMON)(fn)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._config import kernel
+from ._config import inline_kernel, kernel
 
 _EPS = 2.0**-53
 GAMMA3 = 3 * _EPS / (1 - 3 * _EPS)
@@ -27,7 +27,7 @@ SLAB_SCALE = 1.0 + 2.0 * GAMMA3
 INF = np.inf
 
 
-@kernel
+@inline_kernel
 def ray_setup(dx, dy, dz):
     """Per-ray constants of the watertight test.
 
@@ -70,7 +70,7 @@ def ray_setup(dx, dy, dz):
     return kx, ky, kz, dkx / dkz, dky / dkz, 1.0 / dkz
 
 
-@kernel
+@inline_kernel
 def tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax):
     """Watertight intersection of one ray with triangle ``j`` of ``tris``.
 
@@ -123,13 +123,13 @@ def tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax):
     return INF, 0.0, 0.0
 
 
-@kernel
+@inline_kernel
 def closer(t, prim, best_t, best_prim):
     """True when a hit ``(t, prim)`` beats ``(best_t, best_prim)``: nearer, or as near with a smaller id."""
     return t < best_t or (t == best_t and prim < best_prim and t < INF)
 
 
-@kernel
+@inline_kernel
 def ray_slack(ox, oy, oz, dx, dy, dz, scale):
     """Absolute rounding slack of a ray's distances, for comparing box distances with hit distances.
 
@@ -146,7 +146,7 @@ def ray_slack(ox, oy, oz, dx, dy, dz, scale):
     return 16.0 * _EPS * mag / m
 
 
-@kernel
+@inline_kernel
 def widen(t, slack):
     """``t`` enlarged by ``2*gamma(3)`` of its magnitude (Ize 2013) plus the ray's absolute ``slack``
     (see :func:`ray_slack`)."""
@@ -155,7 +155,7 @@ def widen(t, slack):
     return t
 
 
-@kernel
+@inline_kernel
 def slab(bounds, k, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
     """Conservative ray/box test against row ``k`` of ``bounds`` (Ize 2013).
 
@@ -218,7 +218,7 @@ def slab(bounds, k, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
     return t0 <= t1, t0
 
 
-@kernel
+@inline_kernel
 def slab_at(bounds, k, c0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
     """Like :func:`slab` for the box stored in columns ``c0 .. c0+5`` of row ``k`` (wide BVH nodes)."""
     if ix >= 0.0:

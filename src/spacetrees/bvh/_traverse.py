@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .._config import RAY_CHUNK, kernel, parallel_kernel
+from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._geometry import INF, closer, ray_setup, ray_slack, slab, slab_at, sort_hits, tri_hit, widen
 
 #: Deepest tree the builder makes (``max_depth`` option bound).
@@ -36,7 +36,7 @@ def _scale(root):
     return s
 
 
-@kernel
+@inline_kernel
 def _visit_row(nodes, refs, row, W, ox, oy, oz, ix, iy, iz, tmin, tmax, slack, hit_t, hit_i, hit_c):
     """Test the ``W`` child boxes of ``row``; return how many were hit, sorted by entry distance into
     ``hit_t, hit_i, hit_c``."""
