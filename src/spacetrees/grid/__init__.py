@@ -18,7 +18,7 @@ from .._validate import check_float, check_int
 from . import _build, _traverse
 
 #: Default cells per triangle, chosen from ``benchmarks/grid_resolution.py`` (see its report).
-DEFAULT_DENSITY = 2.0
+DEFAULT_DENSITY = 4.0
 #: Default limit on the total number of cells (about 12 bytes each).
 DEFAULT_MAX_CELLS = 1 << 25
 #: Triangle references allowed per allowed cell (the pair arrays cost 12 bytes per reference).
@@ -362,7 +362,7 @@ class Grid(_GridBase):
 
     NAME = "grid"
     DEFAULT_DENSITY = DEFAULT_DENSITY
-    OPTIONS = {"resolution": None, "density": None, "max_cells": DEFAULT_MAX_CELLS, "mailbox": 16,
+    OPTIONS = {"resolution": None, "density": None, "max_cells": DEFAULT_MAX_CELLS, "mailbox": 64,
                "dtype": "float32"}
 
 
@@ -389,7 +389,7 @@ class NestedGrid(_GridBase):
     NAME = "nested_grid"
     DEFAULT_DENSITY = 1.0
     OPTIONS = {"resolution": None, "density": None, "threshold": 16, "sub_density": 2.0, "max_depth": 3,
-               "max_cells": DEFAULT_MAX_CELLS, "mailbox": 16, "dtype": "float32"}
+               "max_cells": DEFAULT_MAX_CELLS, "mailbox": 64, "dtype": "float32"}
 
     def _nesting(self, o):
         sub = check_float("sub_density", o["sub_density"], 0.0)

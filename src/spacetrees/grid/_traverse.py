@@ -15,9 +15,12 @@ lecture's "be careful" rule). Any hit stops at the first hit in ``[tmin, tmax]``
 cell up to ``tmax`` and keep each triangle once (a sorted per-ray list), whatever the mailbox did.
 
 Mailbox: a direct-mapped cache of the last tested triangle rows, ``params[0]`` entries (a power of
-two; 0 disables it), private to the ray being traced (reset per ray, allocated once per chunk of rays)
-so it works with rays in parallel and costs no memory per triangle. Triangles that share cells are
-neighbours in mesh order, so their low bits rarely collide.
+two; 0 disables it), allocated once per chunk of rays and so private to the thread tracing them: it
+works with rays in parallel and costs no memory per triangle (a stamp per triangle per thread would
+cost ``4 m`` bytes per chunk). Entries are keyed by ``(ray index, row)``, so nothing is reset between
+rays. Triangles that share cells are neighbours in mesh order, so their low bits rarely collide; 64
+entries avoid about 90% of the repeated tests that an unbounded mailbox would (see
+``benchmarks/grid_resolution.py``).
 """
 
 from __future__ import annotations
@@ -78,7 +81,7 @@ def _step(d, inv):
 
 @kernel
 def _walk(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params, scale,
-          ox, oy, oz, dx, dy, dz, tmin, tmax, mode, mbox, si, sf, buf_p, buf_t):
+          ray, ox, oy, oz, dx, dy, dz, tmin, tmax, mode, mbox, si, sf, buf_p, buf_t):
     """Trace one ray through the (nested) grid.
 
     Returns
@@ -126,8 +129,7 @@ def _walk(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, pa
     else:
         okz = oz
     mb = params[0]
-    for q in range(mb):
-        mbox[q] = -1
+    stamp = ray * 2147483648  # mailbox keys are (ray, row): no reset between rays
     stx = _step(dx, ivx)
     sty = _step(dy, ivy)
     stz = _step(dz, ivz)
@@ -219,10 +221,11 @@ def _walk(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, pa
                 j = items[q]
                 if mb > 0:
                     slot = j & (mb - 1)
-                    if mbox[slot] == j:
+                    key = stamp + j
+                    if mbox[slot] == key:
                         skips += 1
                         continue
-                    mbox[slot] = j
+                    mbox[slot] = key
                 tests += 1
                 t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, shx, shy, shz, tmin, cur_tmax)
                 if t < INF:
@@ -303,14 +306,14 @@ def closest(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, 
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(grid_box)
     for c in prange(n_chunks):
-        mbox = np.empty(max(params[0], 1), np.int64)
+        mbox = np.full(max(params[0], 1), -1, np.int64)
         si = np.empty((MAX_LEVELS, 5), np.int64)
         sf = np.empty((MAX_LEVELS, 5))
         buf_p = np.empty(1, np.int64)
         buf_t = np.empty(1)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
             bt, bp, bu, bv, visits, tests, skips, nh, buf_p, buf_t = _walk(
-                grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params, scale,
+                grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params, scale, i,
                 O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], CLOSEST,
                 mbox, si, sf, buf_p, buf_t)
             out_t[i] = bt
@@ -331,14 +334,14 @@ def any_hit(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, 
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(grid_box)
     for c in prange(n_chunks):
-        mbox = np.empty(max(params[0], 1), np.int64)
+        mbox = np.full(max(params[0], 1), -1, np.int64)
         si = np.empty((MAX_LEVELS, 5), np.int64)
         sf = np.empty((MAX_LEVELS, 5))
         buf_p = np.empty(1, np.int64)
         buf_t = np.empty(1)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
             bt, bp, bu, bv, visits, tests, skips, nh, buf_p, buf_t = _walk(
-                grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params, scale,
+                grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params, scale, i,
                 O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], ANY,
                 mbox, si, sf, buf_p, buf_t)
             out_prim[i] = bp
@@ -356,14 +359,14 @@ def count(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, pa
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(grid_box)
     for c in prange(n_chunks):
-        mbox = np.empty(max(params[0], 1), np.int64)
+        mbox = np.full(max(params[0], 1), -1, np.int64)
         si = np.empty((MAX_LEVELS, 5), np.int64)
         sf = np.empty((MAX_LEVELS, 5))
         buf_p = np.empty(16, np.int64)
         buf_t = np.empty(16)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
             bt, bp, bu, bv, visits, tests, skips, nh, buf_p, buf_t = _walk(
-                grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params, scale,
+                grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params, scale, i,
                 O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], ALL,
                 mbox, si, sf, buf_p, buf_t)
             out_count[i] = nh
@@ -380,7 +383,7 @@ def fill(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, par
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(grid_box)
     for c in prange(n_chunks):
-        mbox = np.empty(max(params[0], 1), np.int64)
+        mbox = np.full(max(params[0], 1), -1, np.int64)
         si = np.empty((MAX_LEVELS, 5), np.int64)
         sf = np.empty((MAX_LEVELS, 5))
         buf_p = np.empty(16, np.int64)
@@ -391,7 +394,7 @@ def fill(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, par
             if end == start:
                 continue
             bt, bp, bu, bv, visits, tests, skips, nh, buf_p, buf_t = _walk(
-                grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params, scale,
+                grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params, scale, i,
                 O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], ALL,
                 mbox, si, sf, buf_p, buf_t)
             k = min(nh, end - start)
