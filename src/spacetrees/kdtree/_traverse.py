@@ -3,9 +3,10 @@
 The classic recursive ray traversal of a k-d tree (Jansen 1986; Havran 2000, "Heuristic Ray Shooting
 Algorithms", algorithm TA_rec_B in its stack form): at an interior node the interval ``[tn, tf]`` is
 split at the plane crossing (:func:`spacetrees.kdtree._shared.plane_split`); the near child is visited
-first and the far one pushed with its interval. Closest hit stops at the first leaf whose hit lies
-safely inside that leaf's interval (``widen(best_t) < tf - err``) and otherwise skips pushed nodes
-that start beyond the best hit (widened by the ray's slack). Triangles listed in several leaves are
+first and the far one pushed with its interval. Closest hit resumes only at pushed nodes that start
+no later than the best hit (widened by the ray's slack), so it stops at the first leaf whose hit lies
+safely inside that leaf's interval; the test is made on the pushed intervals rather than on the
+leaf's own, because a ray lying in a splitting plane visits both sides over the same interval. Triangles listed in several leaves are
 tested once per ray where a small direct-mapped mailbox remembers them (skips in ``counters[:, 2]``),
 and ``count``/``intersect_all`` report each triangle once exactly (hits are de-duplicated).
 
@@ -152,9 +153,10 @@ def closest(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_p
                                     bu = u
                                     bv = v
                                     tmax = t
-                        # the first hit safely inside this leaf's interval is the closest
-                        if best_p >= 0 and widen(best_t, slack) < tf - 2.0 * t_err(tf, slack):
-                            break
+                    # resume at the nearest pending node that may hold a closer hit: once the best
+                    # hit lies (safely) inside the current leaf's interval, every pending node starts
+                    # beyond it and the walk stops. (Not tested against the leaf's own interval:
+                    # a ray lying in a splitting plane visits both sides over the same interval.)
                     found = False
                     wt = widen(best_t, slack)
                     while sp > 0:

@@ -6,8 +6,10 @@ far side pushed with its parametric interval). This visits exactly the one to fo
 pierces (a ray grazing a mid-plane within rounding visits both sides), in the order it meets them: an
 ordered scheme equivalent to the parametric traversal of Revelles, Urena and Lastra, "An Efficient
 Parametric Algorithm for Octree Traversal", WSCG 2000, but with robust handling of ``+-0.0``
-direction components and of origins on mid-planes. Closest hit stops at the first leaf holding a hit
-safely inside that leaf's interval; a direct-mapped per-ray mailbox avoids re-testing triangles that
+direction components and of origins on mid-planes. Closest hit resumes only at pushed cells that
+start no later than the best hit (widened by the ray's slack), so it stops at the first leaf holding a
+hit safely inside that leaf's interval (a ray lying in a mid-plane visits both sides over the same
+interval, so the leaf's own interval is not the test); a direct-mapped per-ray mailbox avoids re-testing triangles that
 lie in several leaves (skips counted in ``counters[:, 2]``); ``count``/``intersect_all`` de-duplicate
 hits exactly.
 
@@ -172,9 +174,10 @@ def closest(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_
                                     bu = u
                                     bv = v
                                     tmax = t
-                        # the first hit safely inside this leaf's interval is the closest
-                        if best_p >= 0 and widen(best_t, slack) < tf - 2.0 * t_err(tf, slack):
-                            break
+                    # resume at the nearest pending node that may hold a closer hit: once the best
+                    # hit lies (safely) inside the current leaf's interval, every pending node starts
+                    # beyond it and the walk stops. (Not tested against the leaf's own interval:
+                    # a ray lying in a splitting plane visits both sides over the same interval.)
                     found = False
                     wt = widen(best_t, slack)
                     while sp > 0:
