@@ -100,6 +100,15 @@ def stadium(triangles=200_000, seed=0):
         sv, sfc = _icosphere(lev)
         spout = sv * np.array([0.6, 0.18, 0.18]) + np.array([1.5, 0, 1.2])
         parts.append(("teapot_spout", spout, sfc))
+        left -= len(sfc)
+    if left >= 200:
+        # the handle: a torus on the far side, tessellated to spend what is left of the budget
+        k = int(np.sqrt(left / 2))
+        tv, tf = _grid_mesh(k, k)
+        u, v = tv[:, 0] * 2 * np.pi, tv[:, 1] * 2 * np.pi
+        ring = 0.45 + 0.09 * np.cos(v)
+        handle = np.column_stack([-1.35 + ring * np.cos(u), 0.09 * np.sin(v), 1.0 + ring * np.sin(u)])
+        parts.append(("teapot_handle", handle, tf))
     s = _merge(parts)
     s.default_view = {"eye": (7.0, -9.0, 4.5), "target": (0.0, 0.0, 1.0), "fov": 40.0}
     _ = rng
