@@ -1,0 +1,568 @@
+"""Compiled BSP builder: autopartition of convex polygons with an epsilon-thick plane.
+
+The tree is the one of Fuchs, Kedem and Naylor, "On Visible Surface Generation by A Priori Tree
+Structures", SIGGRAPH 1980: every node splits space with the plane of one of the remaining polygons
+(an *autopartition*), keeps the polygons lying in that plane, and sends the others to its front
+(``Ax + By + Cz + D > 0``) or back child, splitting those that straddle the plane in two
+(Sutherland-Hodgman clipping of a convex polygon). The split choice heuristics (fewest splits,
+balance, a weighted mix, sampled candidates for large inputs) follow Fuchs et al. and Thibault and
+Naylor, "Set Operations on Polyhedra Using Binary Space Partitioning Trees", SIGGRAPH 1987.
+
+Polygons live in a flat pool (``verts`` rows, with per-fragment ``start``/``count``); the build is an
+explicit work stack (no recursion). Termination: a fragment always lies (within rounding, far below
+``eps``) in the plane of its source polygon, so choosing a fragment of source ``P`` as splitter sends
+every fragment of ``P`` in that subset to the node: a source plane is used at most once on any path,
+so the depth is at most the number of input polygons and the build always ends. ``max_fragments``
+bounds the memory on top of that.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._config import kernel
+
+FIRST, RANDOM, FEWEST_SPLITS, BALANCED, MIX = 0, 1, 2, 3, 4
+HEURISTICS = {"first": FIRST, "random": RANDOM, "fewest_splits": FEWEST_SPLITS, "balanced": BALANCED, "mix": MIX}
+
+# classification results
+_FRONT, _BACK, _SAME, _OPP, _SPLIT = 0, 1, 2, 3, 4
+
+
+@kernel
+def polygon_plane(verts, start, n):
+    """Plane of a planar polygon by Newell's method (Sutherland, Sproull and Schumacker 1974).
+
+    Coordinates are taken relative to the first vertex so that a polygon far from the origin keeps
+    its precision. Returns ``(a, b, c, d, area)`` with a unit normal (zeros when degenerate) and
+    ``area`` the polygon area.
+    """
+    x0 = verts[start, 0]
+    y0 = verts[start, 1]
+    z0 = verts[start, 2]
+    nx = 0.0
+    ny = 0.0
+    nz = 0.0
+    for i in range(n):
+        a = start + i
+        b = start + (i + 1) % n
+        ax = verts[a, 0] - x0
+        ay = verts[a, 1] - y0
+        az = verts[a, 2] - z0
+        bx = verts[b, 0] - x0
+        by = verts[b, 1] - y0
+        bz = verts[b, 2] - z0
+        nx += ay * bz - az * by
+        ny += az * bx - ax * bz
+        nz += ax * by - ay * bx
+    length = np.sqrt(nx * nx + ny * ny + nz * nz)
+    if not length > 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0
+    nx /= length
+    ny /= length
+    nz /= length
+    # d from the centroid: the best fit for a nearly planar polygon
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    for i in range(n):
+        cx += verts[start + i, 0]
+        cy += verts[start + i, 1]
+        cz += verts[start + i, 2]
+    d = -(nx * cx + ny * cy + nz * cz) / n
+    return nx, ny, nz, d, 0.5 * length
+
+
+@kernel
+def input_planes(verts, offsets):
+    """(n, 4) planes and (n,) areas of the input polygons ``verts[offsets[i]:offsets[i+1]]``."""
+    n = offsets.shape[0] - 1
+    planes = np.zeros((n, 4))
+    areas = np.zeros(n)
+    for i in range(n):
+        a, b, c, d, area = polygon_plane(verts, offsets[i], offsets[i + 1] - offsets[i])
+        planes[i, 0] = a
+        planes[i, 1] = b
+        planes[i, 2] = c
+        planes[i, 3] = d
+        areas[i] = area
+    return planes, areas
+
+
+@kernel
+def _grow2(a, cap):
+    out = np.empty((cap, a.shape[1]), a.dtype)
+    out[: a.shape[0]] = a
+    return out
+
+
+@kernel
+def _grow1(a, cap):
+    out = np.empty(cap, a.dtype)
+    out[: a.shape[0]] = a
+    return out
+
+
+@kernel
+def _classify(fv, fstart, fcount, f, a, b, c, d, eps, src_plane, fsrc):
+    pos = 0
+    neg = 0
+    s0 = fstart[f]
+    for q in range(s0, s0 + fcount[f]):
+        s = a * fv[q, 0] + b * fv[q, 1] + c * fv[q, 2] + d
+        if s > eps:
+            pos += 1
+        elif s < -eps:
+            neg += 1
+    if pos == 0 and neg == 0:
+        p = fsrc[f]
+        dot = a * src_plane[p, 0] + b * src_plane[p, 1] + c * src_plane[p, 2]
+        return _SAME if dot >= 0.0 else _OPP
+    if neg == 0:
+        return _FRONT
+    if pos == 0:
+        return _BACK
+    return _SPLIT
+
+
+@kernel
+def _lex_less(ax, ay, az, bx, by, bz):
+    if ax != bx:
+        return ax < bx
+    if ay != by:
+        return ay < by
+    return az < bz
+
+
+@kernel
+def _piece_area(buf, n):
+    if n < 3:
+        return 0.0
+    x0 = buf[0, 0]
+    y0 = buf[0, 1]
+    z0 = buf[0, 2]
+    nx = 0.0
+    ny = 0.0
+    nz = 0.0
+    for i in range(1, n - 1):
+        ax = buf[i, 0] - x0
+        ay = buf[i, 1] - y0
+        az = buf[i, 2] - z0
+        bx = buf[i + 1, 0] - x0
+        by = buf[i + 1, 1] - y0
+        bz = buf[i + 1, 2] - z0
+        nx += ay * bz - az * by
+        ny += az * bx - ax * bz
+        nz += ax * by - ay * bx
+    return 0.5 * np.sqrt(nx * nx + ny * ny + nz * nz)
+
+
+@kernel
+def _split(fv, fstart, fcount, f, a, b, c, d, eps, fbuf, bbuf):
+    """Clip fragment ``f`` by the plane into a front piece (``fbuf``) and a back piece (``bbuf``).
+
+    Vertices within ``eps`` of the plane go to both pieces; an edge from a vertex beyond ``+eps`` to
+    one beyond ``-eps`` contributes its crossing point to both. The crossing is computed from the
+    lexicographically smaller endpoint, so two polygons sharing that edge get the same point.
+    """
+    s0 = fstart[f]
+    n = fcount[f]
+    nf = 0
+    nb = 0
+    for i in range(n):
+        p = s0 + i
+        q = s0 + (i + 1) % n
+        sp = a * fv[p, 0] + b * fv[p, 1] + c * fv[p, 2] + d
+        sq = a * fv[q, 0] + b * fv[q, 1] + c * fv[q, 2] + d
+        if sp >= -eps:
+            fbuf[nf, 0] = fv[p, 0]
+            fbuf[nf, 1] = fv[p, 1]
+            fbuf[nf, 2] = fv[p, 2]
+            nf += 1
+        if sp <= eps:
+            bbuf[nb, 0] = fv[p, 0]
+            bbuf[nb, 1] = fv[p, 1]
+            bbuf[nb, 2] = fv[p, 2]
+            nb += 1
+        if (sp > eps and sq < -eps) or (sp < -eps and sq > eps):
+            # canonical order of the endpoints
+            if _lex_less(fv[p, 0], fv[p, 1], fv[p, 2], fv[q, 0], fv[q, 1], fv[q, 2]):
+                u = p
+                w = q
+                su = sp
+                sw = sq
+            else:
+                u = q
+                w = p
+                su = sq
+                sw = sp
+            t = su / (su - sw)
+            x = fv[u, 0] + t * (fv[w, 0] - fv[u, 0])
+            y = fv[u, 1] + t * (fv[w, 1] - fv[u, 1])
+            z = fv[u, 2] + t * (fv[w, 2] - fv[u, 2])
+            fbuf[nf, 0] = x
+            fbuf[nf, 1] = y
+            fbuf[nf, 2] = z
+            nf += 1
+            bbuf[nb, 0] = x
+            bbuf[nb, 1] = y
+            bbuf[nb, 2] = z
+            nb += 1
+    return nf, nb
+
+
+@kernel
+def _choose(ids, heuristic, k_cand, ws, wb, eps, n_eval, fv, fstart, fcount, fsrc, src_plane):
+    """Index (into ``ids``) of the splitter for this subset."""
+    m = ids.shape[0]
+    if heuristic == FIRST or m == 1:
+        return 0
+    if heuristic == RANDOM:
+        return np.random.randint(0, m)
+    if heuristic == FEWEST_SPLITS:
+        w_split = 1.0
+        w_bal = 1.0 / (m + 1.0)
+    elif heuristic == BALANCED:
+        w_split = 1.0 / (m + 1.0)
+        w_bal = 1.0
+    else:
+        w_split = ws
+        w_bal = wb
+    n_c = m if m <= k_cand else k_cand
+    n_e = m if m <= n_eval else n_eval
+    evals = np.empty(n_e, np.int64)
+    if n_e == m:
+        for q in range(m):
+            evals[q] = q
+    else:
+        for q in range(n_e):
+            evals[q] = np.random.randint(0, m)
+    best = 0
+    best_score = np.inf
+    for ci in range(n_c):
+        cand = ci if n_c == m else np.random.randint(0, m)
+        p = fsrc[ids[cand]]
+        a = src_plane[p, 0]
+        b = src_plane[p, 1]
+        c = src_plane[p, 2]
+        d = src_plane[p, 3]
+        front = 0
+        back = 0
+        splits = 0
+        for q in range(n_e):
+            r = _classify(fv, fstart, fcount, ids[evals[q]], a, b, c, d, eps, src_plane, fsrc)
+            if r == _FRONT:
+                front += 1
+            elif r == _BACK:
+                back += 1
+            elif r == _SPLIT:
+                splits += 1
+                front += 1
+                back += 1
+        score = w_split * splits + w_bal * abs(front - back)
+        if score < best_score:
+            best_score = score
+            best = cand
+    return best
+
+
+@kernel
+def build_tree(in_verts, in_off, src_plane, heuristic, k_cand, ws, wb, eps, area_min, seed, max_fragments, n_eval):
+    """Build the BSP tree over convex input polygons.
+
+    Parameters
+    ----------
+    in_verts : (V, 3) float64
+        Vertices of the input polygons, polygon ``i`` being ``in_verts[in_off[i]:in_off[i+1]]``.
+    in_off : (n+1,) int64
+        Offsets.
+    src_plane : (n, 4) float64
+        Plane of each input polygon (unit normal), from :func:`input_planes`.
+    heuristic : int
+        One of ``FIRST, RANDOM, FEWEST_SPLITS, BALANCED, MIX``.
+    k_cand : int
+        Candidates tried per node (all of them when the subset is not larger).
+    ws, wb : float
+        Weights of splits and of ``|front - back|`` for ``MIX``.
+    eps : float
+        Half thickness of a plane (absolute).
+    area_min : float
+        Fragments with an area not above this are dropped.
+    seed : int
+        Seed of the random choices.
+    max_fragments : int
+        Fragment budget; the build stops (``status = 1``) when it would be exceeded.
+    n_eval : int
+        Size of the random sample of the subset used to score a candidate in large subsets.
+
+    Returns
+    -------
+    planes : (k, 4) float64
+        Node planes (the splitter's source plane).
+    children : (k, 2) int32
+        Front and back child (-1 when empty). Children come after their parent.
+    node_polys : (k, 3) int64
+        ``(first, n_same, n_opp)``: the node's fragments are ``order[first : first+n_same+n_opp]``,
+        first those facing like the plane's normal, then those facing the other way.
+    depth : (k,) int64
+        Depth of each node (root 1).
+    order : (F,) int64
+        Fragment pool indices, grouped by node.
+    fv, fstart, fcount, fsrc
+        The fragment pool (vertices, start row, vertex count, source polygon).
+    stats : (4,) int64
+        ``splits, dropped fragments, max depth, status`` (status 1: fragment budget exceeded).
+    """
+    np.random.seed(seed)
+    n_in = in_off.shape[0] - 1
+    cap_f = max(16, 2 * n_in)
+    cap_v = max(64, 2 * in_off[n_in])
+    fv = np.empty((cap_v, 3))
+    fstart = np.empty(cap_f, np.int64)
+    fcount = np.empty(cap_f, np.int64)
+    fsrc = np.empty(cap_f, np.int64)
+    nv = 0
+    nf = 0
+    init = np.empty(n_in, np.int64)
+    n_init = 0
+    max_n = 3
+    for i in range(n_in):
+        cnt = in_off[i + 1] - in_off[i]
+        max_n = max(max_n, cnt)
+        for q in range(cnt):
+            fv[nv + q] = in_verts[in_off[i] + q]
+        fstart[nf] = nv
+        fcount[nf] = cnt
+        fsrc[nf] = i
+        nv += cnt
+        # polygons without a plane (degenerate) are left out
+        if src_plane[i, 0] != 0.0 or src_plane[i, 1] != 0.0 or src_plane[i, 2] != 0.0:
+            init[n_init] = nf
+            n_init += 1
+        nf += 1
+    cap_n = max(16, n_init)
+    planes = np.empty((cap_n, 4))
+    children = np.full((cap_n, 2), -1, np.int32)
+    node_polys = np.zeros((cap_n, 3), np.int64)
+    depth = np.zeros(cap_n, np.int64)
+    order = np.empty(max(16, n_init), np.int64)
+    n_order = 0
+    k = 0
+    splits = 0
+    dropped = 0
+    max_depth = 0
+    status = 0
+    stack_ids = [init[:n_init].copy()]
+    stack_parent = [-1]
+    stack_side = [0]
+    stack_depth = [1]
+    while len(stack_ids) > 0:
+        ids = stack_ids.pop()
+        parent = stack_parent.pop()
+        side = stack_side.pop()
+        dep = stack_depth.pop()
+        m = ids.shape[0]
+        if m == 0:
+            continue
+        cidx = _choose(ids, heuristic, k_cand, ws, wb, eps, n_eval, fv, fstart, fcount, fsrc, src_plane)
+        p = fsrc[ids[cidx]]
+        a = src_plane[p, 0]
+        b = src_plane[p, 1]
+        c = src_plane[p, 2]
+        d = src_plane[p, 3]
+        if k == planes.shape[0]:
+            cap = 2 * k
+            planes = _grow2(planes, cap)
+            ch = np.full((cap, 2), -1, np.int32)
+            ch[:k] = children
+            children = ch
+            node_polys = _grow2(node_polys, cap)
+            depth = _grow1(depth, cap)
+        node = k
+        k += 1
+        planes[node, 0] = a
+        planes[node, 1] = b
+        planes[node, 2] = c
+        planes[node, 3] = d
+        depth[node] = dep
+        max_depth = max(max_depth, dep)
+        if parent >= 0:
+            children[parent, side] = node
+        front = np.empty(m, np.int64)
+        back = np.empty(m, np.int64)
+        same = np.empty(m, np.int64)
+        opp = np.empty(m, np.int64)
+        n_front = 0
+        n_back = 0
+        n_same = 0
+        n_opp = 0
+        for q in range(m):
+            f = ids[q]
+            if fsrc[f] == p:
+                # the splitter's own polygon always stays at the node: progress is guaranteed
+                r = _SAME
+            else:
+                r = _classify(fv, fstart, fcount, f, a, b, c, d, eps, src_plane, fsrc)
+            if r == _FRONT:
+                front[n_front] = f
+                n_front += 1
+            elif r == _BACK:
+                back[n_back] = f
+                n_back += 1
+            elif r == _SAME:
+                same[n_same] = f
+                n_same += 1
+            elif r == _OPP:
+                opp[n_opp] = f
+                n_opp += 1
+            else:
+                if status != 0 or nf + 2 > max_fragments:
+                    # over budget: stop splitting (the build is reported as failed)
+                    status = 1
+                    front[n_front] = f
+                    n_front += 1
+                    continue
+                splits += 1
+                nvf = fcount[f]
+                fbuf = np.empty((nvf + 2, 3))
+                bbuf = np.empty((nvf + 2, 3))
+                n1, n2 = _split(fv, fstart, fcount, f, a, b, c, d, eps, fbuf, bbuf)
+                for piece in range(2):
+                    buf = fbuf if piece == 0 else bbuf
+                    cnt = n1 if piece == 0 else n2
+                    if cnt < 3 or not _piece_area(buf, cnt) > area_min:
+                        dropped += 1
+                        continue
+                    if nf == fstart.shape[0]:
+                        cap = 2 * nf
+                        fstart = _grow1(fstart, cap)
+                        fcount = _grow1(fcount, cap)
+                        fsrc = _grow1(fsrc, cap)
+                    if nv + cnt > fv.shape[0]:
+                        fv = _grow2(fv, 2 * (nv + cnt))
+                    for q2 in range(cnt):
+                        fv[nv + q2, 0] = buf[q2, 0]
+                        fv[nv + q2, 1] = buf[q2, 1]
+                        fv[nv + q2, 2] = buf[q2, 2]
+                    fstart[nf] = nv
+                    fcount[nf] = cnt
+                    fsrc[nf] = fsrc[f]
+                    nv += cnt
+                    if piece == 0:
+                        front[n_front] = nf
+                        n_front += 1
+                    else:
+                        back[n_back] = nf
+                        n_back += 1
+                    nf += 1
+        if n_order + n_same + n_opp > order.shape[0]:
+            order = _grow1(order, 2 * (n_order + n_same + n_opp))
+        node_polys[node, 0] = n_order
+        node_polys[node, 1] = n_same
+        node_polys[node, 2] = n_opp
+        for q in range(n_same):
+            order[n_order] = same[q]
+            n_order += 1
+        for q in range(n_opp):
+            order[n_order] = opp[q]
+            n_order += 1
+        if status != 0:
+            # stop refining: the rest of the budgeted build is abandoned
+            break
+        stack_ids.append(back[:n_back].copy())
+        stack_parent.append(node)
+        stack_side.append(1)
+        stack_depth.append(dep + 1)
+        stack_ids.append(front[:n_front].copy())
+        stack_parent.append(node)
+        stack_side.append(0)
+        stack_depth.append(dep + 1)
+    stats = np.array([splits, dropped, max_depth, status], np.int64)
+    return (planes[:k].copy(), children[:k].copy(), node_polys[:k].copy(), depth[:k].copy(),
+            order[:n_order].copy(), fv[:nv].copy(), fstart[:nf].copy(), fcount[:nf].copy(), fsrc[:nf].copy(), stats)
+
+
+@kernel
+def gather_fragments(order, fv, fstart, fcount, fsrc):
+    """Fragments in node order as ``(offsets (F+1,), verts (V, 3), src (F,))``."""
+    nfr = order.shape[0]
+    off = np.zeros(nfr + 1, np.int64)
+    for i in range(nfr):
+        off[i + 1] = off[i] + fcount[order[i]]
+    verts = np.empty((off[nfr], 3))
+    src = np.empty(nfr, np.int64)
+    for i in range(nfr):
+        f = order[i]
+        s = fstart[f]
+        for q in range(fcount[f]):
+            verts[off[i] + q, 0] = fv[s + q, 0]
+            verts[off[i] + q, 1] = fv[s + q, 1]
+            verts[off[i] + q, 2] = fv[s + q, 2]
+        src[i] = fsrc[f]
+    return off, verts, src
+
+
+@kernel
+def subtree_boxes(children, node_polys, frag_off, frag_verts):
+    """(k, 6) bounding box of every subtree's fragments (children come after their parents)."""
+    k = children.shape[0]
+    box = np.empty((k, 6))
+    for node in range(k - 1, -1, -1):
+        lo0 = np.inf
+        lo1 = np.inf
+        lo2 = np.inf
+        hi0 = -np.inf
+        hi1 = -np.inf
+        hi2 = -np.inf
+        first = node_polys[node, 0]
+        for f in range(first, first + node_polys[node, 1] + node_polys[node, 2]):
+            for q in range(frag_off[f], frag_off[f + 1]):
+                lo0 = min(lo0, frag_verts[q, 0])
+                lo1 = min(lo1, frag_verts[q, 1])
+                lo2 = min(lo2, frag_verts[q, 2])
+                hi0 = max(hi0, frag_verts[q, 0])
+                hi1 = max(hi1, frag_verts[q, 1])
+                hi2 = max(hi2, frag_verts[q, 2])
+        for side in range(2):
+            ch = children[node, side]
+            if ch >= 0:
+                lo0 = min(lo0, box[ch, 0])
+                lo1 = min(lo1, box[ch, 1])
+                lo2 = min(lo2, box[ch, 2])
+                hi0 = max(hi0, box[ch, 3])
+                hi1 = max(hi1, box[ch, 4])
+                hi2 = max(hi2, box[ch, 5])
+        box[node, 0] = lo0
+        box[node, 1] = lo1
+        box[node, 2] = lo2
+        box[node, 3] = hi0
+        box[node, 4] = hi1
+        box[node, 5] = hi2
+    return box
+
+
+@kernel
+def tree_depths(children):
+    """Depth of each node (root 1) and the largest, or ``(-1)`` entries when ``children`` is not a
+    tree whose children come after their parent (a corrupt layout)."""
+    k = children.shape[0]
+    depth = np.zeros(k, np.int64)
+    if k == 0:
+        return depth, 0, True
+    depth[0] = 1
+    seen = np.zeros(k, np.bool_)
+    seen[0] = True
+    deepest = 1
+    for node in range(k):
+        if not seen[node]:
+            return depth, 0, False
+        for side in range(2):
+            ch = children[node, side]
+            if ch == -1:
+                continue
+            if ch <= node or ch >= k or seen[ch]:
+                return depth, 0, False
+            seen[ch] = True
+            depth[ch] = depth[node] + 1
+            deepest = max(deepest, depth[ch])
+    return depth, deepest, True

@@ -1,0 +1,165 @@
+"""``spacetrees paint`` and ``spacetrees flythrough``: the BSP painter from the command line.
+
+Both build the tree once and print its build time; ``flythrough`` then renders many views along a
+camera path (the lecture's flight-simulator case) and prints the per-frame time.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def add_commands(sub):
+    """Add the ``paint`` and ``flythrough`` subcommands to an argparse subparsers object."""
+    from ..cli import _size
+
+    def common(p):
+        p.add_argument("scene", help="mesh file or built-in scene name (e.g. building, cornell)")
+        p.add_argument("--size", type=_size, default=(512, 512), help="image size WxH (default 512x512)")
+        p.add_argument("--order", choices=("back_to_front", "front_to_back"), default="back_to_front",
+                       help="painter's order, or front to back with span filling")
+        p.add_argument("--heuristic", default="fewest_splits",
+                       choices=("first", "random", "fewest_splits", "balanced", "mix"))
+        p.add_argument("--candidates", type=int, default=16, help="split candidates tried per node")
+        p.add_argument("--no-cull", action="store_true", help="draw back faces too")
+        p.add_argument("--frustum", action="store_true", help="skip subtrees outside the view frustum")
+        p.add_argument("--portals", action="store_true", help="cull through the scene's portals (building)")
+        p.add_argument("--fov", type=float, default=None, help="vertical field of view in degrees")
+
+    p = sub.add_parser("paint", help="draw one view of a scene with a BSP tree and no z-buffer (PNG)")
+    common(p)
+    p.add_argument("-o", "--output", default="paint.png")
+    p.add_argument("--ids", default=None, help="also write the triangle-id image as a .npy file")
+    p.set_defaults(func=_cmd_paint)
+
+    p = sub.add_parser("flythrough", help="build a BSP tree once and render a camera path (GIF, or MP4 with imageio)")
+    common(p)
+    p.add_argument("-o", "--output", default="flythrough.gif")
+    p.add_argument("--frames", type=int, default=60)
+    p.add_argument("--fps", type=int, default=20)
+    p.set_defaults(func=_cmd_flythrough)
+
+
+def _build(args):
+    from ..cli import _scene_arg
+    from ._tree import BSPTree
+
+    scene = _scene_arg(args.scene)
+    t0 = time.perf_counter()
+    tree = BSPTree(scene, heuristic=args.heuristic, candidates=args.candidates, dtype="float64")
+    build = time.perf_counter() - t0
+    info = tree.info()
+    print(f"{args.scene}: {scene.n_triangles} triangles -> {info['fragments']} fragments "
+          f"({info['splits']} splits), {info['nodes']} nodes, depth {info['depth']}; build {build:.3f} s")
+    return scene, tree
+
+
+def _paint_kwargs(args, tree):
+    if args.portals and getattr(tree.scene, "cells", None) is None:
+        raise ValueError(f"scene {args.scene!r} has no cells and portals (use the built-in 'building' scene)")
+    return dict(order=args.order, cull=not args.no_cull, frustum=args.frustum, portals=True if args.portals else None)
+
+
+def _camera(scene, size, fov):
+    from ..camera import Camera
+
+    w, h = size
+    cam = Camera.default_for(scene, w, h)
+    if fov is not None:
+        cam = Camera(cam.eye, cam.target, cam.up, fov, w, h)
+    return cam
+
+
+def _cmd_paint(args):
+    from PIL import Image
+
+    from ._render import paint
+
+    scene, tree = _build(args)
+    cam = _camera(scene, args.size, args.fov)
+    kw = _paint_kwargs(args, tree)
+    first = paint(tree, cam, full=True, **kw)
+    t0 = time.perf_counter()
+    again = paint(tree, cam, full=True, **kw)
+    frame = time.perf_counter() - t0
+    s = again.stats
+    print(f"paint {args.order}: first frame {first.stats['seconds']:.3f} s (includes compilation), "
+          f"next frame {frame * 1e3:.1f} ms; polygons visited {s['polygons_visited']}/{s['polygons_total']}, "
+          f"drawn {s['drawn']}, backface culled {s['backface_culled']}, skipped {s['skipped']}; "
+          f"nodes visited {s['nodes_visited']}/{s['nodes_total']}"
+          + (f"; cells {s['cells_visible']}/{s['cells_total']}" if "cells_visible" in s else ""))
+    Image.fromarray(again.image).save(args.output)
+    if args.ids:
+        np.save(args.ids, again.ids)
+    print(f"wrote {args.output}")
+
+
+def camera_path(scene, frames, size, fov=None):
+    """Cameras along a fly-through: the scene's ``camera_path`` when it has one (walking through the
+    rooms of the building, looking ahead), else an orbit around the default view's target."""
+    from ..camera import Camera
+
+    w, h = size
+    path = getattr(scene, "camera_path", None)
+    cams = []
+    if path is not None and len(path) >= 2:
+        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        s = np.concatenate([[0], np.cumsum(seg)])
+        along = np.linspace(0, s[-1], frames, endpoint=False)
+        ahead = 0.25 * float(seg.mean())
+        f = fov if fov is not None else 70.0
+        for a in along:
+            eye = np.array([np.interp(a, s, path[:, k]) for k in range(3)])
+            look = np.array([np.interp(min(a + ahead, s[-1]), s, path[:, k]) for k in range(3)])
+            if np.linalg.norm(look - eye) < 1e-6:
+                look = eye + (path[-1] - path[-2])
+            cams.append(Camera(eye, look, (0, 0, 1), f, w, h))
+        return cams
+    base = _camera(scene, size, fov)
+    rel = base.eye - base.target
+    for k in range(frames):
+        ang = 2 * np.pi * k / frames
+        c, sn = np.cos(ang), np.sin(ang)
+        eye = base.target + np.array([c * rel[0] - sn * rel[1], sn * rel[0] + c * rel[1], rel[2]])
+        cams.append(Camera(eye, base.target, base.up, base.fov, w, h))
+    return cams
+
+
+def _cmd_flythrough(args):
+    from PIL import Image
+    from tqdm import tqdm
+
+    from ._render import paint
+
+    if args.frames < 1:
+        raise ValueError(f"--frames must be >= 1, got {args.frames}")
+    out = str(args.output)
+    if not out.lower().endswith((".gif", ".mp4")):
+        raise ValueError(f"output must end in .gif or .mp4, got {out!r}")
+    scene, tree = _build(args)
+    kw = _paint_kwargs(args, tree)
+    cams = camera_path(scene, args.frames, args.size, args.fov)
+    frames, times, drawn = [], [], []
+    for cam in tqdm(cams, desc="frames", unit="frame"):
+        t0 = time.perf_counter()
+        p = paint(tree, cam, full=True, **kw)
+        times.append(time.perf_counter() - t0)
+        drawn.append(p.stats["drawn"])
+        frames.append(p.image)
+    later = times[1:] if len(times) > 1 else times
+    print(f"{len(frames)} frames: first {times[0]:.3f} s (includes compilation), then median "
+          f"{np.median(later) * 1e3:.1f} ms/frame (max {np.max(later) * 1e3:.1f} ms); "
+          f"mean polygons drawn {np.mean(drawn):.0f}/{tree.n_fragments}")
+    if out.lower().endswith(".gif"):
+        imgs = [Image.fromarray(f) for f in frames]
+        imgs[0].save(out, save_all=True, append_images=imgs[1:], duration=int(1000 / max(args.fps, 1)), loop=0)
+    else:
+        try:
+            import imageio.v2 as imageio
+        except ImportError:
+            raise ValueError("writing MP4 needs imageio with an ffmpeg plugin (pip install imageio[ffmpeg]); "
+                             "write a .gif instead") from None
+        imageio.mimwrite(out, frames, fps=args.fps)
+    print(f"wrote {out}")

@@ -1,0 +1,562 @@
+"""Compiled painter's algorithm over a BSP tree, span filling, view-volume culling, and a z-buffer oracle.
+
+* Drawing order: the in-order traversal of Fuchs, Kedem and Naylor (SIGGRAPH 1980): at each node the
+  sign of ``Ax + By + Cz + D`` at the viewpoint picks the farther child (drawn first, back to front)
+  or the nearer one (front to back). Backface culling uses the same sign.
+* Rasteriser: convex polygons, clipped against the near plane, filled at pixel centres with edge
+  functions (Pineda, "A Parallel Algorithm for Polygon Rasterization", SIGGRAPH 1988) and the
+  top-left fill rule; each edge function is evaluated from the lexicographically smaller endpoint,
+  so two polygons sharing an edge get exactly opposite values and neither overlap nor leave gaps.
+* Span filling (front to back): each scanline keeps its filled pixels as a skip list (``nxt[r, c]``
+  is the first open column at or after ``c``, with path halving), so a polygon only touches open
+  pixels; a subtree whose bounding box projects onto filled pixels only is skipped, and drawing
+  stops when the image is full.
+* Culling volumes: a list of convex volumes (an axis box and inward planes each): the view frustum,
+  or one beam per cell seen through portals (Teller and Séquin, "Visibility Preprocessing for
+  Interactive Walkthroughs", SIGGRAPH 1991; Luebke and Georges, "Portals and Mirrors", I3D 1995). A
+  subtree (and a polygon) is skipped when its bounding box misses every volume.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._config import kernel
+
+# counters
+C_NODES, C_NODES_CULLED, C_NODES_OCCLUDED, C_POLYS, C_BACKFACE, C_OUTSIDE, C_DRAWN, C_HIDDEN, C_PIXELS, C_FULL = range(10)
+N_COUNTERS = 10
+PAINTER, SPANS, ZBUFFER = 0, 1, 2
+
+
+@kernel
+def _find(nxt, r, c):
+    """First open column at or after ``c`` on scanline ``r`` (``w`` when none), with path halving."""
+    while nxt[r, c] != c:
+        nc = nxt[r, c]
+        nxt[r, c] = nxt[r, nc]
+        c = nc
+    return c
+
+
+@kernel
+def _lex_less2(ax, ay, bx, by):
+    if ax != bx:
+        return ax < bx
+    return ay < by
+
+
+@kernel
+def _to_camera(x, y, z, cam):
+    px = x - cam[0]
+    py = y - cam[1]
+    pz = z - cam[2]
+    cz = px * cam[3] + py * cam[4] + pz * cam[5]
+    cx = px * cam[6] + py * cam[7] + pz * cam[8]
+    cy = px * cam[9] + py * cam[10] + pz * cam[11]
+    return cx, cy, cz
+
+
+@kernel
+def _prepare(verts, start, n, cam, w, h, qx, qy, qz, sxs, sys_):
+    """Near-clip polygon ``verts[start:start+n]`` in camera space and project it; returns the vertex
+    count of the clipped polygon, with screen coordinates in ``sxs, sys_``."""
+    znear = cam[14]
+    n_in = 0
+    for i in range(n):
+        cx, cy, cz = _to_camera(verts[start + i, 0], verts[start + i, 1], verts[start + i, 2], cam)
+        qx[i] = cx
+        qy[i] = cy
+        qz[i] = cz
+        if cz >= znear:
+            n_in += 1
+    m = 0
+    if n_in == n:
+        for i in range(n):
+            sxs[i] = qx[i]
+            sys_[i] = qy[i]
+            qz[n + i] = qz[i]
+        m = n
+        for i in range(m):
+            z = qz[n + i]
+            sxs[i] = (sxs[i] / (z * cam[12]) + 1.0) * 0.5 * w
+            sys_[i] = (1.0 - sys_[i] / (z * cam[13])) * 0.5 * h
+        return m
+    if n_in == 0:
+        return 0
+    # Sutherland-Hodgman against z >= znear; results in sxs, sys_ (camera x, y) and qz[n + ...] (z)
+    for i in range(n):
+        j = (i + 1) % n
+        zi = qz[i]
+        zj = qz[j]
+        if zi >= znear:
+            sxs[m] = qx[i]
+            sys_[m] = qy[i]
+            qz[n + m] = zi
+            m += 1
+        if (zi >= znear) != (zj >= znear):
+            # canonical endpoint order
+            if zi < zj or (zi == zj and _lex_less2(qx[i], qy[i], qx[j], qy[j])):
+                a = i
+                b = j
+            else:
+                a = j
+                b = i
+            t = (znear - qz[a]) / (qz[b] - qz[a])
+            sxs[m] = qx[a] + t * (qx[b] - qx[a])
+            sys_[m] = qy[a] + t * (qy[b] - qy[a])
+            qz[n + m] = znear
+            m += 1
+    for i in range(m):
+        z = qz[n + i]
+        sxs[i] = (sxs[i] / (z * cam[12]) + 1.0) * 0.5 * w
+        sys_[i] = (1.0 - sys_[i] / (z * cam[13])) * 0.5 * h
+    return m
+
+
+@kernel
+def _raster(sxs, sys_, m, w, h, kind, image, ids, cr, cg, cb, tid, nxt, zbuf, cam, pa, pb, pc, pd,
+            ebx, eby, eex, eey, ek, einc, row_open):
+    """Fill the convex screen polygon ``(sxs, sys_)[:m]``; returns the number of pixels written."""
+    if m < 3:
+        return 0
+    area = 0.0
+    xmin = np.inf
+    xmax = -np.inf
+    ymin = np.inf
+    ymax = -np.inf
+    for i in range(m):
+        j = (i + 1) % m
+        area += sxs[i] * sys_[j] - sxs[j] * sys_[i]
+        xmin = min(xmin, sxs[i])
+        xmax = max(xmax, sxs[i])
+        ymin = min(ymin, sys_[i])
+        ymax = max(ymax, sys_[i])
+    if not (area > 0.0 or area < 0.0):
+        return 0
+    sgn = 1.0 if area > 0.0 else -1.0
+    c0f = max(0.0, np.ceil(xmin - 0.5))
+    c1f = min(w - 1.0, np.floor(xmax - 0.5))
+    r0f = max(0.0, np.ceil(ymin - 0.5))
+    r1f = min(h - 1.0, np.floor(ymax - 0.5))
+    if c0f > c1f or r0f > r1f:
+        return 0
+    c0 = int(c0f)
+    c1 = int(c1f)
+    r0 = int(r0f)
+    r1 = int(r1f)
+    for i in range(m):
+        j = (i + 1) % m
+        if _lex_less2(sxs[i], sys_[i], sxs[j], sys_[j]):
+            ebx[i] = sxs[i]
+            eby[i] = sys_[i]
+            eex[i] = sxs[j] - sxs[i]
+            eey[i] = sys_[j] - sys_[i]
+            ek[i] = sgn
+        else:
+            ebx[i] = sxs[j]
+            eby[i] = sys_[j]
+            eex[i] = sxs[i] - sxs[j]
+            eey[i] = sys_[i] - sys_[j]
+            ek[i] = -sgn
+        # directed edge in the counter-clockwise orientation: its boundary belongs to the polygon
+        # when it is a "top" or "left" edge of this fixed convention
+        ddx = sgn * (sxs[j] - sxs[i])
+        ddy = sgn * (sys_[j] - sys_[i])
+        einc[i] = ddy < 0.0 or (ddy == 0.0 and ddx > 0.0)
+    written = 0
+    for r in range(r0, r1 + 1):
+        py = r + 0.5
+        if kind == SPANS:
+            c = _find(nxt, r, c0)
+        else:
+            c = c0
+        while c <= c1:
+            px = c + 0.5
+            inside = True
+            for i in range(m):
+                val = ek[i] * (eex[i] * (py - eby[i]) - eey[i] * (px - ebx[i]))
+                if val < 0.0 or (val == 0.0 and not einc[i]):
+                    inside = False
+                    break
+            if inside:
+                write = True
+                if kind == ZBUFFER:
+                    dxr = cam[3] + ((2.0 * px / w) - 1.0) * cam[12] * cam[6] + (1.0 - 2.0 * py / h) * cam[13] * cam[9]
+                    dyr = cam[4] + ((2.0 * px / w) - 1.0) * cam[12] * cam[7] + (1.0 - 2.0 * py / h) * cam[13] * cam[10]
+                    dzr = cam[5] + ((2.0 * px / w) - 1.0) * cam[12] * cam[8] + (1.0 - 2.0 * py / h) * cam[13] * cam[11]
+                    den = pa * dxr + pb * dyr + pc * dzr
+                    depth = -(pa * cam[0] + pb * cam[1] + pc * cam[2] + pd) / den if den != 0.0 else np.inf
+                    if not (depth < zbuf[r, c]) or not (depth > 0.0):
+                        write = False
+                    else:
+                        zbuf[r, c] = depth
+                if write:
+                    image[r, c, 0] = cr
+                    image[r, c, 1] = cg
+                    image[r, c, 2] = cb
+                    ids[r, c] = tid
+                    written += 1
+                    if kind == SPANS:
+                        nxt[r, c] = c + 1
+                        row_open[r] -= 1
+            if kind == SPANS:
+                c = _find(nxt, r, c + 1)
+            else:
+                c += 1
+    return written
+
+
+@kernel
+def _box_in_volumes(lo0, lo1, lo2, hi0, hi1, hi2, vol_box, vol_planes, vol_off):
+    """True when the box meets (conservatively) at least one culling volume."""
+    for v in range(vol_box.shape[0]):
+        a0 = max(lo0, vol_box[v, 0])
+        a1 = max(lo1, vol_box[v, 1])
+        a2 = max(lo2, vol_box[v, 2])
+        b0 = min(hi0, vol_box[v, 3])
+        b1 = min(hi1, vol_box[v, 4])
+        b2 = min(hi2, vol_box[v, 5])
+        if a0 > b0 or a1 > b1 or a2 > b2:
+            continue
+        inside = True
+        for q in range(vol_off[v], vol_off[v + 1]):
+            a = vol_planes[q, 0]
+            b = vol_planes[q, 1]
+            c = vol_planes[q, 2]
+            s = vol_planes[q, 3]
+            s += a * (b0 if a > 0.0 else a0)
+            s += b * (b1 if b > 0.0 else a1)
+            s += c * (b2 if c > 0.0 else a2)
+            if s < 0.0:
+                inside = False
+                break
+        if inside:
+            return True
+    return False
+
+
+@kernel
+def _box_occluded(box, node, cam, w, h, nxt):
+    """True when the projection of the box covers no open pixel centre (span filling)."""
+    xmin = np.inf
+    xmax = -np.inf
+    ymin = np.inf
+    ymax = -np.inf
+    for corner in range(8):
+        x = box[node, 3] if corner & 1 else box[node, 0]
+        y = box[node, 4] if corner & 2 else box[node, 1]
+        z = box[node, 5] if corner & 4 else box[node, 2]
+        cx, cy, cz = _to_camera(x, y, z, cam)
+        if not cz > cam[14]:
+            return False
+        sx = (cx / (cz * cam[12]) + 1.0) * 0.5 * w
+        sy = (1.0 - cy / (cz * cam[13])) * 0.5 * h
+        xmin = min(xmin, sx)
+        xmax = max(xmax, sx)
+        ymin = min(ymin, sy)
+        ymax = max(ymax, sy)
+    # one pixel of margin for rounding
+    c0f = max(0.0, np.ceil(xmin - 1.5))
+    c1f = min(w - 1.0, np.floor(xmax + 0.5))
+    r0f = max(0.0, np.ceil(ymin - 1.5))
+    r1f = min(h - 1.0, np.floor(ymax + 0.5))
+    if c0f > c1f or r0f > r1f:
+        return True
+    c0 = int(c0f)
+    c1 = int(c1f)
+    for r in range(int(r0f), int(r1f) + 1):
+        if _find(nxt, r, c0) <= c1:
+            return False
+    return True
+
+
+@kernel
+def _eye_side(planes, node, cam):
+    return planes[node, 0] * cam[0] + planes[node, 1] * cam[1] + planes[node, 2] * cam[2] + planes[node, 3]
+
+
+@kernel
+def draw_order(planes, children, node_polys, eye, front_to_back, cull, depth):
+    """Fragment indices in back-to-front (or front-to-back) order for a viewpoint.
+
+    Parameters
+    ----------
+    planes, children, node_polys
+        The tree (see :class:`spacetrees.bsp.BSPLayout`).
+    eye : (3,) float64
+        Viewpoint.
+    front_to_back : bool
+        Nearer child first (and the node's fragments in reverse), else farther child first.
+    cull : bool
+        Leave out fragments facing away from the viewpoint (and all those whose plane contains it).
+    depth : int
+        Tree depth (sizes the explicit stack).
+
+    Returns
+    -------
+    (F',) int64
+    """
+    cam = np.zeros(3)
+    cam[0] = eye[0]
+    cam[1] = eye[1]
+    cam[2] = eye[2]
+    total = 0
+    for node in range(node_polys.shape[0]):
+        total += node_polys[node, 1] + node_polys[node, 2]
+    out = np.empty(total, np.int64)
+    n_out = 0
+    if planes.shape[0] == 0:
+        return out[:0]
+    stack = np.empty(2 * depth + 8, np.int64)
+    sp = 0
+    stack[sp] = 0
+    sp += 1
+    while sp > 0:
+        sp -= 1
+        e = stack[sp]
+        if e < 0:
+            node = -e - 1
+            s = _eye_side(planes, node, cam)
+            first = node_polys[node, 0]
+            ns = node_polys[node, 1]
+            no = node_polys[node, 2]
+            cnt = ns + no
+            for q in range(cnt):
+                f = first + (cnt - 1 - q if front_to_back else q)
+                if cull:
+                    if f < first + ns and not s > 0.0:
+                        continue
+                    if f >= first + ns and not s < 0.0:
+                        continue
+                out[n_out] = f
+                n_out += 1
+            continue
+        node = e
+        s = _eye_side(planes, node, cam)
+        near = children[node, 0] if s >= 0.0 else children[node, 1]
+        far = children[node, 1] if s >= 0.0 else children[node, 0]
+        if front_to_back:
+            if far >= 0:
+                stack[sp] = far
+                sp += 1
+            stack[sp] = -node - 1
+            sp += 1
+            if near >= 0:
+                stack[sp] = near
+                sp += 1
+        else:
+            if near >= 0:
+                stack[sp] = near
+                sp += 1
+            stack[sp] = -node - 1
+            sp += 1
+            if far >= 0:
+                stack[sp] = far
+                sp += 1
+    return out[:n_out]
+
+
+@kernel
+def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_color, frag_tri, cam, w, h, kind, cull,
+          use_vol, vol_box, vol_planes, vol_off, depth, max_verts, image, ids, counters):
+    """Draw the tree into ``image`` / ``ids`` without a z-buffer.
+
+    Parameters
+    ----------
+    planes, children, node_polys, sub_box, frag_off, frag_verts
+        The tree.
+    frag_color : (F, 3) float64
+        Base colour of each fragment (0..255).
+    frag_tri : (F,) int64
+        Scene triangle id of each fragment (written to ``ids``).
+    cam : (16,) float64
+        ``eye, forward, right, up, tan(fov/2)*aspect, tan(fov/2), znear``.
+    w, h : int
+        Image size.
+    kind : int
+        ``PAINTER`` (back to front, overwrite) or ``SPANS`` (front to back into open spans only).
+    cull : bool
+        Backface culling by the node's sign test.
+    use_vol : bool
+        Skip subtrees and polygons outside every culling volume ``vol_box, vol_planes, vol_off``.
+    depth, max_verts : int
+        Tree depth and largest fragment vertex count (size the scratch arrays).
+    image : (h, w, 3) uint8
+    ids : (h, w) int64
+        Outputs (filled with the background by the caller).
+    counters : (N_COUNTERS,) int64
+        Work counters (see the module constants).
+    """
+    k = planes.shape[0]
+    if k == 0:
+        return
+    size = max_verts + 4
+    qx = np.empty(size)
+    qy = np.empty(size)
+    qz = np.empty(2 * size)
+    sxs = np.empty(2 * size)
+    sys_ = np.empty(2 * size)
+    ebx = np.empty(2 * size)
+    eby = np.empty(2 * size)
+    eex = np.empty(2 * size)
+    eey = np.empty(2 * size)
+    ek = np.empty(2 * size)
+    einc = np.empty(2 * size, np.bool_)
+    nxt = np.empty((h if kind == SPANS else 1, w + 1), np.int64)
+    row_open = np.zeros(h, np.int64)
+    open_total = 0
+    if kind == SPANS:
+        for r in range(h):
+            for c in range(w + 1):
+                nxt[r, c] = c
+            row_open[r] = w
+        open_total = w * h
+    zbuf = np.empty((1, 1))
+    stack = np.empty(2 * depth + 8, np.int64)
+    front_to_back = kind == SPANS
+    sp = 0
+    stack[sp] = 0
+    sp += 1
+    while sp > 0:
+        sp -= 1
+        e = stack[sp]
+        if e < 0:
+            node = -e - 1
+            s = _eye_side(planes, node, cam)
+            first = node_polys[node, 0]
+            ns = node_polys[node, 1]
+            cnt = ns + node_polys[node, 2]
+            for q in range(cnt):
+                f = first + (cnt - 1 - q if front_to_back else q)
+                counters[C_POLYS] += 1
+                facing = s > 0.0 if f < first + ns else s < 0.0
+                if cull and not facing:
+                    counters[C_BACKFACE] += 1
+                    continue
+                a = frag_off[f]
+                nv = frag_off[f + 1] - a
+                if use_vol:
+                    lo0 = np.inf
+                    lo1 = np.inf
+                    lo2 = np.inf
+                    hi0 = -np.inf
+                    hi1 = -np.inf
+                    hi2 = -np.inf
+                    for t in range(a, a + nv):
+                        lo0 = min(lo0, frag_verts[t, 0])
+                        lo1 = min(lo1, frag_verts[t, 1])
+                        lo2 = min(lo2, frag_verts[t, 2])
+                        hi0 = max(hi0, frag_verts[t, 0])
+                        hi1 = max(hi1, frag_verts[t, 1])
+                        hi2 = max(hi2, frag_verts[t, 2])
+                    if not _box_in_volumes(lo0, lo1, lo2, hi0, hi1, hi2, vol_box, vol_planes, vol_off):
+                        counters[C_OUTSIDE] += 1
+                        continue
+                m = _prepare(frag_verts, a, nv, cam, w, h, qx, qy, qz, sxs, sys_)
+                # headlight shading: |cos| between the plane normal and the view axis
+                shade = abs(planes[node, 0] * cam[3] + planes[node, 1] * cam[4] + planes[node, 2] * cam[5])
+                shade = 0.25 + 0.75 * shade
+                cr = np.uint8(min(255.0, frag_color[f, 0] * shade))
+                cg = np.uint8(min(255.0, frag_color[f, 1] * shade))
+                cb = np.uint8(min(255.0, frag_color[f, 2] * shade))
+                px = _raster(sxs, sys_, m, w, h, kind, image, ids, cr, cg, cb, frag_tri[f], nxt, zbuf, cam,
+                             0.0, 0.0, 0.0, 0.0, ebx, eby, eex, eey, ek, einc, row_open)
+                if px > 0:
+                    counters[C_DRAWN] += 1
+                    counters[C_PIXELS] += px
+                    if kind == SPANS:
+                        open_total -= px
+                        if open_total == 0:
+                            counters[C_FULL] = 1
+                            return
+                else:
+                    counters[C_HIDDEN] += 1
+            continue
+        node = e
+        counters[C_NODES] += 1
+        if use_vol and not _box_in_volumes(sub_box[node, 0], sub_box[node, 1], sub_box[node, 2], sub_box[node, 3],
+                                           sub_box[node, 4], sub_box[node, 5], vol_box, vol_planes, vol_off):
+            counters[C_NODES_CULLED] += 1
+            continue
+        if kind == SPANS and _box_occluded(sub_box, node, cam, w, h, nxt):
+            counters[C_NODES_OCCLUDED] += 1
+            continue
+        s = _eye_side(planes, node, cam)
+        near = children[node, 0] if s >= 0.0 else children[node, 1]
+        far = children[node, 1] if s >= 0.0 else children[node, 0]
+        if front_to_back:
+            if far >= 0:
+                stack[sp] = far
+                sp += 1
+            stack[sp] = -node - 1
+            sp += 1
+            if near >= 0:
+                stack[sp] = near
+                sp += 1
+        else:
+            if near >= 0:
+                stack[sp] = near
+                sp += 1
+            stack[sp] = -node - 1
+            sp += 1
+            if far >= 0:
+                stack[sp] = far
+                sp += 1
+
+
+@kernel
+def zbuffer(tris, tri_ids, colors, cam, w, h, cull, image, ids):
+    """Reference z-buffer rendering of triangles (the oracle of the painter's tests).
+
+    Each pixel keeps the triangle with the smallest distance along its pixel ray (the exact
+    ray/plane distance, not an interpolated one); the same rasteriser and fill rule as the painter.
+    Backface culling (``cull``) uses each triangle's own plane.
+    """
+    zb = np.full((h, w), np.inf)
+    qx = np.empty(8)
+    qy = np.empty(8)
+    qz = np.empty(16)
+    sxs = np.empty(16)
+    sys_ = np.empty(16)
+    ebx = np.empty(16)
+    eby = np.empty(16)
+    eex = np.empty(16)
+    eey = np.empty(16)
+    ek = np.empty(16)
+    einc = np.empty(16, np.bool_)
+    nxt = np.empty((1, 1), np.int64)
+    row_open = np.zeros(1, np.int64)
+    verts = np.empty((3, 3))
+    for j in range(tris.shape[0]):
+        for q in range(3):
+            verts[q, 0] = tris[j, 3 * q]
+            verts[q, 1] = tris[j, 3 * q + 1]
+            verts[q, 2] = tris[j, 3 * q + 2]
+        ux = verts[1, 0] - verts[0, 0]
+        uy = verts[1, 1] - verts[0, 1]
+        uz = verts[1, 2] - verts[0, 2]
+        vx = verts[2, 0] - verts[0, 0]
+        vy = verts[2, 1] - verts[0, 1]
+        vz = verts[2, 2] - verts[0, 2]
+        nx = uy * vz - uz * vy
+        ny = uz * vx - ux * vz
+        nz = ux * vy - uy * vx
+        ln = np.sqrt(nx * nx + ny * ny + nz * nz)
+        if not ln > 0.0:
+            continue
+        nx /= ln
+        ny /= ln
+        nz /= ln
+        d = -(nx * verts[0, 0] + ny * verts[0, 1] + nz * verts[0, 2])
+        s = nx * cam[0] + ny * cam[1] + nz * cam[2] + d
+        if cull and not s > 0.0:
+            continue
+        m = _prepare(verts, 0, 3, cam, w, h, qx, qy, qz, sxs, sys_)
+        shade = 0.25 + 0.75 * abs(nx * cam[3] + ny * cam[4] + nz * cam[5])
+        cr = np.uint8(min(255.0, colors[j, 0] * shade))
+        cg = np.uint8(min(255.0, colors[j, 1] * shade))
+        cb = np.uint8(min(255.0, colors[j, 2] * shade))
+        _raster(sxs, sys_, m, w, h, ZBUFFER, image, ids, cr, cg, cb, tri_ids[j], nxt, zb, cam, nx, ny, nz, d,
+                ebx, eby, eex, eey, ek, einc, row_open)
+    return zb

@@ -1,0 +1,326 @@
+"""Ray traversal of the BSP tree: front to back along the ray's t-interval.
+
+At a node with plane ``s(x) = n.x + D`` the ray's interval ``[ta, tb]`` is cut where ``s = -E`` and
+``s = +E`` (``E`` = the build's plane half-thickness plus the rounding slack of ``s`` at the ray's
+origin): the front child (fragments with every vertex at ``s >= -eps``) gets the part with
+``s >= -E``, the back child the part with ``s <= E``, and the node's own (coplanar) fragments the
+part with ``|s| <= E``; the near child is visited first, the far one is pushed with its interval and
+skipped on pop when the best hit lies before it (Naylor and Thibault's ray/BSP traversal; Havran,
+"Heuristic Ray Shooting Algorithms", 2000, ch. 4). Every cut is widened by the ray's rounding slack
+in the safe direction, so the traversal is conservative.
+
+Fragments are tested as their *original* triangle with the shared watertight test, so ``t, u, v``
+equal brute's exactly; a triangle split into several fragments is tested once per ray (a per-chunk
+mailbox stamped with the ray index).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from .._config import RAY_CHUNK, kernel, parallel_kernel
+from .._geometry import GAMMA3, INF, closer, ray_interval_box, ray_setup, ray_slack, sort_hits, tri_hit, widen
+
+_EPS = 2.0**-53
+CLOSEST, ANY, COUNT, FILL = 0, 1, 2, 3
+#: At most this many parallel chunks per query (each allocates a mailbox of one stamp per triangle).
+MAX_CHUNKS = 32
+
+
+@kernel
+def _lower(t, slack):
+    if t > -INF and t < INF:
+        return t - abs(t) * (2.0 * GAMMA3) - slack
+    return t
+
+
+@kernel
+def _upper(t, slack):
+    if t > -INF and t < INF:
+        return t + abs(t) * (2.0 * GAMMA3) + slack
+    return t
+
+
+@kernel
+def _n_chunks(n):
+    # few, large chunks: the mailbox (one stamp per triangle) is allocated once per chunk
+    by_size = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    return max(1, min(by_size, MAX_CHUNKS))
+
+
+@kernel
+def _walk(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose, params, O, D, TMIN, TMAX, i, mode,
+          stack_n, stack_a, stack_b, mail, out_prim, out_t, offset):
+    """One ray through the tree. Returns ``(best_t, best_p, u, v, hits, visits, tests, skips)``."""
+    best_t = INF
+    best_p = -1
+    bu = 0.0
+    bv = 0.0
+    hits = 0
+    visits = 0
+    tests = 0
+    skips = 0
+    tmin = TMIN[i]
+    tmax = TMAX[i]
+    if bounds.shape[0] == 0 or not (tmin <= tmax):
+        return best_t, best_p, bu, bv, hits, visits, tests, skips
+    ox = O[i, 0]
+    oy = O[i, 1]
+    oz = O[i, 2]
+    dx = D[i, 0]
+    dy = D[i, 1]
+    dz = D[i, 2]
+    scale = params[1]
+    slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
+    lo = (np.float64(bounds[0, 0]), np.float64(bounds[0, 1]), np.float64(bounds[0, 2]))
+    hi = (np.float64(bounds[0, 3]), np.float64(bounds[0, 4]), np.float64(bounds[0, 5]))
+    visits += 1
+    ok, t0, t1 = ray_interval_box(lo, hi, ox, oy, oz, 1.0 / dx, 1.0 / dy, 1.0 / dz, tmin, tmax, slack)
+    if not ok:
+        return best_t, best_p, bu, bv, hits, visits, tests, skips
+    omag = max(abs(ox), max(abs(oy), abs(oz)))
+    E = params[0] + 64.0 * _EPS * (3.0 * omag + 2.0 * scale)
+    kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
+    okx = O[i, kx]
+    oky = O[i, ky]
+    okz = O[i, kz]
+    # triangles kept out of the tree: tested by every ray
+    for q in range(loose.shape[0]):
+        row = loose[q]
+        tests += 1
+        t, u, v = tri_hit(tris, row, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+        if t < INF:
+            p = prim_ids[row]
+            if mode == CLOSEST:
+                if closer(t, p, best_t, best_p):
+                    best_t = t
+                    best_p = p
+                    bu = u
+                    bv = v
+                    tmax = t
+            elif mode == ANY:
+                return t, p, bu, bv, hits, visits, tests, skips
+            else:
+                if mode == FILL:
+                    out_prim[offset + hits] = p
+                    out_t[offset + hits] = t
+                hits += 1
+    if planes.shape[0] == 0:
+        return best_t, best_p, bu, bv, hits, visits, tests, skips
+    node = 0
+    ta = max(tmin, _lower(t0, slack))
+    tb = t1
+    sp = 0
+    while True:
+        visits += 1
+        a = planes[node, 0]
+        b = planes[node, 1]
+        c = planes[node, 2]
+        d = planes[node, 3]
+        s0 = a * ox + b * oy + c * oz + d
+        sd = a * dx + b * dy + c * dz
+        if sd == 0.0:
+            inside_f = s0 >= -E
+            inside_b = s0 <= E
+            f_lo = ta if inside_f else INF
+            f_hi = tb if inside_f else -INF
+            b_lo = ta if inside_b else INF
+            b_hi = tb if inside_b else -INF
+            on = inside_f and inside_b
+            n_lo = ta if on else INF
+            n_hi = tb if on else -INF
+            front_near = s0 > 0.0
+        else:
+            tA = (-E - s0) / sd
+            tB = (E - s0) / sd
+            if sd > 0.0:
+                f_lo = max(ta, _lower(tA, slack))
+                f_hi = tb
+                b_lo = ta
+                b_hi = min(tb, _upper(tB, slack))
+                n_lo = f_lo
+                n_hi = b_hi
+                front_near = False
+            else:
+                f_lo = ta
+                f_hi = min(tb, _upper(tA, slack))
+                b_lo = max(ta, _lower(tB, slack))
+                b_hi = tb
+                n_lo = b_lo
+                n_hi = f_hi
+                front_near = True
+        limit = widen(best_t, slack) if mode == CLOSEST else INF
+        if n_lo <= n_hi and n_lo <= limit:
+            first = node_polys[node, 0]
+            last = first + node_polys[node, 1] + node_polys[node, 2]
+            for f in range(first, last):
+                row = frag_src[f]
+                if mail[row] == i:
+                    skips += 1
+                    continue
+                mail[row] = i
+                tests += 1
+                t, u, v = tri_hit(tris, row, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+                if t < INF:
+                    p = prim_ids[row]
+                    if mode == CLOSEST:
+                        if closer(t, p, best_t, best_p):
+                            best_t = t
+                            best_p = p
+                            bu = u
+                            bv = v
+                            tmax = t
+                    elif mode == ANY:
+                        best_t = t
+                        best_p = p
+                        return best_t, best_p, bu, bv, hits, visits, tests, skips
+                    else:
+                        if mode == FILL:
+                            out_prim[offset + hits] = p
+                            out_t[offset + hits] = t
+                        hits += 1
+            limit = widen(best_t, slack) if mode == CLOSEST else INF
+        ch_f = children[node, 0]
+        ch_b = children[node, 1]
+        go_f = ch_f >= 0 and f_lo <= f_hi and f_lo <= limit
+        go_b = ch_b >= 0 and b_lo <= b_hi and b_lo <= limit
+        if go_f and go_b:
+            if front_near:
+                stack_n[sp] = ch_b
+                stack_a[sp] = b_lo
+                stack_b[sp] = b_hi
+                node = ch_f
+                ta = f_lo
+                tb = f_hi
+            else:
+                stack_n[sp] = ch_f
+                stack_a[sp] = f_lo
+                stack_b[sp] = f_hi
+                node = ch_b
+                ta = b_lo
+                tb = b_hi
+            sp += 1
+            continue
+        if go_f:
+            node = ch_f
+            ta = f_lo
+            tb = f_hi
+            continue
+        if go_b:
+            node = ch_b
+            ta = b_lo
+            tb = b_hi
+            continue
+        found = False
+        while sp > 0:
+            sp -= 1
+            if mode != CLOSEST or stack_a[sp] <= widen(best_t, slack):
+                node = stack_n[sp]
+                ta = stack_a[sp]
+                tb = stack_b[sp]
+                found = True
+                break
+        if not found:
+            break
+    return best_t, best_p, bu, bv, hits, visits, tests, skips
+
+
+@parallel_kernel
+def closest(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose, params,
+            O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
+    n = O.shape[0]
+    want = counters.shape[0] > 0
+    size = int(params[2]) + 2
+    nc = _n_chunks(n)
+    per = (n + nc - 1) // nc
+    dummy_p = np.empty(0, np.int64)
+    dummy_t = np.empty(0)
+    for c in prange(nc):
+        stack_n = np.empty(size, np.int64)
+        stack_a = np.empty(size)
+        stack_b = np.empty(size)
+        mail = np.full(tris.shape[0], -1, np.int64)
+        for i in range(c * per, min(n, (c + 1) * per)):
+            t, p, u, v, h, vis, tst, skp = _walk(planes, children, node_polys, frag_src, tris, prim_ids, bounds,
+                                                 loose, params, O, D, TMIN, TMAX, i, CLOSEST, stack_n, stack_a,
+                                                 stack_b, mail, dummy_p, dummy_t, 0)
+            out_t[i] = t
+            out_prim[i] = p
+            out_u[i] = u
+            out_v[i] = v
+            if want:
+                counters[i, 0] = vis
+                counters[i, 1] = tst
+                counters[i, 2] = skp
+
+
+@parallel_kernel
+def any_hit(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose, params,
+            O, D, TMIN, TMAX, out_prim, counters):
+    n = O.shape[0]
+    want = counters.shape[0] > 0
+    size = int(params[2]) + 2
+    nc = _n_chunks(n)
+    per = (n + nc - 1) // nc
+    dummy_p = np.empty(0, np.int64)
+    dummy_t = np.empty(0)
+    for c in prange(nc):
+        stack_n = np.empty(size, np.int64)
+        stack_a = np.empty(size)
+        stack_b = np.empty(size)
+        mail = np.full(tris.shape[0], -1, np.int64)
+        for i in range(c * per, min(n, (c + 1) * per)):
+            t, p, u, v, h, vis, tst, skp = _walk(planes, children, node_polys, frag_src, tris, prim_ids, bounds,
+                                                 loose, params, O, D, TMIN, TMAX, i, ANY, stack_n, stack_a,
+                                                 stack_b, mail, dummy_p, dummy_t, 0)
+            out_prim[i] = p
+            if want:
+                counters[i, 0] = vis
+                counters[i, 1] = tst
+                counters[i, 2] = skp
+
+
+@parallel_kernel
+def count(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose, params,
+          O, D, TMIN, TMAX, out_count, counters):
+    n = O.shape[0]
+    want = counters.shape[0] > 0
+    size = int(params[2]) + 2
+    nc = _n_chunks(n)
+    per = (n + nc - 1) // nc
+    dummy_p = np.empty(0, np.int64)
+    dummy_t = np.empty(0)
+    for c in prange(nc):
+        stack_n = np.empty(size, np.int64)
+        stack_a = np.empty(size)
+        stack_b = np.empty(size)
+        mail = np.full(tris.shape[0], -1, np.int64)
+        for i in range(c * per, min(n, (c + 1) * per)):
+            t, p, u, v, h, vis, tst, skp = _walk(planes, children, node_polys, frag_src, tris, prim_ids, bounds,
+                                                 loose, params, O, D, TMIN, TMAX, i, COUNT, stack_n, stack_a,
+                                                 stack_b, mail, dummy_p, dummy_t, 0)
+            out_count[i] = h
+            if want:
+                counters[i, 0] = vis
+                counters[i, 1] = tst
+                counters[i, 2] = skp
+
+
+@parallel_kernel
+def fill(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose, params,
+         O, D, TMIN, TMAX, offsets, out_prim, out_t):
+    n = O.shape[0]
+    size = int(params[2]) + 2
+    nc = _n_chunks(n)
+    per = (n + nc - 1) // nc
+    for c in prange(nc):
+        stack_n = np.empty(size, np.int64)
+        stack_a = np.empty(size)
+        stack_b = np.empty(size)
+        mail = np.full(tris.shape[0], -1, np.int64)
+        for i in range(c * per, min(n, (c + 1) * per)):
+            if offsets[i + 1] > offsets[i]:
+                _walk(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose, params, O, D, TMIN, TMAX,
+                      i, FILL, stack_n, stack_a, stack_b, mail, out_prim, out_t, offsets[i])
+                sort_hits(out_t, out_prim, offsets[i], offsets[i + 1])
