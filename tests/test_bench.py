@@ -84,12 +84,21 @@ def test_peer_unavailable_skips_and_limits(monkeypatch):
     assert by[("sphere:triangles=320", "bvh")]["status"] == "skipped (320 triangles > limit 100 for bvh)"
     row = by[("cornell", "bvh")]
     assert row["status"] == "ok"
-    for e in row["rays"].values():  # every set over the (zero) time limit: counters only
-        assert e["status"].startswith("skipped (estimated") and e["nodes_per_ray"] > 0
+    for e in row["rays"].values():  # no time at all: counters only
+        assert e["status"] == "skipped (--max-query-seconds 0)" and e["nodes_per_ray"] > 0
         assert "mrays_per_s" not in e and "agreement" not in e
     assert res["scenes"][0]["shadow_rays_from"] == "bvh"
     text = bench.format_report(res)
     assert "skipped (320 triangles" in text and "unavailable: ImportError" in text
+
+
+def test_slow_structures_are_timed_on_a_subset():
+    res = bench.run(_config(scenes=["cornell"], random_rays=3000, max_query_seconds=1e-9, shadows=False))
+    e = res["rows"][0]["rays"]["incoherent"]
+    assert e["n"] == 3000 and e["timed_rays"] == bench.WARMUP_RAYS and "strided rays of 3000" in e["subset"]
+    assert e["mrays_per_s"] > 0 and len(e["seconds_all"]) == 1
+    assert "subset" not in res["rows"][0]["rays"]["coherent"]  # 192 camera rays: all of them
+    assert "* timed on an evenly strided subset" in bench.format_report(res)
 
 
 def test_cost_model_fit_recovers_known_costs():

@@ -149,7 +149,7 @@ def make_config(**overrides):
         "scenes": list(DEFAULT_SCENES), "structures": None, "peers": ["embree", "open3d"], "threads": 2,
         "repeats": 3, "camera": (1024, 1024), "random_rays": 1_000_000, "stats_rays": 65536,
         "shadows": True, "seed": 0, "meshes": default_meshes_dir(), "out": "bench-results",
-        "max_build_seconds": 120.0, "max_query_seconds": 120.0, "max_triangles": {},
+        "max_build_seconds": 120.0, "max_query_seconds": 60.0, "max_triangles": {},
         "embree_processes": True, "plot": True, "progress": True, "quick": False,
     }
     unknown = set(overrides) - set(config)
@@ -338,24 +338,33 @@ def machine_info(threads):
 
 # ---------------------------------------------------------------------------------------- the run
 class _Progress:
+    """A tqdm bar on a terminal; plain time-stamped lines on stderr otherwise (logs, CI)."""
+
     def __init__(self, enabled, total):
         self.bar = None
-        if enabled:
+        self.lines = enabled and not sys.stderr.isatty()
+        self.t0 = time.perf_counter()
+        if enabled and not self.lines:
             try:
                 from tqdm import tqdm
 
-                # disable=None: no bar when stderr is not a terminal (logs, CI)
-                self.bar = tqdm(total=total, file=sys.stderr, unit="step", dynamic_ncols=True, disable=None)
+                self.bar = tqdm(total=total, file=sys.stderr, unit="step", dynamic_ncols=True)
             except ImportError:  # pragma: no cover
-                self.bar = None
+                self.lines = True
+
+    def _line(self, text):
+        if self.lines and text:
+            print(f"[{time.perf_counter() - self.t0:7.1f} s] {text}", file=sys.stderr, flush=True)
 
     def step(self, text=None, n=1):
+        self._line(text)
         if self.bar is not None:
             if text:
                 self.bar.set_description(text)
             self.bar.update(n)
 
     def say(self, text):
+        self._line(text)
         if self.bar is not None:
             self.bar.set_description(text)
 
@@ -512,7 +521,8 @@ def run(config):
                 row["status"] = f"error: {first_call[name]['error']}"
             else:
                 try:
-                    _measure_structure(row, name, scene, sets, repeats, threads, config, ref, ref_name)
+                    _measure_structure(row, name, scene, sets, repeats, threads, config, ref, ref_name,
+                                       lambda text, label=label, name=name: progress.say(f"{label}: {name} {text}"))
                 except Exception as exc:
                     row["status"] = f"error: {type(exc).__name__}: {exc}"
                     traceback.print_exc()
@@ -521,9 +531,17 @@ def run(config):
             _ratios(row, peer_rows)
             rows.append(row)
             gc.collect()
-            progress.step(f"{label}: {name}")
+            progress.step(f"{label}: {name} {_status_line(row)}")
         del sets, ref, tris32
         gc.collect()
+        if config.get("out"):  # partial results, in case a long run is interrupted
+            try:
+                Path(config["out"]).mkdir(parents=True, exist_ok=True)
+                with open(Path(config["out"]) / "bench.partial.json", "w") as fh:
+                    json.dump({"scenes": scene_rows, "rows": rows, "first_call": first_call}, fh, indent=1,
+                              default=_json_default)
+            except OSError:
+                pass
     progress.close()
 
     model = _apply_cost_model(rows)
@@ -539,6 +557,11 @@ def run(config):
         "notes": notes + _standard_notes(config, threads),
     }
     return results
+
+
+def _status_line(row):
+    return row["status"] + "".join(f", {k} {e['mrays_per_s']:.2f} Mrays/s" for k, e in row["rays"].items()
+                                   if e.get("mrays_per_s"))
 
 
 class _threads:
@@ -669,11 +692,17 @@ def _agree_row(row, ref, ref_name, sets):
             row["rays"][name]["agreement"] = agreement(*mine, *theirs, ref_name)
 
 
-def _measure_structure(row, name, scene, sets, repeats, threads, config, ref, ref_name):
+def _measure_structure(row, name, scene, sets, repeats, threads, config, ref, ref_name, say=lambda text: None):
     from . import _config
     from ._validate import prepare_rays
     from .accel import build
 
+    probes = _probe_build(name, scene, threads, float(config["max_build_seconds"]))
+    if probes:
+        row["build_probes"] = probes
+        if probes[-1].get("skip"):
+            row["status"] = probes[-1]["skip"]
+            return
     seconds, acc = [], None
     for k in range(repeats):
         acc = None
@@ -687,23 +716,24 @@ def _measure_structure(row, name, scene, sets, repeats, threads, config, ref, re
     row.update(build_seconds=_median(seconds), build_seconds_all=seconds, nbytes=int(acc.nbytes),
                bytes_per_triangle=acc.nbytes / max(1, scene.n_triangles), build_threads=threads,
                info={k: v for k, v in info.items() if k not in ("structure", "triangles", "build_seconds")})
+    limit = float(config["max_query_seconds"])
     for set_name, (O32, D32, T32) in sets.items():
+        say(f"{set_name} rays (built in {row['build_seconds']:.2f} s)")
         O, D = O32.astype(np.float64), D32.astype(np.float64)
         occl = T32 is not None
-        w = strided(len(O), WARMUP_RAYS)
-        t0 = time.perf_counter()
-        if occl:
-            acc.occluded(O[w], D[w], 0.0, 1.0, threads=threads)
-        else:
-            acc.intersect(O[w], D[w], threads=threads)
-        per_ray = (time.perf_counter() - t0) / max(1, len(w))
-        estimate = per_ray * len(O)
-        e = {"query": "occluded" if occl else "closest", "n": int(len(O)), "estimated_seconds": estimate}
+        n = len(O)
+        w = strided(n, WARMUP_RAYS)
+        for _ in range(2):  # the first call also computes per-structure caches (normals) and touches the layout
+            t0 = time.perf_counter()
+            if occl:
+                acc.occluded(O[w], D[w], 0.0, 1.0, threads=threads)
+            else:
+                acc.intersect(O[w], D[w], threads=threads)
+        per_ray = max((time.perf_counter() - t0) / max(1, len(w)), 1e-12)
+        e = {"query": "occluded" if occl else "closest", "n": int(n), "estimated_seconds": per_ray * n}
         row["rays"][set_name] = e
         # counters on an evenly strided subset (smaller when the structure is very slow on this scene)
-        limit = config["max_query_seconds"]
-        k = min(int(config["stats_rays"]), max(WARMUP_RAYS, int(limit / 4 / max(per_ray, 1e-12))))
-        sub = strided(len(O), k)
+        sub = strided(n, min(int(config["stats_rays"]), max(WARMUP_RAYS, int(limit / 6 / per_ray))))
         if occl:
             _, st = acc.occluded(O[sub], D[sub], 0.0, 1.0, stats=True, threads=threads)
         else:
@@ -712,44 +742,96 @@ def _measure_structure(row, name, scene, sets, repeats, threads, config, ref, re
         e.update(stats_rays=int(len(sub)), nodes_per_ray=summary["nodes"], tests_per_ray=summary["tests"],
                  mailbox_skips_per_ray=summary["mailbox_skips"])
         del st
-        if estimate > limit:
-            e["status"] = f"skipped (estimated {estimate:.0f} s per run > --max-query-seconds {limit:g})"
+        # the counter run saw many more rays than the warm-up: a safer estimate of the cost per ray
+        per_ray = max(per_ray, (time.perf_counter() - t0) / max(1, len(sub) + len(w)))
+        if limit <= 0:
+            e["status"] = "skipped (--max-query-seconds 0)"
             continue
-        reps = repeats if estimate * repeats <= config["max_query_seconds"] else 1
+        # timed runs (public API, then the kernel alone) within about `limit` seconds in all: all the rays when a
+        # run fits in a quarter of it, else an evenly strided subset that does (reported as such)
+        timed = strided(n, max(WARMUP_RAYS, int(limit / 4 / per_ray))) if per_ray * n * 4 > limit else None
+        if timed is not None and len(timed) >= n:
+            timed = None
+        if timed is not None:
+            O, D = np.ascontiguousarray(O[timed]), np.ascontiguousarray(D[timed])
+            e["timed_rays"] = int(len(O))
+            e["subset"] = (f"timed on {len(O)} strided rays of {n} (a full run was estimated at "
+                           f"{per_ray * n:.0f} s, over a quarter of --max-query-seconds {limit:g})")
+        m = len(O)
+        reps = max(1, min(repeats, int(limit / 2.5 / (per_ray * m))))
         if occl:
             result, secs = _timed(lambda: acc.occluded(O, D, 0.0, 1.0, threads=threads), reps)
             e["hit_fraction"] = float(np.mean(result))
         else:
             result, secs = _timed(lambda: acc.intersect(O, D, threads=threads), reps)
             e["hit_fraction"] = float(np.mean(result.prim >= 0))
-        e.update(seconds=_median(secs), seconds_all=secs, mrays_per_s=_rate(len(O), _median(secs)))
+        e.update(seconds=_median(secs), seconds_all=secs, mrays_per_s=_rate(m, _median(secs)))
         # the traversal kernel alone: rays validated beforehand, no result packaging
         P = prepare_rays(O, D, 0.0, 1.0 if occl else np.inf)
-        n = len(O)
         none = np.zeros((0, 3), np.int64)
         if occl:
-            out_p = np.full(n, -1, np.int64)
+            out_p = np.full(m, -1, np.int64)
 
             def kern():
                 out_p.fill(-1)
                 acc._run(acc._k_any, threads, *P[:4], out_p, none)
         else:
-            bufs = (np.empty(n), np.empty(n, np.int64), np.empty(n), np.empty(n))
+            bufs = (np.empty(m), np.empty(m, np.int64), np.empty(m), np.empty(m))
 
             def kern():
                 acc._run(acc._k_closest, threads, *P[:4], *bufs, none)
         _, ksecs = _timed(kern, reps)
-        e.update(kernel_seconds=_median(ksecs), kernel_seconds_all=ksecs,
-                 kernel_mrays_per_s=_rate(n, _median(ksecs)))
+        e.update(kernel_seconds=_median(ksecs), kernel_seconds_all=ksecs, kernel_mrays_per_s=_rate(m, _median(ksecs)))
         del P
-        # agreement with the reference peer
+        # agreement with the reference peer (on the timed rays)
         if ref_name is not None and set_name in ref.get(ref_name, {}):
+            theirs = ref[ref_name][set_name]
             if occl:
-                e["agreement"] = occlusion_agreement(result, ref[ref_name][set_name], ref_name)
+                theirs = theirs if timed is None else theirs[timed]
+                e["agreement"] = occlusion_agreement(result, theirs, ref_name)
             else:
-                e["agreement"] = agreement(result.t, result.prim, *ref[ref_name][set_name], ref_name)
+                t_ref, p_ref = theirs if timed is None else (theirs[0][timed], theirs[1][timed])
+                e["agreement"] = agreement(result.t, result.prim, t_ref, p_ref, ref_name)
         del result
     del acc
+
+
+PROBE_MIN_TRIANGLES = 2000
+PROBE_EXPONENT = 1.5
+
+
+def _probe_build(name, scene, threads, limit):
+    """Guard against builds far over ``limit`` seconds, which cannot be interrupted once started.
+
+    Builds on strided samples of 1/64 and 1/8 of the triangles (those of at least
+    ``PROBE_MIN_TRIANGLES``) and extrapolates ``t * (m / m_sample) ** PROBE_EXPONENT`` (a
+    conservative, super-linear growth); returns the probes, the last with a ``skip`` reason when the
+    full build is predicted over ``limit``.
+    """
+    from . import _config
+    from .accel import build
+    from .scene import Scene
+
+    m = scene.n_triangles
+    probes = []
+    for div in (64, 8):
+        k = m // div
+        if k < PROBE_MIN_TRIANGLES:
+            continue
+        idx = strided(m, k)
+        sample = Scene(scene.vertices, scene.faces[idx], scene.geom[idx])
+        with _threads(_config, threads):
+            acc = build(sample, name)
+        t = acc.build_seconds
+        del acc
+        predicted = t * (m / k) ** PROBE_EXPONENT
+        probe = {"triangles": int(k), "seconds": t, "predicted_seconds": predicted}
+        probes.append(probe)
+        if predicted > limit:
+            probe["skip"] = (f"skipped (build predicted at {predicted:.0f} s from {t:.1f} s on {k} sampled triangles "
+                             f"> --max-build-seconds {limit:g})")
+            break
+    return probes
 
 
 def _ratios(row, peer_rows):
@@ -773,13 +855,13 @@ def _apply_cost_model(rows):
             continue
         for e in r["rays"].values():
             if e.get("query") == "closest" and e.get("kernel_seconds") and e.get("nodes_per_ray") is not None:
-                samples.append((e["nodes_per_ray"], e["tests_per_ray"], e["kernel_seconds"] / e["n"]))
+                samples.append((e["nodes_per_ray"], e["tests_per_ray"], e["kernel_seconds"] / e.get("timed_rays", e["n"])))
                 entries.append(e)
     model = fit_cost_model(samples)
     for r in rows:
         for e in r["rays"].values():
             if e.get("kernel_seconds") and e.get("n"):
-                e["measured_ns_per_ray"] = e["kernel_seconds"] / e["n"] * 1e9
+                e["measured_ns_per_ray"] = e["kernel_seconds"] / e.get("timed_rays", e["n"]) * 1e9
             if model and e.get("nodes_per_ray") is not None:
                 e["model_ns_per_ray"] = e["nodes_per_ray"] * model["B_ns"] + e["tests_per_ray"] * model["I_ns"]
     if model:
@@ -892,7 +974,7 @@ def format_report(results):
 
         def g(s, key, spec=".2f"):
             e = R.get(s, {})
-            return _fmt(e.get(key), spec) if "status" not in e else "skip"
+            return _fmt(e.get(key), spec) + ("*" if "subset" in e else "") if "status" not in e else "skip"
 
         note = r["status"] if r["status"] != "ok" else ""
         if r["structure"] == "embree" and r["status"] == "ok":
@@ -917,6 +999,9 @@ def format_report(results):
                      g("shadow", "mrays_per_s"), g("shadow", "ratio_vs_embree"), note])
     out += ["", "Throughput (public API; ratios against the peers measured in this run on the same rays)",
             _table(header, body)]
+    if any("subset" in e for r in results["rows"] for e in r["rays"].values()):
+        out.append("  * timed on an evenly strided subset of the rays (a full run would exceed a quarter of "
+                   "--max-query-seconds)")
 
     header = ["scene", "structure", "rays", "kernel Mr/s", "xEmb", "nodes/ray", "tests/ray", "skips/ray",
               "meas ns/ray", "model ns/ray", "mismatch", "t rel med", "t rel max"]
@@ -927,7 +1012,8 @@ def format_report(results):
         for s, e in r["rays"].items():
             a = e.get("agreement", {})
             body.append([r["scene"], r["structure"], s + ("" if e["query"] == "closest" else " (occl)"),
-                         _fmt(e.get("kernel_mrays_per_s")) if "status" not in e else "skip",
+                         _fmt(e.get("kernel_mrays_per_s")) + ("*" if "subset" in e else "") if "status" not in e
+                         else "skip",
                          _fmt(e.get("kernel_ratio_vs_embree")), _fmt(e.get("nodes_per_ray"), ".1f"),
                          _fmt(e.get("tests_per_ray"), ".1f"), _fmt(e.get("mailbox_skips_per_ray"), ".1f"),
                          _fmt(e.get("measured_ns_per_ray"), ".0f"), _fmt(e.get("model_ns_per_ray"), ".0f"),
@@ -1016,6 +1102,7 @@ def write(results, out_dir, with_plot=True):
     paths = [out / "bench.json"]
     with open(paths[0], "w") as fh:
         json.dump(results, fh, indent=1, default=_json_default)
+    (out / "bench.partial.json").unlink(missing_ok=True)
     if with_plot:
         try:
             plot(results, out / "bench.png")
@@ -1065,8 +1152,8 @@ def _add_arguments(p):
     p.add_argument("--max-build-seconds", type=float, default=120.0,
                    help="a structure whose build takes longer is skipped on scenes at least as large")
     p.add_argument("--max-query-seconds", type=float, default=None,
-                   help="skip a ray set whose estimated run (from a warm-up subset) takes longer (default 120, "
-                        "--quick 5)")
+                   help="time budget per structure and ray set: when a full run (estimated from a warm-up subset) "
+                        "would take over a quarter of it, time an evenly strided subset that fits (default 60, --quick 5)")
     p.add_argument("--max-triangles", default="", help="per-structure size limits, e.g. bsp=300000,octree=2000000")
     p.add_argument("--no-embree-processes", action="store_true",
                    help="measure Embree in one thread only (no multi-process figure)")
@@ -1089,7 +1176,7 @@ def config_from_args(args):
         stats_rays=args.stats_rays if args.stats_rays is not None else (16384 if quick else 65536),
         shadows=not args.no_shadows, seed=args.seed, meshes=args.meshes or default_meshes_dir(), out=args.out,
         max_build_seconds=args.max_build_seconds,
-        max_query_seconds=args.max_query_seconds if args.max_query_seconds is not None else (5.0 if quick else 120.0),
+        max_query_seconds=args.max_query_seconds if args.max_query_seconds is not None else (5.0 if quick else 60.0),
         max_triangles=_parse_limits(args.max_triangles), embree_processes=not args.no_embree_processes,
         plot=not args.no_plot, progress=not args.no_progress, quick=quick,
     )
