@@ -13,6 +13,7 @@ from .accel import AllHits, Accelerator, Hits, RayStats, build, load_structure, 
 from .camera import Camera
 from .demo import demo_scene, demo_scenes
 from .scene import Scene, load
+from .bsp import BSPTree, paint  # noqa: E402  (a broken bsp package must fail loudly here)
 
 __version__ = "0.1.0"
 
