@@ -248,8 +248,7 @@ def test_corrupt_layout_is_rejected(tmp_path):
     good = dict(np.load(path))
     bad_cases = {
         "layout_items": lambda a: a + 1000,
-        "layout_cell_start": lambda a: a[::-1].copy(),
-        "layout_cell_child": lambda a: np.where(a >= 0, 0, a).astype(np.int32),
+        "layout_cells": lambda a: np.where(a < 0, -1, a + 7).astype(np.int32),
         "layout_grid_dims": lambda a: a * 50,
         "layout_params": lambda a: np.array([3, 1], np.int64),
     }

@@ -39,11 +39,10 @@ class GridLayout(NamedTuple):
     grid_dims : (g, 4) int64
         ``nx, ny, nz, first``: the grid's resolution and its first cell in the cell arrays (cells of a
         grid are consecutive, x fastest: ``first + (k*ny + j)*nx + i``).
-    cell_start : (c + 1,) int64
-        CSR offsets: cell ``q`` lists ``items[cell_start[q]:cell_start[q+1]]``.
-    cell_child : (c,) int32
-        Grid index of the finer grid a cell holds (its own list is then empty), ``-1`` otherwise.
-        A child always comes after its parent in the grid order.
+    cells : (c, 2) int32
+        ``(start, count)``: with ``count >= 0`` the cell lists ``items[start:start+count]``; with
+        ``count < 0`` it holds the finer grid ``-count - 1`` instead (nested grids), which always
+        comes after its parent in the grid order. One 8-byte load per cell visited.
     items : (k,) int32
         Rows of ``tris`` listed by the cells, ascending within a cell.
     tris : (m', 9) float32 or float64
@@ -56,8 +55,7 @@ class GridLayout(NamedTuple):
 
     grid_box: np.ndarray
     grid_dims: np.ndarray
-    cell_start: np.ndarray
-    cell_child: np.ndarray
+    cells: np.ndarray
     items: np.ndarray
     tris: np.ndarray
     prim_ids: np.ndarray
@@ -119,7 +117,7 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells):
     """Bin ``tris`` into a root grid of ``resolution`` and, while ``max_depth`` allows, a finer grid in
     every cell listing more than ``threshold`` triangles (``sub_density`` cells per triangle of it).
 
-    Returns the layout arrays ``grid_box, grid_dims, cell_start, cell_child, items`` and the number of
+    Returns the layout arrays ``grid_box, grid_dims, cells, items`` and the number of
     levels built.
     """
     m = len(tris)
@@ -198,12 +196,17 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells):
         all_counts.append(np.where(keep, cell_counts, 0))
         all_child.append(child)
     counts = np.concatenate(all_counts)
-    cell_start = np.zeros(len(counts) + 1, np.int64)
-    np.cumsum(counts, out=cell_start[1:])
+    child = np.concatenate(all_child).astype(np.int64)
+    start = np.zeros(len(counts), np.int64)
+    np.cumsum(counts[:-1], out=start[1:])
+    if len(counts) and start[-1] + counts[-1] >= 2**31:
+        raise ValueError("the grid would hold 2**31 or more triangle references; lower the resolution/density")
+    cells = np.empty((len(counts), 2), np.int32)
+    cells[:, 0] = start
+    cells[:, 1] = np.where(child >= 0, -child - 1, counts)
     return (
         np.ascontiguousarray(np.concatenate(boxes)), np.ascontiguousarray(np.concatenate(dims)),
-        cell_start, np.ascontiguousarray(np.concatenate(all_child)),
-        np.ascontiguousarray(np.concatenate(all_items)), levels,
+        cells, np.ascontiguousarray(np.concatenate(all_items)), levels,
     )
 
 
@@ -248,7 +251,7 @@ class _GridBase(Accelerator):
         tris = np.ascontiguousarray(tris[ids])
         if len(tris) == 0:
             e = np.zeros
-            self.layout = GridLayout(e((0, 6)), e((0, 4), np.int64), e(1, np.int64), e(0, np.int32),
+            self.layout = GridLayout(e((0, 6)), e((0, 4), np.int64), e((0, 2), np.int32),
                                      e(0, np.int32), tris, ids, np.array([mailbox, 0], np.int64))
             self._restore()
             return
@@ -258,9 +261,9 @@ class _GridBase(Accelerator):
             _check_cells(want, max_cells, f"density {density} over {len(tris):,} triangles")
             res = auto_resolution((hi - lo)[None], [want])[0]
             _check_cells(int(np.prod(res)), max_cells, f"density {density} over {len(tris):,} triangles")
-        grid_box, grid_dims, cell_start, cell_child, items, levels = build_grids(
+        grid_box, grid_dims, cells, items, levels = build_grids(
             tris, res, sub_density, threshold, max_depth, max_cells)
-        self.layout = GridLayout(grid_box, grid_dims, cell_start, cell_child, items, tris, ids,
+        self.layout = GridLayout(grid_box, grid_dims, cells, items, tris, ids,
                                  np.array([mailbox, levels], np.int64))
         self._restore()
 
@@ -273,8 +276,8 @@ class _GridBase(Accelerator):
         def fail(why):
             raise ValueError(f"corrupt {self.NAME} structure: {why}")
 
-        want = {"grid_box": (np.float64, 2), "grid_dims": (np.int64, 2), "cell_start": (np.int64, 1),
-                "cell_child": (np.int32, 1), "items": (np.int32, 1), "prim_ids": (np.int64, 1),
+        want = {"grid_box": (np.float64, 2), "grid_dims": (np.int64, 2), "cells": (np.int32, 2),
+                "items": (np.int32, 1), "prim_ids": (np.int64, 1),
                 "params": (np.int64, 1)}
         for name, (dt, nd) in want.items():
             a = getattr(L, name)
@@ -283,8 +286,8 @@ class _GridBase(Accelerator):
         if L.tris.dtype != np.dtype(self.dtype) or L.tris.ndim != 2 or L.tris.shape[1] != 9:
             fail(f"tris must be (m, 9) {np.dtype(self.dtype).name}")
         g = len(L.grid_box)
-        c = len(L.cell_child)
-        if L.grid_box.shape != (g, 6) or L.grid_dims.shape != (g, 4) or L.cell_start.shape != (c + 1,):
+        c = len(L.cells)
+        if L.grid_box.shape != (g, 6) or L.grid_dims.shape != (g, 4) or L.cells.shape != (c, 2):
             fail("grid and cell arrays have inconsistent shapes")
         if L.prim_ids.shape != (len(L.tris),) or L.params.shape != (2,):
             fail("prim_ids or params have the wrong shape")
@@ -297,37 +300,41 @@ class _GridBase(Accelerator):
             fail("grid resolutions must be positive")
         if g and np.any(np.prod(L.grid_dims[:, :3].astype(np.float64), axis=1) + L.grid_dims[:, 3] > c):
             fail("a grid's cells lie outside the cell arrays")
-        if L.cell_start[0] != 0 or L.cell_start[-1] != len(L.items) or np.any(np.diff(L.cell_start) < 0):
-            fail("cell offsets are not a CSR index into items")
+        start = L.cells[:, 0].astype(np.int64)
+        cnt = L.cells[:, 1].astype(np.int64)
+        leaf = cnt >= 0
+        if np.any(start < 0) or np.any(start[leaf] + cnt[leaf] > len(L.items)):
+            fail("cell lists lie outside items")
+        child = np.where(leaf, -1, -cnt - 1)
         if len(L.items) and (L.items.min() < 0 or L.items.max() >= len(L.tris)):
             fail("cell items out of range")
-        if c and (L.cell_child.min() < -1 or L.cell_child.max() >= g):
+        if c and child.max() >= g:
             fail("cell children out of range")
         if len(L.prim_ids) and (L.prim_ids.min() < 0 or L.prim_ids.max() >= self.scene.n_triangles):
             fail("prim_ids out of range")
         if (g == 0) != (c == 0):
             fail("cells without grids")
-        depth = _build.grid_depths(L.grid_dims, L.cell_child)
+        depth = _build.grid_depths(L.grid_dims, child)
         if g and (depth.min() < 0 or depth.max() >= _traverse.MAX_LEVELS):
             fail("grid nesting is inconsistent or deeper than the traversal supports")
         self.depth = int(depth.max()) if g else 0
 
     def _info(self):
         L = self.layout
-        counts = np.diff(L.cell_start)
-        leaf = L.cell_child < 0
+        leaf = L.cells[:, 1] >= 0
+        counts = np.where(leaf, L.cells[:, 1], 0).astype(np.int64)
         nonempty = counts > 0
         out = {
             "depth": self.depth,
             "grids": int(len(L.grid_box)),
-            "cells": int(len(L.cell_child)),
+            "cells": int(len(L.cells)),
             "nonempty_cells": int(nonempty.sum()),
             "empty_cell_fraction": float(1 - nonempty.sum() / max(1, leaf.sum())),
             "references": int(len(L.items)),
             "references_per_triangle": float(len(L.items) / max(1, len(L.tris))),
             "mean_triangles_per_nonempty_cell": float(counts[nonempty].mean()) if nonempty.any() else 0.0,
             "max_triangles_per_cell": int(counts.max()) if len(counts) else 0,
-            "cells_per_triangle": float(len(L.cell_child) / max(1, len(L.tris))),
+            "cells_per_triangle": float(len(L.cells) / max(1, len(L.tris))),
             "mailbox": int(L.params[0]),
         }
         if len(L.grid_box):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .._config import kernel, parallel_kernel
+from .._config import inline_kernel, kernel, parallel_kernel
 from .._geometry import tri_box_overlap
 
 #: Cell boxes are enlarged by this fraction of the cell size...
@@ -25,13 +25,13 @@ REL_PAD = 1e-6
 ABS_PAD = 1e-9
 
 
-@kernel
+@inline_kernel
 def cell_pad(cs, scale):
     """Enlargement of a cell's half size ``cs/2`` for the conservative overlap test."""
     return REL_PAD * cs + ABS_PAD * scale
 
 
-@kernel
+@inline_kernel
 def _range(lo, hi, glo, cs, n, e):
     """Cell index range ``[i0, i1]`` (clamped) of the interval ``[lo, hi]`` grown by ``e``."""
     a = np.floor((lo - e - glo) / cs)

@@ -28,8 +28,8 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .._config import RAY_CHUNK, kernel, parallel_kernel
-from .._geometry import INF, closer, ray_interval_box, ray_setup, ray_slack, sort_hits, tri_hit, widen
+from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
+from .._geometry import INF, SLAB_SCALE, closer, ray_setup, ray_slack, sort_hits, tri_hit, widen
 
 #: Grid levels a walk can descend through (root included); builders cap ``max_depth`` below it.
 MAX_LEVELS = 8
@@ -38,7 +38,7 @@ ANY = 1
 ALL = 2
 
 
-@kernel
+@inline_kernel
 def _scale(grid_box):
     """Largest absolute coordinate of the root grid's box (0 when there is no grid)."""
     if grid_box.shape[0] == 0:
@@ -49,7 +49,35 @@ def _scale(grid_box):
     return s
 
 
-@kernel
+@inline_kernel
+def _clip(grid_box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
+    """Conservative ``[t0, t1]`` of the ray inside the root grid's box (as :func:`ray_interval_box`)."""
+    t0 = tmin
+    t1 = widen(tmax, slack)
+    for axis in range(3):
+        if axis == 0:
+            o, inv = ox, ix
+        elif axis == 1:
+            o, inv = oy, iy
+        else:
+            o, inv = oz, iz
+        lo = grid_box[0, axis]
+        hi = grid_box[0, axis + 3]
+        if inv >= 0.0:
+            a = (lo - o) * inv
+            b = (hi - o) * inv
+        else:
+            a = (hi - o) * inv
+            b = (lo - o) * inv
+        b = b * SLAB_SCALE + slack
+        if a > t0:
+            t0 = a
+        if b < t1:
+            t1 = b
+    return t0, t1
+
+
+@inline_kernel
 def _cell_of(p, lo, cs, n):
     """Index of the cell holding coordinate ``p`` along one axis, clamped to ``[0, n-1]``."""
     x = np.floor((p - lo) / cs)
@@ -60,7 +88,7 @@ def _cell_of(p, lo, cs, n):
     return int(x)
 
 
-@kernel
+@inline_kernel
 def _cross(c, lo, cs, o, d, inv):
     """Distance at which the ray leaves cell ``c`` along one axis (``inf`` when parallel to it)."""
     if d > 0.0 and inv < INF:
@@ -70,7 +98,7 @@ def _cross(c, lo, cs, o, d, inv):
     return INF
 
 
-@kernel
+@inline_kernel
 def _step(d, inv):
     if d > 0.0 and inv < INF:
         return 1
@@ -79,8 +107,8 @@ def _step(d, inv):
     return 0
 
 
-@kernel
-def _walk(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params, scale,
+@inline_kernel
+def _walk(grid_box, grid_dims, cells, items, tris, prim_ids, params, scale,
           ray, ox, oy, oz, dx, dy, dz, tmin, tmax, mode, mbox, si, sf, buf_p, buf_t):
     """Trace one ray through the (nested) grid.
 
@@ -88,8 +116,8 @@ def _walk(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, pa
     -------
     best_t, best_p, bu, bv : closest (or any) hit; ``best_p = -1`` on a miss
     visits, tests, skips : cells visited, triangle tests, tests avoided by the mailbox
-    nh : number of distinct hits in ``buf_p[:nh]`` / ``buf_t[:nh]`` (``mode == ALL``)
-    buf_p, buf_t : the hit buffers (reallocated when they had to grow)
+    nh : number of distinct hits in ``buf_p[:nh]`` / ``buf_t[:nh]`` (``mode == ALL``), or
+        ``len(buf_p) + 1`` when they do not fit (the caller grows the buffers and walks again)
     """
     best_t = INF
     best_p = -1
@@ -100,15 +128,14 @@ def _walk(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, pa
     skips = 0
     nh = 0
     if grid_box.shape[0] == 0 or not (tmin <= tmax):
-        return best_t, best_p, bu, bv, visits, tests, skips, nh, buf_p, buf_t
+        return best_t, best_p, bu, bv, visits, tests, skips, nh
     ivx = 1.0 / dx
     ivy = 1.0 / dy
     ivz = 1.0 / dz
     slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
-    hit, t0, t1 = ray_interval_box(grid_box[0, 0:3], grid_box[0, 3:6], ox, oy, oz, ivx, ivy, ivz,
-                                   tmin, tmax, slack)
-    if not hit:
-        return best_t, best_p, bu, bv, visits, tests, skips, nh, buf_p, buf_t
+    t0, t1 = _clip(grid_box, ox, oy, oz, ivx, ivy, ivz, tmin, tmax, slack)
+    if not t0 <= t1:
+        return best_t, best_p, bu, bv, visits, tests, skips, nh
     kx, ky, kz, shx, shy, shz = ray_setup(dx, dy, dz)
     if kx == 0:
         okx = ox
@@ -199,8 +226,9 @@ def _walk(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, pa
                     else:
                         tmz = _cross(cz, loz, csz, oz, dz, ivz)
             tcur = t_out
-            child = cell_child[cell]
-            if child >= 0 and lev + 1 < MAX_LEVELS:
+            c0 = cells[cell, 0]
+            cn = cells[cell, 1]
+            if cn < 0 and lev + 1 < MAX_LEVELS:  # the cell holds grid -cn-1
                 si[lev, 0] = g
                 si[lev, 1] = cx
                 si[lev, 2] = cy
@@ -212,12 +240,12 @@ def _walk(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, pa
                 sf[lev, 3] = tend
                 sf[lev, 4] = tcur
                 lev += 1
-                g = child
+                g = -cn - 1
                 ta = t_in
                 tend = t_out
                 pushed = True
                 break
-            for q in range(cell_start[cell], cell_start[cell + 1]):
+            for q in range(c0, c0 + cn):
                 j = items[q]
                 if mb > 0:
                     slot = j & (mb - 1)
@@ -238,9 +266,11 @@ def _walk(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, pa
                             bv = v
                             cur_tmax = t
                     elif mode == ANY:
-                        return t, p, u, v, visits, tests, skips, nh, buf_p, buf_t
+                        return t, p, u, v, visits, tests, skips, nh
                     else:
-                        nh, buf_p, buf_t = _insert(buf_p, buf_t, nh, p, t)
+                        nh = _insert(buf_p, buf_t, nh, p, t)
+                        if nh > buf_p.shape[0]:
+                            return best_t, best_p, bu, bv, visits, tests, skips, nh
             while last and lev > 0:  # this grid is done: resume the parent's walk
                 lev -= 1
                 g = si[lev, 0]
@@ -267,12 +297,13 @@ def _walk(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, pa
                 break
         if not pushed:
             break
-    return best_t, best_p, bu, bv, visits, tests, skips, nh, buf_p, buf_t
+    return best_t, best_p, bu, bv, visits, tests, skips, nh
 
 
 @kernel
 def _insert(buf_p, buf_t, nh, p, t):
-    """Insert hit ``(p, t)`` into the prim-sorted list ``buf_p[:nh]`` unless ``p`` is already there."""
+    """Insert hit ``(p, t)`` into the prim-sorted list ``buf_p[:nh]`` unless ``p`` is already there;
+    returns the new length (``len(buf_p) + 1`` when it does not fit)."""
     lo = 0
     hi = nh
     while lo < hi:
@@ -282,24 +313,19 @@ def _insert(buf_p, buf_t, nh, p, t):
         else:
             hi = mid
     if lo < nh and buf_p[lo] == p:
-        return nh, buf_p, buf_t
+        return nh
     if nh == buf_p.shape[0]:
-        np_ = np.empty(2 * nh, np.int64)
-        nt = np.empty(2 * nh)
-        np_[:nh] = buf_p[:nh]
-        nt[:nh] = buf_t[:nh]
-        buf_p = np_
-        buf_t = nt
+        return nh + 1
     for k in range(nh, lo, -1):
         buf_p[k] = buf_p[k - 1]
         buf_t[k] = buf_t[k - 1]
     buf_p[lo] = p
     buf_t[lo] = t
-    return nh + 1, buf_p, buf_t
+    return nh + 1
 
 
 @parallel_kernel
-def closest(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params,
+def closest(grid_box, grid_dims, cells, items, tris, prim_ids, params,
             O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
@@ -312,8 +338,8 @@ def closest(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, 
         buf_p = np.empty(1, np.int64)
         buf_t = np.empty(1)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            bt, bp, bu, bv, visits, tests, skips, nh, buf_p, buf_t = _walk(
-                grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params, scale, i,
+            bt, bp, bu, bv, visits, tests, skips, nh = _walk(
+                grid_box, grid_dims, cells, items, tris, prim_ids, params, scale, i,
                 O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], CLOSEST,
                 mbox, si, sf, buf_p, buf_t)
             out_t[i] = bt
@@ -327,7 +353,7 @@ def closest(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, 
 
 
 @parallel_kernel
-def any_hit(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params,
+def any_hit(grid_box, grid_dims, cells, items, tris, prim_ids, params,
             O, D, TMIN, TMAX, out_prim, counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
@@ -340,8 +366,8 @@ def any_hit(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, 
         buf_p = np.empty(1, np.int64)
         buf_t = np.empty(1)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            bt, bp, bu, bv, visits, tests, skips, nh, buf_p, buf_t = _walk(
-                grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params, scale, i,
+            bt, bp, bu, bv, visits, tests, skips, nh = _walk(
+                grid_box, grid_dims, cells, items, tris, prim_ids, params, scale, i,
                 O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], ANY,
                 mbox, si, sf, buf_p, buf_t)
             out_prim[i] = bp
@@ -352,7 +378,7 @@ def any_hit(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, 
 
 
 @parallel_kernel
-def count(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params,
+def count(grid_box, grid_dims, cells, items, tris, prim_ids, params,
           O, D, TMIN, TMAX, out_count, counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
@@ -365,10 +391,18 @@ def count(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, pa
         buf_p = np.empty(16, np.int64)
         buf_t = np.empty(16)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            bt, bp, bu, bv, visits, tests, skips, nh, buf_p, buf_t = _walk(
-                grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params, scale, i,
+            bt, bp, bu, bv, visits, tests, skips, nh = _walk(
+                grid_box, grid_dims, cells, items, tris, prim_ids, params, scale, i,
                 O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], ALL,
                 mbox, si, sf, buf_p, buf_t)
+            while nh > buf_p.shape[0]:  # more distinct hits than the buffers hold: grow, walk again
+                buf_p = np.empty(2 * buf_p.shape[0], np.int64)
+                buf_t = np.empty(2 * buf_t.shape[0])
+                mbox[:] = -1
+                bt, bp, bu, bv, visits, tests, skips, nh = _walk(
+                    grid_box, grid_dims, cells, items, tris, prim_ids, params, scale, i,
+                    O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], ALL,
+                    mbox, si, sf, buf_p, buf_t)
             out_count[i] = nh
             if want:
                 counters[i, 0] = visits
@@ -377,7 +411,7 @@ def count(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, pa
 
 
 @parallel_kernel
-def fill(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params,
+def fill(grid_box, grid_dims, cells, items, tris, prim_ids, params,
          O, D, TMIN, TMAX, offsets, out_prim, out_t):
     n = O.shape[0]
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
@@ -393,10 +427,18 @@ def fill(grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, par
             end = offsets[i + 1]
             if end == start:
                 continue
-            bt, bp, bu, bv, visits, tests, skips, nh, buf_p, buf_t = _walk(
-                grid_box, grid_dims, cell_start, cell_child, items, tris, prim_ids, params, scale, i,
+            bt, bp, bu, bv, visits, tests, skips, nh = _walk(
+                grid_box, grid_dims, cells, items, tris, prim_ids, params, scale, i,
                 O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], ALL,
                 mbox, si, sf, buf_p, buf_t)
+            while nh > buf_p.shape[0]:  # more distinct hits than the buffers hold: grow, walk again
+                buf_p = np.empty(2 * buf_p.shape[0], np.int64)
+                buf_t = np.empty(2 * buf_t.shape[0])
+                mbox[:] = -1
+                bt, bp, bu, bv, visits, tests, skips, nh = _walk(
+                    grid_box, grid_dims, cells, items, tris, prim_ids, params, scale, i,
+                    O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], ALL,
+                    mbox, si, sf, buf_p, buf_t)
             k = min(nh, end - start)
             for q in range(k):
                 out_prim[start + q] = buf_p[q]
