@@ -337,8 +337,8 @@ def test_robust_inputs(case):
             assert_same_visible(scene, cam, p.ids, zids, max_fraction=0.05)
             np.testing.assert_array_equal(paint(tree, cam, order="front_to_back", cull=False, full=True).ids, p.ids)
     # and the ray structure agrees with brute force
-    accel = st.build(scene, "bsp", dtype="float64")
-    brute = st.build(scene, "brute")
+    accel = st.build(scene, "bsp")  # float32: the kernels the other tests compile already
+    brute = st.build(scene, "brute", dtype="float32")
     o = np.random.default_rng(2).uniform(-0.5, 1.5, (300, 3))
     d = np.random.default_rng(3).normal(size=(300, 3))
     np.testing.assert_array_equal(accel.intersect(o, d).t, brute.intersect(o, d).t)
