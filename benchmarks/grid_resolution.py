@@ -113,10 +113,11 @@ def main(argv=None):
         r["nested_grid"] = measure(scene, "nested_grid", o, d, args, bvh)
         r["grid_over_bvh"] = r["grid_default"]["vs_bvh"]
         r["nested_over_grid"] = r["nested_grid"]["vs_bvh"] / r["grid_default"]["vs_bvh"]
-        mb0, mb16 = r["mailbox"][0], r["mailbox"][2]
-        r["mailbox_saving"] = 1 - mb16["tests_per_ray"] / max(mb0["tests_per_ray"], 1e-12)
+        mb0 = r["mailbox"][0]["tests_per_ray"]
+        r["mailbox_saving"] = {str(m["options"]["mailbox"]): 1 - m["tests_per_ray"] / max(mb0, 1e-12) for m in r["mailbox"]}
         print(f"  grid/bvh = {r['grid_over_bvh']:.2f}   nested/grid = {r['nested_over_grid']:.1f}   "
-              f"mailbox(16) saves {100 * r['mailbox_saving']:.1f}% of tests", flush=True)
+              f"mailbox saves (16, 64 entries) {100 * r['mailbox_saving']['16']:.1f}%, "
+              f"{100 * r['mailbox_saving']['64']:.1f}% of tests", flush=True)
         result["scenes"][name] = r
         del bvh
     (out_dir / "grid_resolution.json").write_text(json.dumps(result, indent=1))

@@ -18,7 +18,7 @@ from .._validate import check_float, check_int
 from . import _build, _traverse
 
 #: Default cells per triangle, chosen from ``benchmarks/grid_resolution.py`` (see its report).
-DEFAULT_DENSITY = 4.0
+DEFAULT_DENSITY = 2.0
 #: Default limit on the total number of cells (about 12 bytes each).
 DEFAULT_MAX_CELLS = 1 << 25
 #: Triangle references allowed per allowed cell (the pair arrays cost 12 bytes per reference).
