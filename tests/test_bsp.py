@@ -208,7 +208,7 @@ def test_culled_order_keeps_front_faces_only():
     tris = tree.scene.vertices[tree.scene.faces]
     n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     facing = np.einsum("ij,ij->i", n, eye - tris[:, 0]) > 0
-    assert set(tree.fragment_triangles[order].tolist()) == set(np.flatnonzero(facing).tolist())
+    assert set(tree.triangles_of(order).tolist()) == set(np.flatnonzero(facing).tolist())
 
 
 # ---------------------------------------------------------------------------- the painter

@@ -115,11 +115,9 @@ def _prepare(verts, start, n, cam, w, h, qx, qy, qz, sxs, sys_):
 
 
 @kernel
-def _raster(sxs, sys_, m, w, h, kind, image, ids, cr, cg, cb, tid, nxt, zbuf, cam, pa, pb, pc, pd,
-            ebx, eby, eex, eey, ek, einc, row_open):
-    """Fill the convex screen polygon ``(sxs, sys_)[:m]``; returns the number of pixels written."""
-    if m < 3:
-        return 0
+def _edges(sxs, sys_, m, base, ebx, eby, eex, eey, ek, einc):
+    """Edge functions of the convex screen polygon ``(sxs, sys_)[:m]`` into rows ``base..base+m-1``;
+    returns ``(ok, xmin, xmax, ymin, ymax)`` (``ok`` False for a polygon of zero area)."""
     area = 0.0
     xmin = np.inf
     xmax = -np.inf
@@ -133,8 +131,52 @@ def _raster(sxs, sys_, m, w, h, kind, image, ids, cr, cg, cb, tid, nxt, zbuf, ca
         ymin = min(ymin, sys_[i])
         ymax = max(ymax, sys_[i])
     if not (area > 0.0 or area < 0.0):
-        return 0
+        return False, xmin, xmax, ymin, ymax
     sgn = 1.0 if area > 0.0 else -1.0
+    for i in range(m):
+        j = (i + 1) % m
+        e = base + i
+        if _lex_less2(sxs[i], sys_[i], sxs[j], sys_[j]):
+            ebx[e] = sxs[i]
+            eby[e] = sys_[i]
+            eex[e] = sxs[j] - sxs[i]
+            eey[e] = sys_[j] - sys_[i]
+            ek[e] = sgn
+        else:
+            ebx[e] = sxs[j]
+            eby[e] = sys_[j]
+            eex[e] = sxs[i] - sxs[j]
+            eey[e] = sys_[i] - sys_[j]
+            ek[e] = -sgn
+        # directed edge in the counter-clockwise orientation: its boundary belongs to the polygon
+        # when it is a "top" or "left" edge of this fixed convention
+        ddx = sgn * (sxs[j] - sxs[i])
+        ddy = sgn * (sys_[j] - sys_[i])
+        einc[e] = ddy < 0.0 or (ddy == 0.0 and ddx > 0.0)
+    return True, xmin, xmax, ymin, ymax
+
+
+@kernel
+def _raster(sxs, sys_, m, txs, tys, mt, w, h, kind, image, ids, cr, cg, cb, tid, nxt, zbuf, cam, pa, pb, pc, pd,
+            ebx, eby, eex, eey, ek, einc, row_open):
+    """Fill the convex screen polygon ``(sxs, sys_)[:m]``, intersected with the convex polygon
+    ``(txs, tys)[:mt]`` when ``mt > 0`` (one original triangle of a merged polygon); returns the number
+    of pixels written."""
+    if m < 3 or (mt > 0 and mt < 3):
+        return 0
+    ok, xmin, xmax, ymin, ymax = _edges(sxs, sys_, m, 0, ebx, eby, eex, eey, ek, einc)
+    if not ok:
+        return 0
+    ne = m
+    if mt > 0:
+        ok, x2, x3, y2, y3 = _edges(txs, tys, mt, m, ebx, eby, eex, eey, ek, einc)
+        if not ok:
+            return 0
+        xmin = max(xmin, x2)
+        xmax = min(xmax, x3)
+        ymin = max(ymin, y2)
+        ymax = min(ymax, y3)
+        ne = m + mt
     c0f = max(0.0, np.ceil(xmin - 0.5))
     c1f = min(w - 1.0, np.floor(xmax - 0.5))
     r0f = max(0.0, np.ceil(ymin - 0.5))
@@ -145,25 +187,6 @@ def _raster(sxs, sys_, m, w, h, kind, image, ids, cr, cg, cb, tid, nxt, zbuf, ca
     c1 = int(c1f)
     r0 = int(r0f)
     r1 = int(r1f)
-    for i in range(m):
-        j = (i + 1) % m
-        if _lex_less2(sxs[i], sys_[i], sxs[j], sys_[j]):
-            ebx[i] = sxs[i]
-            eby[i] = sys_[i]
-            eex[i] = sxs[j] - sxs[i]
-            eey[i] = sys_[j] - sys_[i]
-            ek[i] = sgn
-        else:
-            ebx[i] = sxs[j]
-            eby[i] = sys_[j]
-            eex[i] = sxs[i] - sxs[j]
-            eey[i] = sys_[i] - sys_[j]
-            ek[i] = -sgn
-        # directed edge in the counter-clockwise orientation: its boundary belongs to the polygon
-        # when it is a "top" or "left" edge of this fixed convention
-        ddx = sgn * (sxs[j] - sxs[i])
-        ddy = sgn * (sys_[j] - sys_[i])
-        einc[i] = ddy < 0.0 or (ddy == 0.0 and ddx > 0.0)
     written = 0
     for r in range(r0, r1 + 1):
         py = r + 0.5
@@ -174,7 +197,7 @@ def _raster(sxs, sys_, m, w, h, kind, image, ids, cr, cg, cb, tid, nxt, zbuf, ca
         while c <= c1:
             px = c + 0.5
             inside = True
-            for i in range(m):
+            for i in range(ne):
                 val = ek[i] * (eex[i] * (py - eby[i]) - eey[i] * (px - ebx[i]))
                 if val < 0.0 or (val == 0.0 and not einc[i]):
                     inside = False
@@ -358,8 +381,9 @@ def draw_order(planes, children, node_polys, eye, front_to_back, cull, depth):
 
 
 @kernel
-def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_color, frag_tri, cam, w, h, kind, cull,
-          use_vol, vol_box, vol_planes, vol_off, depth, max_verts, image, ids, counters):
+def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_color, frag_src, poly_toff, poly_tris,
+          prim_ids, tris, cam, w, h, kind, cull, use_vol, vol_box, vol_planes, vol_off, depth, max_verts, image, ids,
+          counters):
     """Draw the tree into ``image`` / ``ids`` without a z-buffer.
 
     Parameters
@@ -368,8 +392,13 @@ def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_colo
         The tree.
     frag_color : (F, 3) float64
         Base colour of each fragment (0..255).
-    frag_tri : (F,) int64
-        Scene triangle id of each fragment (written to ``ids``).
+    frag_src, poly_toff, poly_tris, prim_ids
+        Polygon of each fragment, its triangles (rows of ``tris``) and their scene ids: the id written
+        to ``ids``. A fragment of a merged polygon is drawn as its intersection with each of the
+        polygon's triangles in turn (the same rasteriser and fill rule), so every pixel gets the
+        original triangle the z-buffer would give it.
+    tris : (m, 9) float64
+        The triangles.
     cam : (16,) float64
         ``eye, forward, right, up, tan(fov/2)*aspect, tan(fov/2), znear``.
     w, h : int
@@ -403,6 +432,9 @@ def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_colo
     eey = np.empty(2 * size)
     ek = np.empty(2 * size)
     einc = np.empty(2 * size, np.bool_)
+    txs = np.empty(8)
+    tys = np.empty(8)
+    tv = np.empty((3, 3))
     nxt = np.empty((h if kind == SPANS else 1, w + 1), np.int64)
     row_open = np.zeros(h, np.int64)
     open_total = 0
@@ -460,8 +492,26 @@ def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_colo
                 cr = np.uint8(min(255.0, frag_color[f, 0] * shade))
                 cg = np.uint8(min(255.0, frag_color[f, 1] * shade))
                 cb = np.uint8(min(255.0, frag_color[f, 2] * shade))
-                px = _raster(sxs, sys_, m, w, h, kind, image, ids, cr, cg, cb, frag_tri[f], nxt, zbuf, cam,
-                             0.0, 0.0, 0.0, 0.0, ebx, eby, eex, eey, ek, einc, row_open)
+                poly = frag_src[f]
+                t0 = poly_toff[poly]
+                if poly_toff[poly + 1] - t0 == 1:
+                    px = _raster(sxs, sys_, m, txs, tys, 0, w, h, kind, image, ids, cr, cg, cb,
+                                 prim_ids[poly_tris[t0]], nxt, zbuf, cam, 0.0, 0.0, 0.0, 0.0, ebx, eby, eex, eey, ek,
+                                 einc, row_open)
+                else:
+                    px = 0
+                    if m >= 3:
+                        for qt in range(t0, poly_toff[poly + 1]):
+                            row = poly_tris[qt]
+                            for q in range(3):
+                                tv[q, 0] = tris[row, 3 * q]
+                                tv[q, 1] = tris[row, 3 * q + 1]
+                                tv[q, 2] = tris[row, 3 * q + 2]
+                            mt = _prepare(tv, 0, 3, cam, w, h, qx, qy, qz, txs, tys)
+                            if mt >= 3:
+                                px += _raster(sxs, sys_, m, txs, tys, mt, w, h, kind, image, ids, cr, cg, cb,
+                                              prim_ids[row], nxt, zbuf, cam, 0.0, 0.0, 0.0, 0.0, ebx, eby, eex, eey,
+                                              ek, einc, row_open)
                 if px > 0:
                     counters[C_DRAWN] += 1
                     counters[C_PIXELS] += px
@@ -557,6 +607,6 @@ def zbuffer(tris, tri_ids, colors, cam, w, h, cull, image, ids):
         cr = np.uint8(min(255.0, colors[j, 0] * shade))
         cg = np.uint8(min(255.0, colors[j, 1] * shade))
         cb = np.uint8(min(255.0, colors[j, 2] * shade))
-        _raster(sxs, sys_, m, w, h, ZBUFFER, image, ids, cr, cg, cb, tri_ids[j], nxt, zb, cam, nx, ny, nz, d,
-                ebx, eby, eex, eey, ek, einc, row_open)
+        _raster(sxs, sys_, m, sxs, sys_, 0, w, h, ZBUFFER, image, ids, cr, cg, cb, tri_ids[j], nxt, zb, cam, nx, ny,
+                nz, d, ebx, eby, eex, eey, ek, einc, row_open)
     return zb

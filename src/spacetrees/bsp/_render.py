@@ -255,13 +255,13 @@ def paint(tree, camera, *, order="back_to_front", cull=True, frustum=False, port
     else:
         vol_box, vol_planes, vol_off = np.zeros((0, 6)), np.zeros((0, 4)), np.zeros(1, np.int64)
         use_vol = False
-    colors, frag_tri = tree._paint_arrays()
+    colors, tris = tree._paint_arrays()
     image = np.zeros((h, w, 3), np.uint8)
     ids = np.full((h, w), -1, np.int64)
     counters = np.zeros(_paint.N_COUNTERS, np.int64)
-    _paint.paint(L.planes, L.children, L.node_polys, L.sub_box, L.frag_off, L.frag_verts, colors, frag_tri, cam,
-                 w, h, kinds[order], bool(cull), use_vol, vol_box, vol_planes, vol_off, max(tree.depth, 1),
-                 int(L.params[4]), image, ids, counters)
+    _paint.paint(L.planes, L.children, L.node_polys, L.sub_box, L.frag_off, L.frag_verts, colors, L.frag_src,
+                 L.poly_toff, L.poly_tris, L.prim_ids, tris, cam, w, h, kinds[order], bool(cull), use_vol, vol_box,
+                 vol_planes, vol_off, max(tree.depth, 1), int(L.params[4]), image, ids, counters)
     if not full:
         return image
     c = counters

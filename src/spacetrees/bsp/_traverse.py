@@ -9,9 +9,12 @@ skipped on pop when the best hit lies before it (Naylor and Thibault's ray/BSP t
 "Heuristic Ray Shooting Algorithms", 2000, ch. 4). Every cut is widened by the ray's rounding slack
 in the safe direction, so the traversal is conservative.
 
-Fragments are tested as their *original* triangle with the shared watertight test, so ``t, u, v``
-equal brute's exactly; a triangle split into several fragments is tested once per ray (a per-chunk
-mailbox stamped with the ray index).
+Fragments are tested as the *original* triangles of the polygon they were cut from (one triangle,
+or the coplanar triangles merged into it) with the shared watertight test over the ray's whole
+interval, so ``t, u, v`` equal brute's exactly; a polygon split into several fragments is tested once
+per ray (a per-chunk mailbox of one stamp per polygon, stamped with the ray index). Testing all of a
+polygon's triangles at any of its fragments only finds real hits earlier, so the front-to-back stop
+rule stays exact.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from .._geometry import GAMMA3, INF, closer, ray_interval_box, ray_setup, ray_sl
 
 _EPS = 2.0**-53
 CLOSEST, ANY, COUNT, FILL = 0, 1, 2, 3
-#: At most this many parallel chunks per query (each allocates a mailbox of one stamp per triangle).
+#: At most this many parallel chunks per query (each allocates a mailbox of one stamp per polygon).
 MAX_CHUNKS = 32
 
 
@@ -44,14 +47,14 @@ def _upper(t, slack):
 
 @kernel
 def _n_chunks(n):
-    # few, large chunks: the mailbox (one stamp per triangle) is allocated once per chunk
+    # few, large chunks: the mailbox (one stamp per polygon) is allocated once per chunk
     by_size = (n + RAY_CHUNK - 1) // RAY_CHUNK
     return max(1, min(by_size, MAX_CHUNKS))
 
 
 @kernel
-def _walk(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose, params, O, D, TMIN, TMAX, i, mode,
-          stack_n, stack_a, stack_b, mail, out_prim, out_t, offset):
+def _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+          TMIN, TMAX, i, mode, stack_n, stack_a, stack_b, mail, out_prim, out_t, offset):
     """One ray through the tree. Returns ``(best_t, best_p, u, v, hits, visits, tests, skips)``."""
     best_t = INF
     best_p = -1
@@ -155,31 +158,33 @@ def _walk(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose,
             first = node_polys[node, 0]
             last = first + node_polys[node, 1] + node_polys[node, 2]
             for f in range(first, last):
-                row = frag_src[f]
-                if mail[row] == i:
+                poly = frag_src[f]
+                if mail[poly] == i:
                     skips += 1
                     continue
-                mail[row] = i
-                tests += 1
-                t, u, v = tri_hit(tris, row, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
-                if t < INF:
-                    p = prim_ids[row]
-                    if mode == CLOSEST:
-                        if closer(t, p, best_t, best_p):
+                mail[poly] = i
+                for qt in range(poly_toff[poly], poly_toff[poly + 1]):
+                    row = poly_tris[qt]
+                    tests += 1
+                    t, u, v = tri_hit(tris, row, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+                    if t < INF:
+                        p = prim_ids[row]
+                        if mode == CLOSEST:
+                            if closer(t, p, best_t, best_p):
+                                best_t = t
+                                best_p = p
+                                bu = u
+                                bv = v
+                                tmax = t
+                        elif mode == ANY:
                             best_t = t
                             best_p = p
-                            bu = u
-                            bv = v
-                            tmax = t
-                    elif mode == ANY:
-                        best_t = t
-                        best_p = p
-                        return best_t, best_p, bu, bv, hits, visits, tests, skips
-                    else:
-                        if mode == FILL:
-                            out_prim[offset + hits] = p
-                            out_t[offset + hits] = t
-                        hits += 1
+                            return best_t, best_p, bu, bv, hits, visits, tests, skips
+                        else:
+                            if mode == FILL:
+                                out_prim[offset + hits] = p
+                                out_t[offset + hits] = t
+                            hits += 1
             limit = widen(best_t, slack) if mode == CLOSEST else INF
         ch_f = children[node, 0]
         ch_b = children[node, 1]
@@ -227,7 +232,7 @@ def _walk(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose,
 
 
 @parallel_kernel
-def closest(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose, params,
+def closest(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
             O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
@@ -240,11 +245,11 @@ def closest(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loos
         stack_n = np.empty(size, np.int64)
         stack_a = np.empty(size)
         stack_b = np.empty(size)
-        mail = np.full(tris.shape[0], -1, np.int64)
+        mail = np.full(poly_toff.shape[0] - 1, -1, np.int64)
         for i in range(c * per, min(n, (c + 1) * per)):
-            t, p, u, v, h, vis, tst, skp = _walk(planes, children, node_polys, frag_src, tris, prim_ids, bounds,
-                                                 loose, params, O, D, TMIN, TMAX, i, CLOSEST, stack_n, stack_a,
-                                                 stack_b, mail, dummy_p, dummy_t, 0)
+            t, p, u, v, h, vis, tst, skp = _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris,
+                                                 tris, prim_ids, bounds, loose, params, O, D, TMIN, TMAX, i, CLOSEST,
+                                                 stack_n, stack_a, stack_b, mail, dummy_p, dummy_t, 0)
             out_t[i] = t
             out_prim[i] = p
             out_u[i] = u
@@ -256,7 +261,7 @@ def closest(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loos
 
 
 @parallel_kernel
-def any_hit(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose, params,
+def any_hit(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
             O, D, TMIN, TMAX, out_prim, counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
@@ -269,11 +274,11 @@ def any_hit(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loos
         stack_n = np.empty(size, np.int64)
         stack_a = np.empty(size)
         stack_b = np.empty(size)
-        mail = np.full(tris.shape[0], -1, np.int64)
+        mail = np.full(poly_toff.shape[0] - 1, -1, np.int64)
         for i in range(c * per, min(n, (c + 1) * per)):
-            t, p, u, v, h, vis, tst, skp = _walk(planes, children, node_polys, frag_src, tris, prim_ids, bounds,
-                                                 loose, params, O, D, TMIN, TMAX, i, ANY, stack_n, stack_a,
-                                                 stack_b, mail, dummy_p, dummy_t, 0)
+            t, p, u, v, h, vis, tst, skp = _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris,
+                                                 tris, prim_ids, bounds, loose, params, O, D, TMIN, TMAX, i, ANY,
+                                                 stack_n, stack_a, stack_b, mail, dummy_p, dummy_t, 0)
             out_prim[i] = p
             if want:
                 counters[i, 0] = vis
@@ -282,7 +287,7 @@ def any_hit(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loos
 
 
 @parallel_kernel
-def count(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose, params,
+def count(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
           O, D, TMIN, TMAX, out_count, counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
@@ -295,11 +300,11 @@ def count(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose,
         stack_n = np.empty(size, np.int64)
         stack_a = np.empty(size)
         stack_b = np.empty(size)
-        mail = np.full(tris.shape[0], -1, np.int64)
+        mail = np.full(poly_toff.shape[0] - 1, -1, np.int64)
         for i in range(c * per, min(n, (c + 1) * per)):
-            t, p, u, v, h, vis, tst, skp = _walk(planes, children, node_polys, frag_src, tris, prim_ids, bounds,
-                                                 loose, params, O, D, TMIN, TMAX, i, COUNT, stack_n, stack_a,
-                                                 stack_b, mail, dummy_p, dummy_t, 0)
+            t, p, u, v, h, vis, tst, skp = _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris,
+                                                 tris, prim_ids, bounds, loose, params, O, D, TMIN, TMAX, i, COUNT,
+                                                 stack_n, stack_a, stack_b, mail, dummy_p, dummy_t, 0)
             out_count[i] = h
             if want:
                 counters[i, 0] = vis
@@ -308,7 +313,7 @@ def count(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose,
 
 
 @parallel_kernel
-def fill(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose, params,
+def fill(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
          O, D, TMIN, TMAX, offsets, out_prim, out_t):
     n = O.shape[0]
     size = int(params[2]) + 2
@@ -318,9 +323,9 @@ def fill(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose, 
         stack_n = np.empty(size, np.int64)
         stack_a = np.empty(size)
         stack_b = np.empty(size)
-        mail = np.full(tris.shape[0], -1, np.int64)
+        mail = np.full(poly_toff.shape[0] - 1, -1, np.int64)
         for i in range(c * per, min(n, (c + 1) * per)):
             if offsets[i + 1] > offsets[i]:
-                _walk(planes, children, node_polys, frag_src, tris, prim_ids, bounds, loose, params, O, D, TMIN, TMAX,
-                      i, FILL, stack_n, stack_a, stack_b, mail, out_prim, out_t, offsets[i])
+                _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose,
+                      params, O, D, TMIN, TMAX, i, FILL, stack_n, stack_a, stack_b, mail, out_prim, out_t, offsets[i])
                 sort_hits(out_t, out_prim, offsets[i], offsets[i + 1])

@@ -9,7 +9,7 @@ import numpy as np
 from .._common import triangle_arrays
 from .._validate import as_float_array, check_choice, check_float, check_int
 from ..accel import Accelerator, _as_scene, register
-from . import _build, _paint, _traverse
+from . import _build, _merge, _paint, _traverse
 
 
 class BSPLayout(NamedTuple):
@@ -32,9 +32,14 @@ class BSPLayout(NamedTuple):
     frag_verts : (V, 3) float64
         Fragment vertices.
     frag_src : (F,) int64
-        Row of ``tris`` each fragment was cut from.
+        Input polygon each fragment was cut from.
+    poly_toff : (P+1,) int64
+        Input polygon ``p`` is the union of the triangles ``tris[poly_tris[poly_toff[p]:poly_toff[p+1]]]``
+        (one triangle each, or edge-adjacent coplanar triangles merged into a convex polygon).
+    poly_tris : (m',) int64
+        Rows of ``tris``, grouped by polygon (every row once).
     tris : (m', 9) float32 or float64
-        Non-degenerate scene triangles (the input polygons).
+        Non-degenerate scene triangles.
     prim_ids : (m',) int64
         Scene triangle index of each row of ``tris``.
     bounds : (1, 6) or (0, 6) float32 or float64
@@ -43,9 +48,10 @@ class BSPLayout(NamedTuple):
         Rows of ``tris`` left out of the tree because their plane is unreliable (nearly collinear
         slivers whose vertices are not within ``eps/2`` of their computed plane): every ray tests
         them. They are invisible to the painter (sub-pixel wide).
-    params : (8,) float64
+    params : (10,) float64
         ``eps (absolute), scale (largest |coordinate|), depth, area_min, max fragment vertices,
-        splits, dropped fragments, input polygons``.
+        splits, dropped fragments, input polygons, input triangles, merged polygons`` (polygons
+        made of two or more triangles).
     """
 
     planes: np.ndarray
@@ -55,6 +61,8 @@ class BSPLayout(NamedTuple):
     frag_off: np.ndarray
     frag_verts: np.ndarray
     frag_src: np.ndarray
+    poly_toff: np.ndarray
+    poly_tris: np.ndarray
     tris: np.ndarray
     prim_ids: np.ndarray
     bounds: np.ndarray
@@ -85,6 +93,11 @@ class BSPTree(Accelerator):
 
     Options
     -------
+    merge_coplanar : bool
+        Before building, merge edge-adjacent coplanar triangles of the same object into convex
+        polygons (Hertel-Mehlhorn diagonal removal, see :mod:`spacetrees.bsp._merge`): fewer
+        polygons, nodes and fragments on architectural scenes, no change on curved meshes. Rays
+        and the painter's triangle-id image still give the original triangles.
     heuristic : {"mix", "fewest_splits", "balanced", "random", "first"}
         Split choice: the first polygon of the subset, a random one, the candidate causing the
         fewest splits (ties by balance), the most balanced one (``|front - back|`` smallest), or the
@@ -109,8 +122,8 @@ class BSPTree(Accelerator):
 
     NAME = "bsp"
     OPTIONS = {
-        "heuristic": "mix", "candidates": 16, "eval_sample": 2000, "split_weight": 1.0, "balance_weight": 0.1,
-        "eps": 1e-7, "seed": 0, "max_fragments": 0, "dtype": "float32",
+        "merge_coplanar": True, "heuristic": "mix", "candidates": 16, "eval_sample": 2000, "split_weight": 1.0,
+        "balance_weight": 0.1, "eps": 1e-7, "seed": 0, "max_fragments": 0, "dtype": "float32",
     }
     Layout = BSPLayout
     _k_closest = staticmethod(_traverse.closest)
@@ -131,6 +144,9 @@ class BSPTree(Accelerator):
         eps = check_float("eps", o["eps"], 0.0)
         seed = check_int("seed", o["seed"], 0, 2**32 - 1)
         budget = check_int("max_fragments", o["max_fragments"], 0)
+        merge = o["merge_coplanar"]
+        if not isinstance(merge, (bool, np.bool_)):
+            raise ValueError(f"option 'merge_coplanar' must be a bool, got {merge!r}")
         tris, valid = triangle_arrays(scene, self.dtype)
         ids = np.flatnonzero(valid).astype(np.int64)
         tris = np.ascontiguousarray(tris[ids])
@@ -139,6 +155,8 @@ class BSPTree(Accelerator):
             budget = max(200_000, 64 * m)
         verts = tris.astype(np.float64).reshape(-1, 3)
         offsets = np.arange(0, 3 * m + 1, 3, dtype=np.int64)
+        poly_toff = np.arange(m + 1, dtype=np.int64)
+        poly_tris = np.arange(m, dtype=np.int64)
         if m:
             lo, hi = verts.min(axis=0), verts.max(axis=0)
             diag = float(np.linalg.norm(hi - lo))
@@ -147,12 +165,16 @@ class BSPTree(Accelerator):
         else:
             diag, scale = 0.0, 0.0
             bounds = np.zeros((0, 6), self.dtype)
-        self.layout = _build_layout(verts, offsets, tris, ids, bounds, heuristic, cand, n_eval, ws, wb, eps, diag,
-                                    scale, seed, budget)
+        if merge and m:
+            eps_abs = eps * diag if diag > 0 else eps
+            verts, offsets, poly_toff, poly_tris = merge_polygons(verts, self.scene.geom[ids], eps_abs)
+        self.layout = _build_layout(verts, offsets, poly_toff, poly_tris, tris, ids, bounds, heuristic, cand, n_eval,
+                                    ws, wb, eps, diag, scale, seed, budget)
 
     def _kernel_args(self):
         L = self.layout
-        return (L.planes, L.children, L.node_polys, L.frag_src, L.tris, L.prim_ids, L.bounds, L.loose, L.params)
+        return (L.planes, L.children, L.node_polys, L.frag_src, L.poly_toff, L.poly_tris, L.tris, L.prim_ids, L.bounds,
+                L.loose, L.params)
 
     def _restore(self):
         L = self.layout
@@ -161,15 +183,21 @@ class BSPTree(Accelerator):
         ok = (L.planes.ndim == 2 and L.planes.shape[1] == 4 and L.children.shape == (k, 2)
               and L.node_polys.shape == (k, 3) and L.sub_box.shape == (k, 6) and L.frag_off.shape == (F + 1,)
               and L.frag_verts.ndim == 2 and L.frag_verts.shape[1] == 3 and L.tris.ndim == 2
-              and L.tris.shape[1] == 9 and L.prim_ids.shape == (len(L.tris),) and L.params.shape == (8,)
+              and L.tris.shape[1] == 9 and L.prim_ids.shape == (len(L.tris),) and L.params.shape == (10,)
+              and L.poly_toff.ndim == 1 and len(L.poly_toff) >= 1 and L.poly_tris.shape == (len(L.tris),)
               and L.bounds.ndim == 2 and L.bounds.shape[1] == 6 and len(L.bounds) == (1 if len(L.tris) else 0))
         if ok:
             ok = L.planes.dtype == np.float64 and L.children.dtype == np.int32 and L.node_polys.dtype == np.int64
             ok = ok and L.frag_off.dtype == np.int64 and L.frag_src.dtype == np.int64 and L.frag_verts.dtype == np.float64
+            ok = ok and L.poly_toff.dtype == np.int64 and L.poly_tris.dtype == np.int64
         if ok:
             off = L.frag_off
             ok = off[0] == 0 and bool(np.all(np.diff(off) >= 3)) and off[-1] == len(L.frag_verts)
-            ok = ok and bool(np.all((L.frag_src >= 0) & (L.frag_src < len(L.tris))))
+            pt = L.poly_toff
+            n_poly = len(pt) - 1
+            ok = ok and pt[0] == 0 and pt[-1] == len(L.tris) and bool(np.all(np.diff(pt) >= 1))
+            ok = ok and bool(np.all((L.poly_tris >= 0) & (L.poly_tris < len(L.tris))))
+            ok = ok and bool(np.all((L.frag_src >= 0) & (L.frag_src < n_poly)))
             ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_triangles)))
             ok = ok and L.loose.ndim == 1 and L.loose.dtype == np.int64
             ok = ok and bool(np.all((L.loose >= 0) & (L.loose < len(L.tris))))
@@ -207,8 +235,19 @@ class BSPTree(Accelerator):
 
     @property
     def fragment_triangles(self):
-        """(F,) int64 scene triangle index of each fragment."""
-        return self.layout.prim_ids[self.layout.frag_src]
+        """(F,) int64 scene triangle index of each fragment: the first (lowest row) triangle of the
+        polygon it was cut from; with ``merge_coplanar=False``, *the* triangle it was cut from. See
+        :meth:`triangles_of` for all of them."""
+        L = self.layout
+        return L.prim_ids[L.poly_tris[L.poly_toff[L.frag_src]]]
+
+    def triangles_of(self, fragments):
+        """(k,) int64 sorted scene triangle indices of the polygons the given fragments come from."""
+        L = self.layout
+        f = np.asarray(fragments, np.int64).reshape(-1)
+        p = np.unique(L.frag_src[f])
+        rows = [L.poly_tris[L.poly_toff[q]:L.poly_toff[q + 1]] for q in p]
+        return np.unique(L.prim_ids[np.concatenate(rows)]) if rows else np.zeros(0, np.int64)
 
     def _info(self):
         L = self.layout
@@ -228,7 +267,9 @@ class BSPTree(Accelerator):
             "depth": self.depth,
             "nodes": k,
             "leaves": int(np.sum(np.all(L.children < 0, axis=1))) if k else 0,
+            "triangles_in": int(p[8]),
             "polygons_in": int(p[7]),
+            "merged_polygons": int(p[9]),
             "fragments": self.n_fragments,
             "fragments_per_polygon": self.n_fragments / max(1, int(p[7])),
             "splits": int(p[5]),
@@ -269,30 +310,89 @@ class BSPTree(Accelerator):
 
     # ------------------------------------------------------------------ painting helpers
     def _paint_arrays(self):
+        """Per-fragment base colours (the polygon's object; merged polygons hold one object only) and
+        the triangles in float64, cached."""
         if getattr(self, "_paint_cache", None) is None:
             L = self.layout
-            geom = self.scene.geom[L.prim_ids[L.frag_src]] if len(L.frag_src) else np.zeros(0, np.int64)
+            first = self.fragment_triangles
+            geom = self.scene.geom[first] if len(L.frag_src) else np.zeros(0, np.int64)
             palette = _palette(len(self.scene.names))
             colors = np.ascontiguousarray(palette[np.minimum(geom, len(palette) - 1)].reshape(-1, 3))
-            self._paint_cache = (colors, np.ascontiguousarray(L.prim_ids[L.frag_src]))
+            self._paint_cache = (colors, np.ascontiguousarray(L.tris, dtype=np.float64))
         return self._paint_cache
 
 
-def _build_layout(verts, offsets, tris, ids, bounds, heuristic, cand, n_eval, ws, wb, eps, diag, scale, seed, budget):
+def _unreliable(verts, offsets, eps_abs):
+    """Planes and areas of the polygons, and a mask of those whose vertices are not within ``eps/2``
+    of their own computed plane or whose area is not above ``area_min``."""
+    planes_in, areas = _build.input_planes(verts, offsets)
+    per = np.diff(offsets)
+    owner = np.repeat(np.arange(len(per)), per)
+    dist = np.abs(np.einsum("ij,ij->i", verts, planes_in[owner, :3]) + planes_in[owner, 3])
+    worst = np.zeros(len(per))
+    np.maximum.at(worst, owner, dist)
+    bad = (worst > 0.5 * eps_abs) | ~(areas > 1e-6 * eps_abs * eps_abs)
+    return planes_in, areas, bad
+
+
+#: Merge tolerances: a merged vertex lies within this fraction of ``eps`` of the plane of the polygon
+#: it joins, normals agree within about 1.4e-3 rad, and a merged polygon has at most this many vertices
+#: (so at most 30 triangles).
+MERGE_DIST, MERGE_COS, MERGE_MAX_VERTS = 0.25, 1.0 - 1e-6, 32
+
+
+def merge_polygons(verts, group, eps_abs):
+    """Merge edge-adjacent coplanar triangles into convex polygons (see :mod:`._merge`).
+
+    Parameters
+    ----------
+    verts : (3m, 3) float64
+        Triangle vertices, three rows per triangle.
+    group : (m,) int64
+        Triangles of different groups (objects) are never merged.
+    eps_abs : float
+        The tree's plane half-thickness.
+
+    Returns
+    -------
+    poly_verts : (V, 3) float64
+    poly_voff : (n+1,) int64
+        Polygon ``p`` is ``poly_verts[poly_voff[p]:poly_voff[p+1]]``.
+    poly_toff : (n+1,) int64
+    poly_tris : (m,) int64
+        Its triangles (rows) ``poly_tris[poly_toff[p]:poly_toff[p+1]]``.
+    """
+    m = len(verts) // 3
+    P, inv = _merge.weld(verts)
+    vid = np.ascontiguousarray(inv.reshape(m, 3))
+    group = np.ascontiguousarray(group, dtype=np.int64)
+    # triangles that would be left loose stay single
+    _, _, bad = _unreliable(verts, np.arange(0, 3 * m + 1, 3, dtype=np.int64), eps_abs)
+    mergeable = ~bad
+    while True:
+        pv, pvo, pto, ptr, _ = _merge.merge_coplanar(P, vid, group, mergeable, MERGE_DIST * eps_abs, MERGE_COS,
+                                                     MERGE_MAX_VERTS)
+        # a merged polygon whose own plane does not hold its vertices within eps/2: un-merge it
+        _, _, badp = _unreliable(pv, pvo, eps_abs)
+        badp &= np.diff(pto) > 1
+        if not badp.any():
+            return pv, pvo, pto, ptr
+        counts = np.diff(pto)
+        mergeable[ptr[np.repeat(badp, counts)]] = False
+
+
+def _build_layout(verts, offsets, poly_toff, poly_tris, tris, ids, bounds, heuristic, cand, n_eval, ws, wb, eps, diag,
+                  scale, seed, budget):
     eps_abs = eps * diag if diag > 0 else eps
     area_min = 1e-6 * eps_abs * eps_abs
-    planes_in, areas = _build.input_planes(verts, offsets)
+    planes_in = np.zeros((len(offsets) - 1, 4))
     loose = np.zeros(0, np.int64)
     if len(tris):
         # polygons whose vertices are not within eps/2 of their own computed plane (nearly collinear
         # slivers, where the normal is rounding noise) cannot be partitioned reliably: keep them apart
-        per = np.diff(offsets)
-        owner = np.repeat(np.arange(len(per)), per)
-        dist = np.abs(np.einsum("ij,ij->i", verts, planes_in[owner, :3]) + planes_in[owner, 3])
-        worst = np.zeros(len(per))
-        np.maximum.at(worst, owner, dist)
-        bad = (worst > 0.5 * eps_abs) | ~(areas > area_min)
-        loose = np.flatnonzero(bad).astype(np.int64)
+        planes_in, _, bad = _unreliable(verts, offsets, eps_abs)
+        rows = poly_tris[np.repeat(bad, np.diff(poly_toff))]
+        loose = np.sort(rows).astype(np.int64)
         planes_in[bad] = 0.0
     (planes, children, node_polys, _depth, order, fv, fstart, fcount, fsrc, stats) = _build.build_tree(
         verts, offsets, planes_in, _build.HEURISTICS[heuristic], cand, ws, wb, eps_abs, area_min, seed, budget, n_eval)
@@ -304,10 +404,11 @@ def _build_layout(verts, offsets, tris, ids, bounds, heuristic, cand, n_eval, ws
     sub_box = _build.subtree_boxes(children, node_polys, frag_off, frag_verts)
     max_verts = int(np.diff(frag_off).max()) if len(frag_src) else 3
     params = np.array([eps_abs, scale, int(stats[2]), area_min, max_verts, int(stats[0]), int(stats[1]),
-                       len(offsets) - 1], np.float64)
+                       len(offsets) - 1, len(poly_tris), int(np.sum(np.diff(poly_toff) > 1))], np.float64)
     return BSPLayout(
         np.ascontiguousarray(planes), np.ascontiguousarray(children), np.ascontiguousarray(node_polys),
-        np.ascontiguousarray(sub_box), frag_off, frag_verts, frag_src, tris, ids, bounds, loose, params)
+        np.ascontiguousarray(sub_box), frag_off, frag_verts, frag_src, np.ascontiguousarray(poly_toff, np.int64),
+        np.ascontiguousarray(poly_tris, np.int64), tris, ids, bounds, loose, params)
 
 
 def _subtree_counts(children, node_polys):
@@ -356,7 +457,8 @@ class BSP2D:
         lo, hi = (verts.min(axis=0), verts.max(axis=0)) if n else (np.zeros(3), np.zeros(3))
         diag = float(np.linalg.norm(hi - lo))
         tris = np.zeros((n, 9))
-        self.layout = _build_layout(verts, offsets, tris, np.arange(n), np.zeros((0, 6)), heuristic,
+        self.layout = _build_layout(verts, offsets, np.arange(n + 1), np.arange(n), tris, np.arange(n),
+                                    np.zeros((0, 6)), heuristic,
                                     int(candidates), 2000, 1.0, 0.1, float(eps), diag, 0.0, int(seed),
                                     max(10000, 64 * n))
         L = self.layout
