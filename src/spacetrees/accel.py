@@ -99,10 +99,14 @@ def register(cls):
     return cls
 
 
+_ORDER = ("brute", "bvh", "grid", "nested_grid", "octree", "kdtree", "bsp")
+
+
 def structures():
-    """Names of the registered ray structures, in registration order."""
+    """Names of the registered ray structures (the oracle first, then the lecture's order)."""
     _load_all()
-    return list(_REGISTRY)
+    rank = {name: i for i, name in enumerate(_ORDER)}
+    return sorted(_REGISTRY, key=lambda name: (rank.get(name, len(rank)), name))
 
 
 def _load_all():
