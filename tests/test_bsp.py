@@ -429,3 +429,118 @@ def test_cli_paint_and_flythrough(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "build" in text and "ms/frame" in text
     assert main(["flythrough", "cornell", "-o", str(tmp_path / "x.avi"), "--frames", "2"]) == 2
+
+
+# ---------------------------------------------------------------------------- merging coplanar triangles
+
+
+def _grid_scene(nx, ny, z=0.0, mask=None):
+    """Unit squares ``[i, i+1] x [j, j+1]`` (two triangles each, shared vertices) where ``mask[i, j]``."""
+    mask = np.ones((nx, ny), bool) if mask is None else mask
+    vid = lambda i, j: i * (ny + 1) + j  # noqa: E731
+    verts = np.array([[i, j, z] for i in range(nx + 1) for j in range(ny + 1)], float)
+    faces = []
+    for i in range(nx):
+        for j in range(ny):
+            if mask[i, j]:
+                faces += [[vid(i, j), vid(i + 1, j), vid(i + 1, j + 1)], [vid(i, j), vid(i + 1, j + 1), vid(i, j + 1)]]
+    return verts, np.array(faces)
+
+
+def _check_polygons(tree):
+    """Every input polygon is convex, planar and exactly the union of its triangles (by area)."""
+    from spacetrees.bsp._tree import merge_polygons
+
+    L = tree.layout
+    verts = L.tris.astype(np.float64).reshape(-1, 3)
+    pv, pvo, pto, ptr = merge_polygons(verts, tree.scene.geom[L.prim_ids], float(L.params[0]))
+    np.testing.assert_array_equal(pto, L.poly_toff)
+    np.testing.assert_array_equal(ptr, L.poly_tris)
+    tri = L.tris.astype(np.float64).reshape(-1, 3, 3)
+    tri_area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    for p in range(len(pvo) - 1):
+        poly = pv[pvo[p]:pvo[p + 1]]
+        rows = ptr[pto[p]:pto[p + 1]]
+        assert len(poly) == len(rows) + 2  # every triangle vertex on the boundary
+        n = np.cross(tri[rows[0], 1] - tri[rows[0], 0], tri[rows[0], 2] - tri[rows[0], 0])
+        n /= np.linalg.norm(n)
+        assert np.all(np.abs((poly - poly[0]) @ n) <= 0.5 * L.params[0] + 1e-12)  # planar within eps/2
+        e = np.roll(poly, -1, axis=0) - poly
+        turn = np.cross(e, np.roll(e, -1, axis=0)) @ n
+        assert np.all(turn >= -1e-12), "merged polygon is not convex"
+        area = 0.5 * abs(np.sum(np.cross(poly, np.roll(poly, -1, axis=0)) @ n))
+        assert np.isclose(area, tri_area[rows].sum(), rtol=1e-9)
+        np.testing.assert_array_equal(np.unique(tri[rows].reshape(-1, 3), axis=0), np.unique(poly, axis=0))
+    return pvo, pto
+
+
+def test_merge_l_shape_into_convex_pieces():
+    # an L of three unit squares: not convex, so at least two pieces; a 2x1 rectangle and a square
+    mask = np.array([[True, True], [True, False]])
+    v, f = _grid_scene(2, 2, mask=mask)
+    tree = BSPTree(st.Scene(v, f), heuristic="first")
+    info = tree.info()
+    assert info["triangles_in"] == 6 and info["polygons_in"] == 2 and info["merged_polygons"] == 2
+    pvo, pto = _check_polygons(tree)
+    assert sorted(np.diff(pto).tolist()) == [2, 4]
+    # the whole L lies in one plane: no splits, and the fragments are the two polygons
+    assert info["splits"] == 0 and info["fragments"] == 2 and info["nodes"] == 1
+    off = BSPTree(st.Scene(v, f), heuristic="first", merge_coplanar=False).info()
+    assert off["polygons_in"] == off["triangles_in"] == 6 and off["merged_polygons"] == 0
+
+
+def test_merge_t_junctions_and_objects():
+    # a big square next to two half squares: the big one's edge x = 1 has a T-junction at (1, 0.5),
+    # so no edge is shared across it; the two halves share an edge and merge into one square
+    t = list(_quad(0, 0, 1, 1, 0)) + list(_quad(1, 0, 2, 0.5, 0)) + list(_quad(1, 0.5, 2, 1, 0))
+    verts = np.array(t).reshape(-1, 3)
+    scene = st.Scene(verts, np.arange(len(verts)).reshape(-1, 3))  # unshared vertices: welded by position
+    tree = BSPTree(scene, heuristic="first")
+    pvo, pto = _check_polygons(tree)
+    assert sorted(np.diff(pto).tolist()) == [2, 4]
+    # two objects in the same plane are never merged
+    v, f = _grid_scene(2, 1)
+    assert BSPTree(st.Scene(v, f)).info()["polygons_in"] == 1
+    two = st.Scene(v, f, geom=np.array([0, 0, 1, 1]), names=["a", "b"])
+    assert BSPTree(two).info()["polygons_in"] == 2
+
+
+@pytest.mark.parametrize("name", ["cornell", "building"])
+def test_merged_paints_like_unmerged_and_zbuffer(name):
+    merged = _tree(name)
+    plain = _tree(name, merge_coplanar=False)
+    mi, pi = merged.info(), plain.info()
+    assert mi["merged_polygons"] > 0 and mi["polygons_in"] < pi["polygons_in"] == mi["triangles_in"]
+    assert mi["fragments"] < pi["fragments"]
+    _check_polygons(merged)
+    scene = merged.scene
+    for cam in _random_cameras(scene, 3, seed=21, inside=True) + [st.Camera.default_for(scene, 48, 40)]:
+        a = paint(merged, cam, full=True)
+        b = paint(plain, cam, full=True)
+        _, zids, _ = zbuffer_render(scene, cam, dtype=np.float32)
+        assert_same_visible(scene, cam, a.ids, zids)
+        assert_same_visible(scene, cam, a.ids, b.ids, max_fraction=0.005)
+        spans = paint(merged, cam, order="front_to_back", full=True)
+        np.testing.assert_array_equal(spans.ids, a.ids)
+
+
+def test_merged_id_image_gives_every_original_triangle():
+    # a 6 x 6 grid of squares seen from above: merged into a few polygons of many triangles, the id
+    # image still shows all 72 triangles, each where the z-buffer puts it
+    v, f = _grid_scene(6, 6)
+    scene = st.Scene(v, f)
+    tree = BSPTree(scene)
+    info = tree.info()
+    assert info["polygons_in"] < 20 and info["merged_polygons"] == info["polygons_in"]
+    _check_polygons(tree)
+    cam = st.Camera((3.0, 3.0, 9.0), (3.0, 3.0, 0.0), (0, 1, 0), 50.0, 96, 96)
+    p = paint(tree, cam, cull=True, full=True)
+    _, zids, _ = zbuffer_render(scene, cam, dtype=np.float32)
+    assert_same_visible(scene, cam, p.ids, zids, max_fraction=0.0)
+    assert set(np.unique(p.ids[p.ids >= 0]).tolist()) == set(range(72))
+    # rays hit the original triangles
+    accel = st.build(scene, "bsp")
+    o, d = cam.rays()
+    assert_same_visible(scene, cam, accel.intersect(o, d).prim.reshape(p.ids.shape), p.ids, max_fraction=0.0)
+    with pytest.raises(ValueError, match="merge_coplanar"):
+        BSPTree(scene, merge_coplanar="yes")

@@ -61,7 +61,49 @@ def _turn_ok(P, x, a, y, nx, ny, nz):
     return ux * wx + uy * wy + uz * wz > 0.0
 
 
-@kernel
+def _candidates(P, vid, group, mergeable, dist_tol, cos_tol):
+    """Triangle planes ``(m, 4)``, and the shared edges worth trying, longest first: ``(h1, h2)``
+    half-edge pairs ``a -> b`` / ``b -> a`` of two mergeable, coplanar triangles of one group."""
+    m = len(vid)
+    a, b, c = P[vid[:, 0]], P[vid[:, 1]], P[vid[:, 2]]
+    n = np.cross(b - a, c - a)
+    ln = np.linalg.norm(n, axis=1)
+    good = ln > 0
+    n[good] /= ln[good, None]
+    n[~good] = 0.0
+    nrm = np.empty((m, 4))
+    nrm[:, :3] = n
+    nrm[:, 3] = -np.einsum("ij,ij->i", n, (a + b + c) / 3.0)
+    org = vid.reshape(-1)
+    dst = vid[:, [1, 2, 0]].reshape(-1)
+    key = np.minimum(org, dst) * np.int64(len(P)) + np.maximum(org, dst)
+    srt = np.argsort(key, kind="stable")
+    ks = key[srt]
+    if len(ks) < 2:
+        return nrm, np.zeros(0, np.int64), np.zeros(0, np.int64)
+    same = ks[1:] == ks[:-1]
+    # pairs (srt[i], srt[i+1]) whose key occurs exactly twice
+    first = np.flatnonzero(same)
+    prev_same = np.zeros(len(ks), bool)
+    prev_same[1:] = same
+    next2 = np.zeros(len(ks), bool)
+    next2[:-2] = same[1:]
+    first = first[~prev_same[first] & ~next2[first]]
+    h1, h2 = srt[first], srt[first + 1]
+    t1, t2 = h1 // 3, h2 // 3
+    o1 = vid[t1, (h1 % 3 + 2) % 3]
+    o2 = vid[t2, (h2 % 3 + 2) % 3]
+    s1 = np.einsum("ij,ij->i", nrm[t2, :3], P[o1]) + nrm[t2, 3]
+    s2 = np.einsum("ij,ij->i", nrm[t1, :3], P[o2]) + nrm[t1, 3]
+    ok = ((org[h1] != org[h2]) & (t1 != t2) & mergeable[t1] & mergeable[t2] & (group[t1] == group[t2])
+          & (np.einsum("ij,ij->i", nrm[t1, :3], nrm[t2, :3]) >= cos_tol)
+          & (np.abs(s1) <= dist_tol) & (np.abs(s2) <= dist_tol))
+    h1, h2 = h1[ok], h2[ok]
+    length = np.linalg.norm(P[org[h1]] - P[dst[h1]], axis=1)
+    o = np.argsort(-length, kind="stable")
+    return nrm, np.ascontiguousarray(h1[o]), np.ascontiguousarray(h2[o])
+
+
 def merge_coplanar(P, vid, group, mergeable, dist_tol, cos_tol, max_verts):
     """Greedy merge of edge-adjacent coplanar triangles into convex polygons.
 
@@ -95,81 +137,17 @@ def merge_coplanar(P, vid, group, mergeable, dist_tol, cos_tol, max_verts):
     merges : int
         Number of edges removed (``m - n``).
     """
+    P = np.ascontiguousarray(P, np.float64)
+    vid = np.ascontiguousarray(vid, np.int64)
+    nrm, h1, h2 = _candidates(P, vid, np.asarray(group), np.asarray(mergeable, bool), dist_tol, cos_tol)
+    return _greedy(P, vid, nrm, h1, h2, float(dist_tol), float(cos_tol), int(max_verts))
+
+
+@kernel
+def _greedy(P, vid, nrm, cand_h1, cand_h2, dist_tol, cos_tol, max_verts):
+    """The diagonal removal over the candidate edges, in their order (see :func:`merge_coplanar`)."""
     m = vid.shape[0]
-    nrm = np.zeros((m, 4))
-    for t in range(m):
-        a = vid[t, 0]
-        b = vid[t, 1]
-        c = vid[t, 2]
-        ux = P[b, 0] - P[a, 0]
-        uy = P[b, 1] - P[a, 1]
-        uz = P[b, 2] - P[a, 2]
-        wx = P[c, 0] - P[a, 0]
-        wy = P[c, 1] - P[a, 1]
-        wz = P[c, 2] - P[a, 2]
-        nx = uy * wz - uz * wy
-        ny = uz * wx - ux * wz
-        nz = ux * wy - uy * wx
-        ln = np.sqrt(nx * nx + ny * ny + nz * nz)
-        if ln > 0.0:
-            nx /= ln
-            ny /= ln
-            nz /= ln
-            nrm[t, 0] = nx
-            nrm[t, 1] = ny
-            nrm[t, 2] = nz
-            nrm[t, 3] = -(nx * (P[a, 0] + P[b, 0] + P[c, 0]) + ny * (P[a, 1] + P[b, 1] + P[c, 1])
-                          + nz * (P[a, 2] + P[b, 2] + P[c, 2])) / 3.0
-    # half-edge h = 3 t + k runs from vid[t, k] to vid[t, (k + 1) % 3]
     nh = 3 * m
-    nv = P.shape[0]
-    key = np.empty(nh, np.int64)
-    for t in range(m):
-        for k in range(3):
-            a = vid[t, k]
-            b = vid[t, (k + 1) % 3]
-            key[3 * t + k] = min(a, b) * nv + max(a, b)
-    srt = np.argsort(key)
-    cand_h = np.empty(nh // 2 + 1, np.int64)
-    cand_len = np.empty(nh // 2 + 1)
-    nc = 0
-    i = 0
-    while i < nh:
-        j = i + 1
-        while j < nh and key[srt[j]] == key[srt[i]]:
-            j += 1
-        if j - i == 2:
-            h1 = srt[i]
-            h2 = srt[i + 1]
-            t1 = h1 // 3
-            t2 = h2 // 3
-            a1 = vid[t1, h1 % 3]
-            a2 = vid[t2, h2 % 3]
-            if a1 != a2 and t1 != t2 and mergeable[t1] and mergeable[t2] and group[t1] == group[t2]:
-                dot = nrm[t1, 0] * nrm[t2, 0] + nrm[t1, 1] * nrm[t2, 1] + nrm[t1, 2] * nrm[t2, 2]
-                o1 = vid[t1, (h1 % 3 + 2) % 3]
-                o2 = vid[t2, (h2 % 3 + 2) % 3]
-                s1 = nrm[t2, 0] * P[o1, 0] + nrm[t2, 1] * P[o1, 1] + nrm[t2, 2] * P[o1, 2] + nrm[t2, 3]
-                s2 = nrm[t1, 0] * P[o2, 0] + nrm[t1, 1] * P[o2, 1] + nrm[t1, 2] * P[o2, 2] + nrm[t1, 3]
-                if dot >= cos_tol and abs(s1) <= dist_tol and abs(s2) <= dist_tol:
-                    b1 = vid[t1, (h1 % 3 + 1) % 3]
-                    ex = P[b1, 0] - P[a1, 0]
-                    ey = P[b1, 1] - P[a1, 1]
-                    ez = P[b1, 2] - P[a1, 2]
-                    cand_h[nc] = h1 if h1 < h2 else h2
-                    cand_len[nc] = -(ex * ex + ey * ey + ez * ez)
-                    nc += 1
-        i = j
-    twin = np.full(nh, -1, np.int64)
-    i = 0
-    while i < nh:
-        j = i + 1
-        while j < nh and key[srt[j]] == key[srt[i]]:
-            j += 1
-        if j - i == 2:
-            twin[srt[i]] = srt[i + 1]
-            twin[srt[i + 1]] = srt[i]
-        i = j
     # half-edge cycles, one per triangle to begin with
     nxt = np.empty(nh, np.int64)
     prv = np.empty(nh, np.int64)
@@ -183,11 +161,10 @@ def merge_coplanar(P, vid, group, mergeable, dist_tol, cos_tol, max_verts):
     parent = np.arange(m)
     count = np.full(m, 3, np.int64)
     start = np.arange(0, nh, 3)
-    order = np.argsort(cand_len[:nc], kind="mergesort")
     merges = 0
-    for q in range(nc):
-        h1 = cand_h[order[q]]
-        h2 = twin[h1]
+    for q in range(cand_h1.shape[0]):
+        h1 = cand_h1[q]
+        h2 = cand_h2[q]
         r1 = _find(parent, h1 // 3)
         r2 = _find(parent, h2 // 3)
         if r1 == r2 or count[r1] + count[r2] - 2 > max_verts:
