@@ -6,7 +6,10 @@ Usage::
 
 * heuristics: fragments out, splits (fragments created), depth, balance and build time of
   ``fewest_splits``, ``balanced``, ``mix`` and ``random`` on the teapot, the bunny and the kitchen
-  (``--quick``: the teapot only);
+  (``--quick``: the teapot only), each on two polygon inputs: the triangles
+  (``merge_coplanar=False``) and the merged coplanar convex polygons (``merge_coplanar=True``);
+  then, per mesh and input, the ratio of fragments out ``random / fewest_splits`` (the 2x bar on
+  the kitchen compares both heuristics on the same input);
 * painter: a 512x512 view of the bunny, build once, median time per frame over the frames after the
   first (orbiting camera), back to front (painter) and front to back (span filling), with polygons
   visited / drawn / skipped;
@@ -33,17 +36,36 @@ def heuristics(meshes, names, kinds):
     rows = []
     for name in names:
         scene = st.load(meshes / name)
-        for h in kinds:
-            t0 = time.perf_counter()
-            tree = BSPTree(scene, heuristic=h)
-            dt = time.perf_counter() - t0
-            i = tree.info()
-            row = dict(mesh=name, heuristic=h, triangles=scene.n_triangles, fragments=i["fragments"],
-                       splits=i["splits"], dropped=i["dropped"], depth=i["depth"], balance=round(i["balance"], 3),
-                       nodes=i["nodes"], build_seconds=round(dt, 3))
-            print(json.dumps(row), flush=True)
-            rows.append(row)
+        for merge in (False, True):
+            for h in kinds:
+                t0 = time.perf_counter()
+                tree = BSPTree(scene, heuristic=h, merge_coplanar=merge)
+                dt = time.perf_counter() - t0
+                i = tree.info()
+                row = dict(mesh=name, input="merged" if merge else "triangles", heuristic=h,
+                           triangles=i["triangles_in"], polygons_in=i["polygons_in"],
+                           merged_polygons=i["merged_polygons"], fragments=i["fragments"], splits=i["splits"],
+                           dropped=i["dropped"], depth=i["depth"], balance=round(i["balance"], 3), nodes=i["nodes"],
+                           build_seconds=round(dt, 3))
+                print(json.dumps(row), flush=True)
+                rows.append(row)
     return rows
+
+
+def ratios(rows):
+    """Fragments out of ``random`` over those of ``fewest_splits``, per mesh and polygon input."""
+    out = []
+    for mesh in dict.fromkeys(r["mesh"] for r in rows):
+        for inp in ("triangles", "merged"):
+            by = {r["heuristic"]: r for r in rows if r["mesh"] == mesh and r["input"] == inp}
+            if "random" in by and "fewest_splits" in by:
+                fr, ff = by["random"], by["fewest_splits"]
+                out.append(dict(mesh=mesh, input=inp, fragments_random=fr["fragments"],
+                                fragments_fewest_splits=ff["fragments"],
+                                fragments_ratio=round(fr["fragments"] / max(1, ff["fragments"]), 3),
+                                splits_ratio=round(fr["splits"] / max(1, ff["splits"]), 3)))
+                print(json.dumps({"ratio": out[-1]}), flush=True)
+    return out
 
 
 def orbit(scene, n, size):
@@ -58,11 +80,12 @@ def orbit(scene, n, size):
     return cams
 
 
-def painter(scene, label, frames, size, heuristic="fewest_splits"):
+def painter(scene, label, frames, size, heuristic="fewest_splits", merge=True):
     t0 = time.perf_counter()
-    tree = BSPTree(scene, heuristic=heuristic)
+    tree = BSPTree(scene, heuristic=heuristic, merge_coplanar=merge)
     build = time.perf_counter() - t0
-    out = dict(scene=label, heuristic=heuristic, size=f"{size[0]}x{size[1]}", build_seconds=round(build, 3),
+    out = dict(scene=label, heuristic=heuristic, input="merged" if merge else "triangles",
+               size=f"{size[0]}x{size[1]}", build_seconds=round(build, 3),
                fragments=tree.n_fragments, nodes=len(tree.layout.planes))
     cams = orbit(scene, frames, size)
     for order in ("back_to_front", "front_to_back"):
@@ -139,19 +162,33 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="teapot only, fewer frames")
     ap.add_argument("--out", default=None, help="write the results as JSON")
     ap.add_argument("--meshes", default=str(ROOT.parent / "shared" / "meshes"))
+    ap.add_argument("--only", choices=["heuristics", "painter"], default=None, help="run one part only")
     args = ap.parse_args(argv)
     meshes = Path(args.meshes)
     names = ["teapot.obj"] if args.quick else ["teapot.obj", "bunny.obj", "kitchen.ply"]
-    results = {"heuristics": heuristics(meshes, names, ["fewest_splits", "balanced", "mix", "random"])}
+    results = {}
+    if args.only in (None, "heuristics"):
+        results["heuristics"] = heuristics(meshes, names, ["fewest_splits", "balanced", "mix", "random"])
+        results["ratios"] = ratios(results["heuristics"])
+    if args.only == "heuristics":
+        return _write(results, args.out)
     size = (512, 512)
     frames = 4 if args.quick else 12
     scene = st.load(meshes / ("teapot.obj" if args.quick else "bunny.obj"))
-    results["painter"], tree = painter(scene, "teapot" if args.quick else "bunny", frames, size)
+    label = "teapot" if args.quick else "bunny"
+    results["painter_triangles"], _ = painter(scene, label, frames, size, merge=False)
+    results["painter"], tree = painter(scene, label, frames, size)
+    if args.only == "painter":
+        return _write(results, args.out)
     results["frustum"] = frustum(tree, size)
     results["portals"] = portals((320, 240), 6 if args.quick else 16)
-    if args.out:
-        Path(args.out).write_text(json.dumps(results, indent=2))
-        print(f"wrote {args.out}")
+    return _write(results, args.out)
+
+
+def _write(results, out):
+    if out:
+        Path(out).write_text(json.dumps(results, indent=2))
+        print(f"wrote {out}")
     return results
 
 
