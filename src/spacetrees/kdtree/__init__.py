@@ -25,21 +25,19 @@ class KDLayout(NamedTuple):
     nodes : (k, 2) float64
         One 16-byte record per node (one cache line touched per traversal step). Interior node:
         ``(split, 4 * left + axis)``: the plane ``x[axis] = split``, children ``left`` (low side)
-        and ``left + 1``, always after their parent. Leaf: ``(first, -1 - count)``, listing
-        ``leaf_ids[first:first+count]``. Integers are stored exactly (< 2**53). Node 0 is the root;
+        and ``left + 1``, always after their parent. Leaf: ``(first, -1 - count)``, holding
+        ``tris[first:first+count]``. Integers are stored exactly (< 2**53). Node 0 is the root;
         no nodes for an empty scene.
-    leaf_ids : (r,) int32
-        Rows of ``tris`` referenced by the leaves (a triangle may appear in several leaves); rows
-        are numbered in order of first reference, so a leaf's triangles are mostly contiguous.
-    tris : (m', 9) float32 or float64
-        Non-degenerate triangles.
-    prim_ids : (m',) int64
-        Scene triangle index of each row of ``tris``.
+    tris : (r, 9) float32 or float64
+        One row per (leaf, triangle) reference, in leaf order: a triangle in several leaves is
+        stored once per leaf, so that a leaf's triangles are contiguous in memory (measured faster
+        than an index array into one copy of the triangles, at the price of memory).
+    prim_ids : (r,) int64
+        Scene triangle index of each row of ``tris`` (also the mailbox key).
     """
 
     box: np.ndarray
     nodes: np.ndarray
-    leaf_ids: np.ndarray
     tris: np.ndarray
     prim_ids: np.ndarray
 
@@ -99,7 +97,7 @@ class KDTree(Accelerator):
         else:
             depth = check_int("max_depth", o["max_depth"], 0, MAX_DEPTH)
         if m == 0:
-            self.layout = KDLayout(np.zeros(6), np.zeros((0, 2)), np.zeros(0, np.int32), tris, ids)
+            self.layout = KDLayout(np.zeros(6), np.zeros((0, 2)), tris, ids)
             self.depth = 0
             return
         lo, hi = triangle_boxes(tris)
@@ -113,24 +111,17 @@ class KDTree(Accelerator):
             ct, ci, bonus, ref_cap, pad,
         )
         self.depth = int(deepest)
-        # number triangle rows in order of first reference (locality of the leaves' triangles)
-        first = np.full(m, len(leaf_ids), np.int64)
-        np.minimum.at(first, leaf_ids, np.arange(len(leaf_ids)))
-        order = np.argsort(first, kind="stable")
-        row = np.empty(m, np.int32)
-        row[order] = np.arange(m, dtype=np.int32)
-        self.layout = KDLayout(root, pack_nodes(split, meta), np.ascontiguousarray(row[leaf_ids]),
-                               np.ascontiguousarray(tris[order]), np.ascontiguousarray(ids[order]))
+        self.layout = KDLayout(root, pack_nodes(split, meta), np.ascontiguousarray(tris[leaf_ids]),
+                               np.ascontiguousarray(ids[leaf_ids]))
 
     def _kernel_args(self):
         L = self.layout
-        return (L.box, L.nodes, L.leaf_ids, L.tris, L.prim_ids)
+        return (L.box, L.nodes, L.tris, L.prim_ids)
 
     def _restore(self):
         L = self.layout
         ok = L.box.shape == (6,) and L.box.dtype == np.float64 and bool(np.isfinite(L.box).all())
         ok = ok and L.nodes.ndim == 2 and L.nodes.shape[1] == 2 and L.nodes.dtype == np.float64
-        ok = ok and L.leaf_ids.ndim == 1 and L.leaf_ids.dtype == np.int32
         ok = ok and L.tris.ndim == 2 and L.tris.shape[1] == 9 and L.tris.dtype == np.dtype(self.dtype)
         ok = ok and L.prim_ids.shape == (len(L.tris),) and L.prim_ids.dtype == np.int64
         depth = 0
@@ -151,8 +142,7 @@ class KDTree(Accelerator):
                 first = L.nodes[leaf, 0]
                 ok = bool(np.all(first == np.round(first)) and np.all(b[inner] > np.flatnonzero(inner)))
                 ok = ok and bool(np.all(b[inner] + 1 < k) and np.all(a <= 2))
-                ok = ok and bool(np.all(b[leaf] >= 0) and np.all(b[leaf] + cnt <= len(L.leaf_ids)))
-                ok = ok and bool(np.all((L.leaf_ids >= 0) & (L.leaf_ids < len(L.tris))))
+                ok = ok and bool(np.all(b[leaf] >= 0) and np.all(b[leaf] + cnt <= len(L.tris)))
                 ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_triangles)))
             if ok:
                 depth = int(_build.node_depths(meta).max())
@@ -166,15 +156,15 @@ class KDTree(Accelerator):
         code = L.nodes[:, 1]
         leaves = code < 0
         sizes = (-1 - code[leaves]).astype(np.int64)
-        m = max(1, len(L.tris))
+        m = max(1, self.scene.n_triangles)
         return {
             "depth": self.depth,
             "max_depth": self.options["max_depth"] if self.options["max_depth"] is not None else default_depth(len(L.tris)),
             "nodes": int(len(L.nodes)),
             "leaves": int(leaves.sum()),
             "empty_leaves": int((sizes == 0).sum()),
-            "references": int(len(L.leaf_ids)),
-            "references_per_triangle": float(len(L.leaf_ids) / m),
+            "references": int(len(L.tris)),
+            "references_per_triangle": float(len(L.tris) / m),
             "mean_leaf_size": float(sizes[sizes > 0].mean()) if (sizes > 0).any() else 0.0,
             "max_leaf_size": int(sizes.max()) if sizes.size else 0,
         }

@@ -7,7 +7,7 @@ first and the far one pushed with its interval. Closest hit resumes only at push
 no later than the best hit (widened by the ray's slack), so it stops at the first leaf whose hit lies
 safely inside that leaf's interval; the test is made on the pushed intervals rather than on the
 leaf's own, because a ray lying in a splitting plane visits both sides over the same interval. Triangles listed in several leaves are
-tested once per ray where a small direct-mapped mailbox remembers them (skips in ``counters[:, 2]``),
+tested once per ray where a small direct-mapped mailbox (keyed by scene prim id) remembers them (skips in ``counters[:, 2]``),
 and ``count``/``intersect_all`` report each triangle once exactly (hits are de-duplicated).
 
 The stack holds at most one entry per level, so ``STACK_SIZE > max_depth`` (checked at build and on
@@ -85,7 +85,7 @@ def _descend(nodes, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack, sta
 
 
 @parallel_kernel
-def closest(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
+def closest(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
             counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
@@ -139,8 +139,8 @@ def closest(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_p
                         cnt = np.int64(-1.0 - nodes[node, 1])
                         first = np.int64(nodes[node, 0])
                         for q in range(first, first + cnt):
-                            j = leaf_ids[q]
-                            if mailbox_seen(mbox, j):
+                            j = q
+                            if mailbox_seen(mbox, prim_ids[j]):
                                 skips += 1
                                 continue
                             tests += 1
@@ -180,7 +180,7 @@ def closest(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_p
 
 
 @parallel_kernel
-def any_hit(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
+def any_hit(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
     empty = nodes.shape[0] == 0
@@ -230,8 +230,8 @@ def any_hit(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, co
                         cnt = np.int64(-1.0 - nodes[node, 1])
                         first = np.int64(nodes[node, 0])
                         for q in range(first, first + cnt):
-                            j = leaf_ids[q]
-                            if mailbox_seen(mbox, j):
+                            j = q
+                            if mailbox_seen(mbox, prim_ids[j]):
                                 skips += 1
                                 continue
                             tests += 1
@@ -255,7 +255,7 @@ def any_hit(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, co
 
 
 @kernel
-def _walk_all(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
+def _walk_all(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
               mbox, buf_p, buf_t):
     """Every hit of ray ``i`` in ``[tmin, tmax]``, de-duplicated and sorted by ``(t, prim)`` in the buffers.
 
@@ -298,8 +298,8 @@ def _walk_all(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale, 
             cnt = np.int64(-1.0 - nodes[node, 1])
             first = np.int64(nodes[node, 0])
             for q in range(first, first + cnt):
-                j = leaf_ids[q]
-                if mailbox_seen(mbox, j):
+                j = q
+                if mailbox_seen(mbox, prim_ids[j]):
                     skips += 1
                     continue
                 tests += 1
@@ -318,7 +318,7 @@ def _walk_all(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale, 
 
 
 @parallel_kernel
-def count(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
+def count(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
@@ -331,7 +331,7 @@ def count(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_count, cou
         buf_p = np.empty(64, np.int64)
         buf_t = np.empty(64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN,
+            nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, nodes, tris, prim_ids, O, D, TMIN,
                                                             TMAX, i, scale, stack, stack_t0, stack_t1, mbox,
                                                             buf_p, buf_t)
             out_count[i] = nh
@@ -342,7 +342,7 @@ def count(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_count, cou
 
 
 @parallel_kernel
-def fill(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
+def fill(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
     n = O.shape[0]
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(box)
@@ -355,7 +355,7 @@ def fill(box, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_pr
         buf_t = np.empty(64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
             if offsets[i + 1] > offsets[i]:
-                nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, nodes, leaf_ids, tris, prim_ids, O, D,
+                nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, nodes, tris, prim_ids, O, D,
                                                                 TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
                                                                 mbox, buf_p, buf_t)
                 k = min(nh, offsets[i + 1] - offsets[i])
