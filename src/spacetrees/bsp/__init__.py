@@ -1,8 +1,9 @@
 """``bsp``: binary space partitioning trees and the painter's algorithm.
 
-* :class:`BSPTree` — autopartition of a scene's triangles (Fuchs, Kedem and Naylor, SIGGRAPH 1980)
-  with selectable split heuristics, drawing orders for any viewpoint, and ray queries as the
-  registered structure ``"bsp"`` (``spacetrees.build(scene, "bsp")``).
+* :class:`BSPTree` — autopartition of a scene's polygons (Fuchs, Kedem and Naylor, SIGGRAPH 1980):
+  its triangles, with edge-adjacent coplanar ones first merged into convex polygons
+  (``merge_coplanar=True``, Hertel-Mehlhorn), selectable split heuristics, drawing orders for any
+  viewpoint, and ray queries as the registered structure ``"bsp"`` (``spacetrees.build(scene, "bsp")``).
 * :func:`paint` — drawing a static scene without a z-buffer: back to front (painter's algorithm) or
   front to back with span filling; backface culling, view-frustum culling and portals.
 * :class:`BSP2D` — the same tree over line segments in the plane (the lecture's worked example).
