@@ -734,6 +734,7 @@ def _measure_structure(row, name, scene, sets, repeats, threads, config, ref, re
         row["rays"][set_name] = e
         # counters on an evenly strided subset (smaller when the structure is very slow on this scene)
         sub = strided(n, min(int(config["stats_rays"]), max(WARMUP_RAYS, int(limit / 6 / per_ray))))
+        t_stats = time.perf_counter()
         if occl:
             _, st = acc.occluded(O[sub], D[sub], 0.0, 1.0, stats=True, threads=threads)
         else:
@@ -742,8 +743,10 @@ def _measure_structure(row, name, scene, sets, repeats, threads, config, ref, re
         e.update(stats_rays=int(len(sub)), nodes_per_ray=summary["nodes"], tests_per_ray=summary["tests"],
                  mailbox_skips_per_ray=summary["mailbox_skips"])
         del st
-        # the counter run saw many more rays than the warm-up: a safer estimate of the cost per ray
-        per_ray = max(per_ray, (time.perf_counter() - t0) / max(1, len(sub) + len(w)))
+        # the counter run saw many more rays than the warm-up (whose time is mostly the fixed cost of a call):
+        # a better estimate of the cost per ray
+        per_ray = max((time.perf_counter() - t_stats) / max(1, len(sub)), 1e-12) if len(sub) >= 8 * len(w) else \
+            max(per_ray, (time.perf_counter() - t_stats) / max(1, len(sub)))
         if limit <= 0:
             e["status"] = "skipped (--max-query-seconds 0)"
             continue
