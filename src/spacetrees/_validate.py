@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import prange
+
+from ._config import parallel_kernel
 
 DTYPES = ("float32", "float64")
 
@@ -116,18 +119,43 @@ def prepare_rays(origins, directions, tmin, tmax):
     tmax_a = _interval(tmax, "tmax", shape)
     O = np.ascontiguousarray(o.reshape(-1, 3), dtype=np.float64)
     D = np.ascontiguousarray(d.reshape(-1, 3), dtype=np.float64)
-    TMIN = np.ascontiguousarray(tmin_a.reshape(-1), dtype=np.float64).copy()
-    TMAX = np.ascontiguousarray(tmax_a.reshape(-1), dtype=np.float64).copy()
-    bad = ~(np.isfinite(O).all(axis=1) & np.isfinite(D).all(axis=1)) | ~(D != 0).any(axis=1)
-    bad |= np.isnan(TMIN) | np.isnan(TMAX)
-    if bad.any():
+    if not O.flags.writeable or np.shares_memory(O, origins if isinstance(origins, np.ndarray) else O[:0]):
         O = O.copy()
+    if not D.flags.writeable or np.shares_memory(D, directions if isinstance(directions, np.ndarray) else D[:0]):
         D = D.copy()
-        O[bad] = 0.0
-        D[bad] = 1.0
-        TMIN[bad] = np.inf
-        TMAX[bad] = -np.inf
+    TMIN = _flat_interval(tmin_a)
+    TMAX = _flat_interval(tmax_a)
+    if len(O):
+        _sanitize(O, D, TMIN, TMAX)
     return O, D, TMIN, TMAX, shape
+
+
+def _flat_interval(a):
+    if a.ndim == 0 or a.strides == (0,) * a.ndim:  # a broadcast scalar
+        return np.full(a.size, float(a.reshape(-1)[0]) if a.size else 0.0)
+    return np.array(a.reshape(-1), dtype=np.float64)
+
+
+@parallel_kernel
+def _sanitize(O, D, TMIN, TMAX):
+    """Give invalid rays (NaN/inf component, zero direction, NaN interval) an empty interval."""
+    for i in prange(O.shape[0]):
+        ok = TMIN[i] == TMIN[i] and TMAX[i] == TMAX[i]
+        nonzero = False
+        for q in range(3):
+            if not (abs(O[i, q]) < np.inf and abs(D[i, q]) < np.inf):
+                ok = False
+            if D[i, q] != 0.0:
+                nonzero = True
+        if not (ok and nonzero):
+            O[i, 0] = 0.0
+            O[i, 1] = 0.0
+            O[i, 2] = 0.0
+            D[i, 0] = 1.0
+            D[i, 1] = 0.0
+            D[i, 2] = 0.0
+            TMIN[i] = np.inf
+            TMAX[i] = -np.inf
 
 
 def _ray_array(value, name):

@@ -15,12 +15,34 @@ from typing import NamedTuple
 
 import numpy as np
 
+from numba import prange
+
 from . import _config
+from ._config import parallel_kernel
 from ._validate import check_dtype, check_options, prepare_rays
 from .scene import Scene
 
 FORMAT_VERSION = 1
 _REGISTRY: dict[str, type] = {}
+
+
+@parallel_kernel
+def _package_hits(prim, normals, geom_ids, u, v, geom, normal):
+    """Geometry id and unit normal per hit (-1 and 0 on a miss, where ``u, v`` are zeroed too)."""
+    for i in prange(prim.shape[0]):
+        p = prim[i]
+        if p < 0:
+            geom[i] = -1
+            normal[i, 0] = 0.0
+            normal[i, 1] = 0.0
+            normal[i, 2] = 0.0
+            u[i] = 0.0
+            v[i] = 0.0
+        else:
+            geom[i] = geom_ids[p]
+            normal[i, 0] = normals[p, 0]
+            normal[i, 1] = normals[p, 1]
+            normal[i, 2] = normals[p, 2]
 
 
 class Hits(NamedTuple):
@@ -299,18 +321,15 @@ class Accelerator:
                 _config.set_threads(previous)
 
     def _package(self, t, prim, u, v, shape):
-        miss = prim < 0
-        geom = np.where(miss, -1, self.scene.geom[np.where(miss, 0, prim)] if len(self.scene.geom) else -1)
         if self._normals is None:
-            self._normals = self.scene.normals()
-        normal = np.zeros((len(prim), 3))
-        if len(self._normals):
-            normal[~miss] = self._normals[prim[~miss]]
-        u = np.where(miss, 0.0, u)
-        v = np.where(miss, 0.0, v)
+            self._normals = np.ascontiguousarray(self.scene.normals())
+        geom = np.empty(len(prim), np.int32)
+        normal = np.empty((len(prim), 3))
+        if len(prim):
+            _package_hits(prim, self._normals, self.scene.geom, u, v, geom, normal)
         return Hits(
             t.reshape(shape), prim.reshape(shape), u.reshape(shape), v.reshape(shape),
-            geom.astype(np.int32).reshape(shape), normal.reshape(shape + (3,)),
+            geom.reshape(shape), normal.reshape(shape + (3,)),
         )
 
     @staticmethod
