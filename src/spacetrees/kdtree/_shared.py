@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._config import kernel
+from .._config import inline_kernel, kernel
 from .._geometry import INF, sort_hits
 
 #: Relative rounding bound of a plane distance ``(p - o) * (1/d)`` (three roundings, with margin).
@@ -29,7 +29,7 @@ MAILBOX = 32
 _SMALL = 32
 
 
-@kernel
+@inline_kernel
 def t_err(t, slack):
     """Absolute error bound of a computed plane/box distance ``t`` (0 for infinite ``t``)."""
     if t > -INF and t < INF:
@@ -37,7 +37,7 @@ def t_err(t, slack):
     return 0.0
 
 
-@kernel
+@inline_kernel
 def plane_split(o, d, inv, p, tn, tf, slack):
     """Split a ray's interval ``[tn, tf]`` at the axis-aligned plane ``x = p``.
 
@@ -80,7 +80,7 @@ def plane_split(o, d, inv, p, tn, tf, slack):
     return near, tn <= ntf, ntf, ftn <= tf, ftn
 
 
-@kernel
+@inline_kernel
 def mailbox_seen(mbox, j):
     """True when triangle row ``j`` was already tested by this ray (direct-mapped cache); else record it.
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .._config import RAY_CHUNK, kernel, parallel_kernel
+from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._geometry import INF, closer, ray_interval_box, ray_setup, ray_slack, tri_hit, widen
 from ._shared import MAILBOX, mailbox_seen, plane_split, push_hit, t_err, unique_hits
 
@@ -35,7 +35,7 @@ def _scale(box):
     return s
 
 
-@kernel
+@inline_kernel
 def _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
     lo = (box[0], box[1], box[2])
     hi = (box[3], box[4], box[5])
@@ -44,7 +44,7 @@ def _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
     return ok, t0, t1
 
 
-@kernel
+@inline_kernel
 def _descend(nodes, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack, stack, stack_t0,
              stack_t1, sp):
     """From ``node`` go down to a leaf along the near children, pushing far children.
