@@ -86,10 +86,18 @@ class BVH(Accelerator):
         self.binary_depth = int(deepest)
         self._sah = float(_build.sah_cost(bounds, meta, ct, ci))
         boxes, refs = _build.collapse(bounds, meta, width)
-        nodes = np.empty((len(boxes), 8 * width), self.dtype)
+        W = _traverse.WIDTH  # rows always have WIDTH slots; a binary tree leaves two of them empty
+        full_boxes = np.empty((len(boxes), W, 6))
+        full_boxes[..., :3] = np.inf
+        full_boxes[..., 3:] = -np.inf
+        full_boxes[:, :width] = boxes
+        full_refs = np.zeros((len(refs), W, 2), np.int64)
+        full_refs[..., 1] = 1
+        full_refs[:, :width] = refs
+        nodes = np.empty((len(boxes), 8 * W), self.dtype)
         ints = nodes.view(_int_type(self.dtype))
-        nodes[:, : 6 * width] = boxes.reshape(len(boxes), 6 * width)
-        ints[:, 6 * width:] = refs.reshape(len(refs), 2 * width)
+        nodes[:, : 6 * W] = full_boxes.reshape(len(boxes), 6 * W)
+        ints[:, 6 * W:] = full_refs.reshape(len(refs), 2 * W)
         root = bounds[0] if len(bounds) else np.array([np.inf] * 3 + [-np.inf] * 3)
         self.layout = BVHLayout(
             np.ascontiguousarray(root.astype(self.dtype)), nodes,
@@ -103,7 +111,7 @@ class BVH(Accelerator):
 
     def _restore(self):
         L = self.layout
-        ok = L.root.shape == (6,) and L.nodes.ndim == 2 and L.nodes.shape[1] in (16, 32)
+        ok = L.root.shape == (6,) and L.nodes.ndim == 2 and L.nodes.shape[1] == 8 * _traverse.WIDTH
         ok = ok and L.nodes.dtype == L.root.dtype == L.tris.dtype and L.nodes.flags.c_contiguous
         ok = ok and L.tris.ndim == 2 and L.tris.shape[1] == 9 and L.prim_ids.shape == (len(L.tris),)
         if ok and len(L.nodes):
@@ -128,7 +136,7 @@ class BVH(Accelerator):
         real = np.all(np.isfinite(L.nodes[:, : 6 * W].reshape(-1, W, 6)), axis=-1) if W else np.zeros((0, 1), bool)
         leaves = real & (refs[..., 1] > 0)
         return {
-            "width": W,
+            "width": int(self.options["width"]),
             "depth": self.depth,
             "binary_depth": self.binary_depth,
             "nodes": int(len(L.nodes)),

@@ -7,7 +7,7 @@ and the others are pushed farthest first with their entry distance, so that on p
 starts beyond the closest hit found meanwhile is skipped. At most ``W - 1`` entries are pushed per
 level, so the stack is sized from the depth bound (``STACK_SIZE``).
 
-Row layout (``nodes``, shape ``(r, 8 W)``, storage dtype; ``refs`` is the same memory viewed as an
+Row layout (``nodes``, shape ``(r, 8 W)`` with ``W = WIDTH = 4``, storage dtype; ``refs`` is the same memory viewed as an
 integer array of the same item size): columns ``6 s .. 6 s + 5`` hold the box of slot ``s``; columns
 ``6 W + 2 s`` and ``6 W + 2 s + 1`` hold the slot's ``(index, count)``.
 """
@@ -18,7 +18,7 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
-from .._geometry import INF, closer, ray_setup, ray_slack, slab, slab_at, sort_hits, tri_hit, widen
+from .._geometry import INF, SLAB_SCALE, closer, ray_setup, ray_slack, slab, sort_hits, tri_hit, widen
 
 #: Deepest tree the builder makes (``max_depth`` option bound).
 MAX_DEPTH = 100
@@ -36,24 +36,57 @@ def _scale(root):
     return s
 
 
+#: Child slots per row; the kernels are compiled for exactly this width (narrower trees leave slots
+#: empty), so that the slot loop is unrolled.
+WIDTH = 4
+
+
 @inline_kernel
-def _visit_row(nodes, refs, row, W, ox, oy, oz, ix, iy, iz, tmin, tmax, slack, hit_t, hit_i, hit_c):
-    """Test the ``W`` child boxes of ``row``; return how many were hit, sorted by entry distance into
-    ``hit_t, hit_i, hit_c``."""
+def _visit_row(nodes, refs, row, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tlimit, slack, hit_t, hit_i, hit_c):
+    """Test the ``WIDTH`` child boxes of ``row`` (conservative slab tests, Ize 2013) against
+    ``[tmin, tlimit]``; return how many were hit, sorted by entry distance into ``hit_t, hit_i, hit_c``.
+
+    ``nx, ny, nz`` are the per-ray column offsets (0 or 3) of the near planes. The far distance is
+    scaled by ``1 + 2 gamma(3)`` and widened by ``slack`` once, after taking the minimum over the axes
+    (the scaling is monotone, so this equals scaling each axis). NaNs from ``0 * inf`` (a ray lying in
+    a box face) are dropped by the comparison order.
+    """
     nh = 0
-    base = 6 * W
-    for s in range(W):
-        h, tn = slab_at(nodes, row, 6 * s, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-        if h:
-            idx = refs[row, base + 2 * s]
-            cnt = refs[row, base + 2 * s + 1]
+    for s in range(WIDTH):
+        c0 = 6 * s
+        a = (np.float64(nodes[row, c0 + nx]) - ox) * ix
+        b = (np.float64(nodes[row, c0 + 3 - nx]) - ox) * ix
+        t0 = tmin
+        bm = INF
+        if a > t0:
+            t0 = a
+        if b < bm:
+            bm = b
+        a = (np.float64(nodes[row, c0 + 1 + ny]) - oy) * iy
+        b = (np.float64(nodes[row, c0 + 4 - ny]) - oy) * iy
+        if a > t0:
+            t0 = a
+        if b < bm:
+            bm = b
+        a = (np.float64(nodes[row, c0 + 2 + nz]) - oz) * iz
+        b = (np.float64(nodes[row, c0 + 5 - nz]) - oz) * iz
+        if a > t0:
+            t0 = a
+        if b < bm:
+            bm = b
+        t1 = bm * SLAB_SCALE + slack
+        if tlimit < t1:
+            t1 = tlimit
+        if t0 <= t1:
+            idx = refs[row, 6 * WIDTH + 2 * s]
+            cnt = refs[row, 6 * WIDTH + 2 * s + 1]
             q = nh
-            while q > 0 and hit_t[q - 1] > tn:
+            while q > 0 and hit_t[q - 1] > t0:
                 hit_t[q] = hit_t[q - 1]
                 hit_i[q] = hit_i[q - 1]
                 hit_c[q] = hit_c[q - 1]
                 q -= 1
-            hit_t[q] = tn
+            hit_t[q] = t0
             hit_i[q] = idx
             hit_c[q] = cnt
             nh += 1
@@ -63,7 +96,7 @@ def _visit_row(nodes, refs, row, W, ox, oy, oz, ix, iy, iz, tmin, tmax, slack, h
 @parallel_kernel
 def closest(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
     n = O.shape[0]
-    W = nodes.shape[1] // 8
+    W = WIDTH
     want = counters.shape[0] > 0
     empty = nodes.shape[0] == 0
     scale = _scale(root)
@@ -93,6 +126,9 @@ def closest(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim
             ix = 1.0 / dx
             iy = 1.0 / dy
             iz = 1.0 / dz
+            nx = 0 if ix >= 0.0 else 3
+            ny = 0 if iy >= 0.0 else 3
+            nz = 0 if iz >= 0.0 else 3
             slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
             ok = (tmin <= tmax) and not empty
             if ok:
@@ -121,8 +157,8 @@ def closest(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim
                                     tmax = t
                     else:
                         visits += W
-                        nh = _visit_row(nodes, refs, idx, W, ox, oy, oz, ix, iy, iz, tmin, tmax, slack,
-                                        hit_t, hit_i, hit_c)
+                        nh = _visit_row(nodes, refs, idx, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin,
+                                        widen(tmax, slack), slack, hit_t, hit_i, hit_c)
                         if nh > 0:
                             for q in range(nh - 1, 0, -1):
                                 stack_i[sp] = hit_i[q]
@@ -156,7 +192,7 @@ def closest(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim
 @parallel_kernel
 def any_hit(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
     n = O.shape[0]
-    W = nodes.shape[1] // 8
+    W = WIDTH
     want = counters.shape[0] > 0
     empty = nodes.shape[0] == 0
     scale = _scale(root)
@@ -182,6 +218,9 @@ def any_hit(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_prim, count
             ix = 1.0 / dx
             iy = 1.0 / dy
             iz = 1.0 / dz
+            nx = 0 if ix >= 0.0 else 3
+            ny = 0 if iy >= 0.0 else 3
+            nz = 0 if iz >= 0.0 else 3
             slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
             ok = (tmin <= tmax) and not empty
             if ok:
@@ -207,8 +246,8 @@ def any_hit(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_prim, count
                             break
                     else:
                         visits += W
-                        nh = _visit_row(nodes, refs, idx, W, ox, oy, oz, ix, iy, iz, tmin, tmax, slack,
-                                        hit_t, hit_i, hit_c)
+                        nh = _visit_row(nodes, refs, idx, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin,
+                                        widen(tmax, slack), slack, hit_t, hit_i, hit_c)
                         if nh > 0:
                             for q in range(nh - 1, 0, -1):
                                 stack_i[sp] = hit_i[q]
@@ -233,7 +272,7 @@ def any_hit(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_prim, count
 def _walk_all(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, out_prim, out_t, offset, write,
               stack_i, stack_c, hit_t, hit_i, hit_c):
     """Visit every leaf ray ``i`` meets; count its hits, or write them from ``offset`` when ``write``."""
-    W = nodes.shape[1] // 8
+    W = WIDTH
     hits = 0
     visits = 0
     tests = 0
@@ -247,6 +286,9 @@ def _walk_all(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, out_prim, 
     ix = 1.0 / D[i, 0]
     iy = 1.0 / D[i, 1]
     iz = 1.0 / D[i, 2]
+    nx = 0 if ix >= 0.0 else 3
+    ny = 0 if iy >= 0.0 else 3
+    nz = 0 if iz >= 0.0 else 3
     slack = ray_slack(ox, oy, oz, D[i, 0], D[i, 1], D[i, 2], _scale(root))
     visits += 1
     ok, tn = slab(root.reshape(1, 6), 0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
@@ -271,7 +313,8 @@ def _walk_all(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, out_prim, 
                     hits += 1
         else:
             visits += W
-            nh = _visit_row(nodes, refs, idx, W, ox, oy, oz, ix, iy, iz, tmin, tmax, slack, hit_t, hit_i, hit_c)
+            nh = _visit_row(nodes, refs, idx, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, widen(tmax, slack), slack,
+                            hit_t, hit_i, hit_c)
             if nh > 0:
                 for q in range(nh - 1, 0, -1):
                     stack_i[sp] = hit_i[q]
