@@ -23,9 +23,9 @@ class KDLayout(NamedTuple):
     box : (6,) float64
         Root box ``lo, hi`` (bounds of the stored triangles).
     nodes : (k, 2) float64
-        One 16-byte record per node (one cache line touched per traversal step). Interior node:
-        ``(split, 4 * left + axis)``: the plane ``x[axis] = split``, children ``left`` (low side)
-        and ``left + 1``, always after their parent. Leaf: ``(first, -1 - count)``, holding
+        One 16-byte record per node (one cache line touched per traversal step), in depth-first
+        preorder. Interior node ``k``: ``(split, 4 * right + axis)``: the plane ``x[axis] = split``,
+        low-side child ``k + 1`` and high-side child ``right > k + 1``. Leaf: ``(first, -1 - count)``, holding
         ``tris[first:first+count]``. Integers are stored exactly (< 2**53). Node 0 is the root;
         no nodes for an empty scene.
     tris : (r, 9) float32 or float64
@@ -140,8 +140,8 @@ class KDTree(Accelerator):
                 leaf = ~inner
                 cnt = -1 - a[leaf]
                 first = L.nodes[leaf, 0]
-                ok = bool(np.all(first == np.round(first)) and np.all(b[inner] > np.flatnonzero(inner)))
-                ok = ok and bool(np.all(b[inner] + 1 < k) and np.all(a <= 2))
+                ok = bool(np.all(first == np.round(first)) and np.all(b[inner] > np.flatnonzero(inner) + 1))
+                ok = ok and bool(np.all(b[inner] < k) and np.all(a <= 2))
                 ok = ok and bool(np.all(b[leaf] >= 0) and np.all(b[leaf] + cnt <= len(L.tris)))
                 ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_triangles)))
             if ok:
@@ -171,18 +171,22 @@ class KDTree(Accelerator):
 
 
 def pack_nodes(split, meta):
-    """(k, 2) float64 node records from the builder's ``split`` (k,) and ``meta`` (k, 2) int32."""
+    """(k, 2) float64 node records, in depth-first preorder, from the builder's ``split`` (k,) and
+    ``meta`` (k, 2) int32 (interior: ``(axis, left)`` with the right child at ``left + 1``)."""
+    new = _build.preorder(meta)
     a = meta[:, 0].astype(np.int64)
     b = meta[:, 1].astype(np.int64)
     inner = a >= 0
+    right = new[np.where(inner, b + 1, 0)]
     nodes = np.empty((len(meta), 2))
-    nodes[:, 0] = np.where(inner, split, b)
-    nodes[:, 1] = np.where(inner, 4 * b + a, a)
+    nodes[new, 0] = np.where(inner, split, b)
+    nodes[new, 1] = np.where(inner, 4 * right + a, a)
     return nodes
 
 
 def unpack_nodes(nodes):
-    """Inverse of :func:`pack_nodes`: ``split`` (k,) float64 and ``meta`` (k, 2) int64."""
+    """Split positions (k,) float64 and ``meta`` (k, 2) int64 of packed node records: interior
+    ``(axis, right)`` (the left child is the next node), leaf ``(-1 - count, first)``."""
     code = nodes[:, 1].astype(np.int64)
     inner = code >= 0
     meta = np.empty((len(nodes), 2), np.int64)

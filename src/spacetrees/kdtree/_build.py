@@ -465,12 +465,39 @@ def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, c
 
 
 @kernel
+def preorder(meta):
+    """New index of every node of the builder's tree (children ``meta[k, 1]`` and ``+ 1``) in depth-first
+    preorder, left child first: the left child of a node comes right after it (pbrt's layout), so the
+    descent along near children mostly walks forward through memory."""
+    k = meta.shape[0]
+    new = np.empty(k, np.int64)
+    stack = np.empty(k + 2, np.int64)
+    stack[0] = 0
+    sp = 1
+    cnt = 0
+    while sp > 0:
+        sp -= 1
+        n = stack[sp]
+        new[n] = cnt
+        cnt += 1
+        if meta[n, 0] >= 0:
+            stack[sp] = meta[n, 1] + 1
+            stack[sp + 1] = meta[n, 1]
+            sp += 2
+    return new
+
+
+@kernel
 def node_depths(meta):
-    """Depth of every node of a tree whose children ``meta[k, 1]`` and ``+ 1`` come after node ``k``."""
+    """Longest path from the root to every node of a packed tree: interior ``k`` has children ``k + 1``
+    and ``meta[k, 1]``, both after ``k`` (checked by the caller)."""
     depth = np.zeros(meta.shape[0], np.int64)
     for k in range(meta.shape[0]):
         if meta[k, 0] >= 0:
+            d = depth[k] + 1
             c = meta[k, 1]
-            depth[c] = depth[k] + 1
-            depth[c + 1] = depth[k] + 1
+            if depth[c] < d:
+                depth[c] = d
+            if depth[k + 1] < d:
+                depth[k + 1] = d
     return depth

@@ -60,25 +60,31 @@ def _descend(nodes, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack, sta
         p = nodes[node, 0]
         c = np.int64(code)
         a = c & 3
-        first = c >> 2
+        right = c >> 2
         if a == 0:
             near, vn, ntf, vf, ftn = plane_split(ox, dx, ix, p, tn, tf, slack)
         elif a == 1:
             near, vn, ntf, vf, ftn = plane_split(oy, dy, iy, p, tn, tf, slack)
         else:
             near, vn, ntf, vf, ftn = plane_split(oz, dz, iz, p, tn, tf, slack)
+        if near == 0:
+            nc = node + 1
+            fc = right
+        else:
+            nc = right
+            fc = node + 1
         if vn and vf:
-            stack[sp] = first + 1 - near
+            stack[sp] = fc
             stack_t0[sp] = ftn
             stack_t1[sp] = tf
             sp += 1
-            node = first + near
+            node = nc
             tf = ntf
         elif vn:
-            node = first + near
+            node = nc
             tf = ntf
         elif vf:
-            node = first + 1 - near
+            node = fc
             tn = ftn
         else:
             return node, tn, tf, sp, visits, False
