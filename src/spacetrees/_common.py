@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
 
-from ._config import parallel_kernel
+from ._config import kernel
 
 
-@parallel_kernel
+@kernel
 def _gather(verts, faces, tris, valid):
-    for j in prange(faces.shape[0]):
+    for j in range(faces.shape[0]):
         for c in range(3):
             for q in range(3):
                 tris[j, 3 * c + q] = verts[faces[j, c], q]
@@ -27,9 +26,9 @@ def _gather(verts, faces, tris, valid):
         valid[j] = cx != 0.0 or cy != 0.0 or cz != 0.0
 
 
-@parallel_kernel
+@kernel
 def _boxes(tris, lo, hi):
-    for j in prange(tris.shape[0]):
+    for j in range(tris.shape[0]):
         for q in range(3):
             a = np.float64(tris[j, q])
             b = np.float64(tris[j, 3 + q])

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
 
-from ._config import parallel_kernel
+from ._config import kernel
 
 DTYPES = ("float32", "float64")
 
@@ -136,10 +135,10 @@ def _flat_interval(a):
     return np.array(a.reshape(-1), dtype=np.float64)
 
 
-@parallel_kernel
+@kernel
 def _sanitize(O, D, TMIN, TMAX):
     """Give invalid rays (NaN/inf component, zero direction, NaN interval) an empty interval."""
-    for i in prange(O.shape[0]):
+    for i in range(O.shape[0]):
         ok = TMIN[i] == TMIN[i] and TMAX[i] == TMAX[i]
         nonzero = False
         for q in range(3):

@@ -15,10 +15,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from numba import prange
-
 from . import _config
-from ._config import parallel_kernel
+from ._config import kernel
 from ._validate import check_dtype, check_options, prepare_rays
 from .scene import Scene
 
@@ -26,10 +24,10 @@ FORMAT_VERSION = 1
 _REGISTRY: dict[str, type] = {}
 
 
-@parallel_kernel
+@kernel
 def _package_hits(prim, normals, geom_ids, u, v, geom, normal):
     """Geometry id and unit normal per hit (-1 and 0 on a miss, where ``u, v`` are zeroed too)."""
-    for i in prange(prim.shape[0]):
+    for i in range(prim.shape[0]):
         p = prim[i]
         if p < 0:
             geom[i] = -1

@@ -11,9 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from numba import prange
-
-from .._config import kernel, parallel_kernel
+from .._config import kernel
 
 
 @kernel
@@ -260,13 +258,33 @@ def _build_range(lo, hi, cent, order, bounds, meta, root, start0, end0, depth0, 
     return n_nodes, deepest, n_tasks
 
 
-@parallel_kernel
-def build_tree(lo, hi, max_leaf, max_depth, nbins, use_sah, cost_t, cost_i):
+@kernel
+def _build_top(lo, hi, max_leaf, max_depth, nbins, use_sah, cost_t, cost_i, n_top_tasks):
+    """Centroids, then the top of the tree breadth first until ``n_top_tasks`` subtrees are pending."""
+    m = lo.shape[0]
+    order = np.arange(m).astype(np.int32)
+    cent = np.empty((m, 3))
+    for i in range(m):
+        for a in range(3):
+            cent[i, a] = 0.5 * (lo[i, a] + hi[i, a])
+    cap = max(2 * m - 1, 1)
+    bounds = np.empty((cap, 6))
+    meta = np.zeros((cap, 2), np.int32)
+    tasks = np.zeros((max(n_top_tasks, 1) + 2, 4), np.int64)
+    if m == 0:
+        return bounds, meta, order, cent, 0, 0, tasks, 0
+    used, deepest, nt = _build_range(lo, hi, cent, order, bounds, meta, 0, 0, m, 0, 1, max_leaf, max_depth,
+                                     nbins, use_sah, cost_t, cost_i, n_top_tasks, tasks)
+    return bounds, meta, order, cent, used, deepest, tasks, nt
+
+
+def build_tree(lo, hi, max_leaf, max_depth, nbins, use_sah, cost_t, cost_i, threads=None):
     """Build a binary BVH over boxes ``lo, hi`` ((m, 3) float64).
 
     The top of the tree is built breadth first until 16 independent subtrees are pending; those are
-    then built in parallel, each into its own block of ``2 n - 1`` node slots (unused slots are left
-    out by :func:`collapse`, which only follows references from the root).
+    then built concurrently by compiled, GIL-free calls from a thread pool, each into its own block of
+    ``2 n - 2`` node slots (unused slots are marked ``count = -1`` and skipped by :func:`collapse` and
+    :func:`sah_cost`, which only follow references from the root).
 
     Returns
     -------
@@ -274,57 +292,46 @@ def build_tree(lo, hi, max_leaf, max_depth, nbins, use_sah, cost_t, cost_i):
         Node boxes; children of an interior node are adjacent (``first``, ``first + 1``).
     meta : (k, 2) int32
         ``(first, count)``: a leaf when ``count > 0`` (primitives ``order[first:first+count]``),
-        otherwise an interior node whose children are ``first`` and ``first + 1``; ``(0, -1)`` for an
-        unused slot.
+        otherwise an interior node whose children are ``first`` and ``first + 1``.
     order : (m,) int32
         Primitive permutation in leaf order.
     depth : int
         Depth of the deepest leaf (root = 0).
     """
-    m = lo.shape[0]
-    order = np.arange(m).astype(np.int32)
-    cent = np.empty((m, 3))
-    for i in prange(m):
-        for a in range(3):
-            cent[i, a] = 0.5 * (lo[i, a] + hi[i, a])
-    n_top_tasks = 16 if m > 4096 else 0
-    cap = max(2 * m - 1, 1) + 2 * max(n_top_tasks, 1) + 2
-    bounds = np.empty((cap, 6))
-    meta = np.zeros((cap, 2), np.int32)
-    if m == 0:
-        return bounds[:0], meta[:0], order, 0
-    tasks = np.zeros((max(n_top_tasks, 1) + 2, 4), np.int64)
-    if n_top_tasks == 0:
-        used, deepest, nt = _build_range(lo, hi, cent, order, bounds, meta, 0, 0, m, 0, 1, max_leaf, max_depth,
-                                         nbins, use_sah, cost_t, cost_i, 0, tasks)
-        return bounds[:used], meta[:used], order, deepest
-    used, deepest, nt = _build_range(lo, hi, cent, order, bounds, meta, 0, 0, m, 0, 1, max_leaf, max_depth,
-                                     nbins, use_sah, cost_t, cost_i, n_top_tasks, tasks)
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numba
+
+    m = len(lo)
+    n_top = 16 if m > 4096 else 0
+    bounds, meta, order, cent, used, deepest, tasks, nt = _build_top(
+        lo, hi, max_leaf, max_depth, nbins, use_sah, cost_t, cost_i, n_top)
     if nt == 0:
-        return bounds[:used], meta[:used], order, deepest
-    base = np.empty(nt + 1, np.int64)
-    base[0] = used
-    for q in range(nt):
-        base[q + 1] = base[q] + max(2 * (tasks[q, 2] - tasks[q, 1]) - 2, 0)
-    total = base[nt]
-    if total > bounds.shape[0]:
+        return bounds[:used], meta[:used], order, int(deepest)
+    sizes = tasks[:nt, 2] - tasks[:nt, 1]
+    base = used + np.concatenate([[0], np.cumsum(np.maximum(2 * sizes - 2, 0))])
+    total = int(base[-1])
+    if total > len(bounds):
         grown_b = np.empty((total, 6))
         grown_m = np.zeros((total, 2), np.int32)
         grown_b[:used] = bounds[:used]
         grown_m[:used] = meta[:used]
-        bounds = grown_b
-        meta = grown_m
-    for k in range(used, total):
-        meta[k, 1] = -1
-    deep = np.zeros(nt, np.int64)
+        bounds, meta = grown_b, grown_m
+    meta[used:total, 1] = -1
     dummy = np.zeros((1, 4), np.int64)
-    for q in prange(nt):
-        u, dq, _ = _build_range(lo, hi, cent, order, bounds, meta, tasks[q, 0], tasks[q, 1], tasks[q, 2],
-                                tasks[q, 3], base[q], max_leaf, max_depth, nbins, use_sah, cost_t, cost_i, 0, dummy)
-        deep[q] = dq
-    return bounds[:total], meta[:total], order, max(deepest, deep.max())
 
+    def one(q):
+        _, dq, _ = _build_range(lo, hi, cent, order, bounds, meta, tasks[q, 0], tasks[q, 1], tasks[q, 2], tasks[q, 3],
+                                base[q], max_leaf, max_depth, nbins, use_sah, cost_t, cost_i, 0, dummy)
+        return dq
 
+    workers = threads or min(numba.get_num_threads(), os.cpu_count() or 1)
+    # largest subtrees first, so the pool stays balanced
+    todo = list(np.argsort(-sizes))
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        depths = list(pool.map(one, todo))
+    return bounds[:total], meta[:total], order, int(max(deepest, max(depths)))
 
 
 @kernel
@@ -376,7 +383,7 @@ def collapse(bounds, meta, width):
     n_inner = 0
     for r in range(k):
         if meta[r, 1] == 0:
-            n_inner += 1
+            n_inner += 1  # unused slots (count -1) are not counted
     rows = max(n_inner, 1)
     boxes = np.empty((rows, width, 6))
     refs = np.zeros((rows, width, 2), np.int64)
