@@ -22,12 +22,13 @@ class KDLayout(NamedTuple):
     ----------
     box : (6,) float64
         Root box ``lo, hi`` (bounds of the stored triangles).
-    nodes : (k, 2) float64
-        One 16-byte record per node (one cache line touched per traversal step), in depth-first
-        preorder. Interior node ``k``: ``(split, 4 * right + axis)``: the plane ``x[axis] = split``,
-        low-side child ``k + 1`` and high-side child ``right > k + 1``. Leaf: ``(first, -1 - count)``, holding
-        ``tris[first:first+count]``. Integers are stored exactly (< 2**53). Node 0 is the root;
-        no nodes for an empty scene.
+    nodes : (k, 2) int32
+        One 8-byte record per node (pbrt's compact node), in depth-first preorder. Interior node
+        ``k``: ``(split, 4 * right + axis)`` where column 0 holds the bits of the float32 plane
+        position (read through ``nodes.view(np.float32)``; the builder splits at float32 planes):
+        the plane ``x[axis] = split``, low-side child ``k + 1`` and high-side child ``right > k + 1``.
+        Leaf: ``(first, -1 - count)``, holding ``tris[first:first+count]``. Node 0 is the root; no
+        nodes for an empty scene.
     tris : (r, 9) float32 or float64
         One row per (leaf, triangle) reference, in leaf order: a triangle in several leaves is
         stored once per leaf, so that a leaf's triangles are contiguous in memory (measured faster
@@ -97,7 +98,7 @@ class KDTree(Accelerator):
         else:
             depth = check_int("max_depth", o["max_depth"], 0, MAX_DEPTH)
         if m == 0:
-            self.layout = KDLayout(np.zeros(6), np.zeros((0, 2)), tris, ids)
+            self.layout = KDLayout(np.zeros(6), np.zeros((0, 2), np.int32), tris, ids)
             self.depth = 0
             return
         lo, hi = triangle_boxes(tris)
@@ -116,21 +117,20 @@ class KDTree(Accelerator):
 
     def _kernel_args(self):
         L = self.layout
-        return (L.box, L.nodes, L.tris, L.prim_ids)
+        return (L.box, L.nodes, L.nodes.view(np.float32), L.tris, L.prim_ids)
 
     def _restore(self):
         L = self.layout
         ok = L.box.shape == (6,) and L.box.dtype == np.float64 and bool(np.isfinite(L.box).all())
-        ok = ok and L.nodes.ndim == 2 and L.nodes.shape[1] == 2 and L.nodes.dtype == np.float64
+        ok = ok and L.nodes.ndim == 2 and L.nodes.shape[1] == 2 and L.nodes.dtype == np.int32
+        ok = ok and L.nodes.flags.c_contiguous
         ok = ok and L.tris.ndim == 2 and L.tris.shape[1] == 9 and L.tris.dtype == np.dtype(self.dtype)
         ok = ok and L.prim_ids.shape == (len(L.tris),) and L.prim_ids.dtype == np.int64
         depth = 0
         if ok and len(L.nodes):
-            ok = bool(np.isfinite(L.nodes).all())
             meta = None
-            if ok:
-                code = L.nodes[:, 1]
-                ok = bool(np.all(code == np.round(code)) and np.all(np.abs(code) < 2.0**52))
+            code = L.nodes[:, 1]
+            ok = bool(np.isfinite(L.nodes.view(np.float32)[code >= 0, 0]).all())
             if ok:
                 split, meta = unpack_nodes(L.nodes)
                 k = len(meta)
@@ -139,8 +139,7 @@ class KDTree(Accelerator):
                 inner = a >= 0
                 leaf = ~inner
                 cnt = -1 - a[leaf]
-                first = L.nodes[leaf, 0]
-                ok = bool(np.all(first == np.round(first)) and np.all(b[inner] > np.flatnonzero(inner) + 1))
+                ok = bool(np.all(b[inner] > np.flatnonzero(inner) + 1))
                 ok = ok and bool(np.all(b[inner] < k) and np.all(a <= 2))
                 ok = ok and bool(np.all(b[leaf] >= 0) and np.all(b[leaf] + cnt <= len(L.tris)))
                 ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_triangles)))
@@ -171,16 +170,21 @@ class KDTree(Accelerator):
 
 
 def pack_nodes(split, meta):
-    """(k, 2) float64 node records, in depth-first preorder, from the builder's ``split`` (k,) and
-    ``meta`` (k, 2) int32 (interior: ``(axis, left)`` with the right child at ``left + 1``)."""
+    """(k, 2) int32 node records, in depth-first preorder, from the builder's ``split`` (k,) (float32
+    values) and ``meta`` (k, 2) int32 (interior: ``(axis, left)`` with the right child at ``left + 1``)."""
+    k = len(meta)
+    if 4 * k >= 2**31:
+        raise ValueError(f"kdtree: {k} nodes do not fit the 32-bit node records")
     new = _build.preorder(meta)
     a = meta[:, 0].astype(np.int64)
     b = meta[:, 1].astype(np.int64)
     inner = a >= 0
     right = new[np.where(inner, b + 1, 0)]
-    nodes = np.empty((len(meta), 2))
-    nodes[new, 0] = np.where(inner, split, b)
+    nodes = np.empty((k, 2), np.int32)
     nodes[new, 1] = np.where(inner, 4 * right + a, a)
+    nodes[new, 0] = np.where(inner, 0, b)
+    f = nodes.view(np.float32)
+    f[new[inner], 0] = split[inner].astype(np.float32)
     return nodes
 
 
@@ -192,4 +196,5 @@ def unpack_nodes(nodes):
     meta = np.empty((len(nodes), 2), np.int64)
     meta[:, 0] = np.where(inner, code & 3, code)
     meta[:, 1] = np.where(inner, code >> 2, nodes[:, 0].astype(np.int64))
-    return np.where(inner, nodes[:, 0], 0.0), meta
+    split = np.ascontiguousarray(nodes).view(np.float32)[:, 0].astype(np.float64)
+    return np.where(inner, split, 0.0), meta

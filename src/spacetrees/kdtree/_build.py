@@ -55,6 +55,13 @@ def initial_events(tlo, thi):
     """
     m = len(tlo)
     tri = np.arange(m, dtype=np.int64)
+    # round outward to float32 (the precision of the stored planes); exact for float32 storage
+    lo32 = tlo.astype(np.float32)
+    lo32 = np.where(lo32 > tlo, np.nextafter(lo32, np.float32(-np.inf)), lo32)
+    hi32 = thi.astype(np.float32)
+    hi32 = np.where(hi32 < thi, np.nextafter(hi32, np.float32(np.inf)), hi32)
+    tlo = lo32.astype(np.float64)
+    thi = hi32.astype(np.float64)
     pos_parts, code_parts, off = [], [], [0]
     for a in range(3):
         flat = tlo[:, a] == thi[:, a]
@@ -73,6 +80,25 @@ def initial_events(tlo, thi):
 @kernel
 def _area(dx, dy, dz):
     return 2.0 * (dx * dy + dy * dz + dz * dx)
+
+
+@kernel
+def down32(x):
+    """Largest float32 value ``<= x`` (as float64): event positions, hence candidate planes, are
+    float32 values, the precision of the stored planes."""
+    q = np.float32(x)
+    if np.float64(q) > x:
+        q = np.nextafter(q, np.float32(-np.inf))
+    return np.float64(q)
+
+
+@kernel
+def up32(x):
+    """Smallest float32 value ``>= x`` (as float64)."""
+    q = np.float32(x)
+    if np.float64(q) < x:
+        q = np.nextafter(q, np.float32(np.inf))
+    return np.float64(q)
 
 
 @kernel
@@ -135,8 +161,8 @@ def clip_extent(tris, j, box, poly, pad, out):
         for q in range(3):
             lo = np.float64(min(tris[j, q], min(tris[j, 3 + q], tris[j, 6 + q])))
             hi = np.float64(max(tris[j, q], max(tris[j, 3 + q], tris[j, 6 + q])))
-            out[q] = max(lo, box[q])
-            out[3 + q] = min(hi, box[3 + q])
+            out[q] = max(down32(lo), box[q])
+            out[3 + q] = min(up32(hi), box[3 + q])
         return
     for q in range(3):
         lo = np.inf
@@ -145,8 +171,8 @@ def clip_extent(tris, j, box, poly, pad, out):
             x = poly[src, v, q]
             lo = min(lo, x)
             hi = max(hi, x)
-        out[q] = max(lo - pad, box[q])
-        out[3 + q] = min(hi + pad, box[3 + q])
+        out[q] = max(down32(lo - pad), box[q])
+        out[3 + q] = min(up32(hi + pad), box[3 + q])
 
 
 @kernel
@@ -287,6 +313,7 @@ def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, c
         best_k = -1
         best_p = 0.0
         best_left = True
+        best_up = True
         if not leaf:
             dx = box[3] - box[0]
             dy = box[4] - box[1]
@@ -342,6 +369,7 @@ def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, c
                                     best_k = k
                                     best_p = p
                                     best_left = True
+                                    best_up = pe >= ps
                                 if pp > 0:
                                     nl = NL
                                     nr = NR + pp
@@ -353,6 +381,7 @@ def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, c
                                         best_k = k
                                         best_p = p
                                         best_left = False
+                                        best_up = pe >= ps
                             NL += ps + pp
             elif n > max_leaf:
                 k = 0
@@ -366,6 +395,18 @@ def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, c
                         best_k = k
                         best_p = p
             leaf = best_k < 0
+            if not leaf:
+                # nodes store the plane in float32: move it to the adjacent float32 on the side that
+                # keeps the chosen event's triangles on their side (up past triangles ending there,
+                # down past triangles starting there); any plane is exact, the classification below
+                # uses the stored one
+                p32 = np.float32(best_p)
+                if best_up and np.float64(p32) < best_p:
+                    p32 = np.nextafter(p32, np.float32(np.inf))
+                elif not best_up and np.float64(p32) > best_p:
+                    p32 = np.nextafter(p32, np.float32(-np.inf))
+                best_p = np.float64(p32)
+                leaf = not (best_p > box[best_k] and best_p < box[3 + best_k])
         nl = 0
         nr = 0
         if not leaf:

@@ -45,7 +45,7 @@ def _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
 
 
 @inline_kernel
-def _descend(nodes, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack, stack, stack_t0,
+def _descend(nodes, splits, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack, stack, stack_t0,
              stack_t1, sp):
     """From ``node`` go down to a leaf along the near children, pushing far children.
 
@@ -54,10 +54,10 @@ def _descend(nodes, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack, sta
     visits = 0
     while True:
         code = nodes[node, 1]
-        if code < 0.0:
+        if code < 0:
             return node, tn, tf, sp, visits, True
         visits += 1
-        p = nodes[node, 0]
+        p = np.float64(splits[node, 0])
         c = np.int64(code)
         a = c & 3
         right = c >> 2
@@ -91,7 +91,7 @@ def _descend(nodes, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack, sta
 
 
 @parallel_kernel
-def closest(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
+def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
             counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
@@ -137,12 +137,12 @@ def closest(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u
                 node = 0
                 sp = 0
                 while True:
-                    node, tn, tf, sp, vis, live = _descend(nodes, node, ox, oy, oz, dx, dy, dz, ix, iy,
+                    node, tn, tf, sp, vis, live = _descend(nodes, splits, node, ox, oy, oz, dx, dy, dz, ix, iy,
                                                            iz, tn, tf, slack, stack, stack_t0, stack_t1, sp)
                     visits += vis
                     if live:
                         visits += 1
-                        cnt = np.int64(-1.0 - nodes[node, 1])
+                        cnt = -1 - np.int64(nodes[node, 1])
                         first = np.int64(nodes[node, 0])
                         for q in range(first, first + cnt):
                             j = q
@@ -186,7 +186,7 @@ def closest(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u
 
 
 @parallel_kernel
-def any_hit(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
+def any_hit(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
     empty = nodes.shape[0] == 0
@@ -228,12 +228,12 @@ def any_hit(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
                 node = 0
                 sp = 0
                 while True:
-                    node, tn, tf, sp, vis, live = _descend(nodes, node, ox, oy, oz, dx, dy, dz, ix, iy,
+                    node, tn, tf, sp, vis, live = _descend(nodes, splits, node, ox, oy, oz, dx, dy, dz, ix, iy,
                                                            iz, tn, tf, slack, stack, stack_t0, stack_t1, sp)
                     visits += vis
                     if live:
                         visits += 1
-                        cnt = np.int64(-1.0 - nodes[node, 1])
+                        cnt = -1 - np.int64(nodes[node, 1])
                         first = np.int64(nodes[node, 0])
                         for q in range(first, first + cnt):
                             j = q
@@ -261,7 +261,7 @@ def any_hit(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
 
 
 @kernel
-def _walk_all(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
+def _walk_all(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
               mbox, buf_p, buf_t):
     """Every hit of ray ``i`` in ``[tmin, tmax]``, de-duplicated and sorted by ``(t, prim)`` in the buffers.
 
@@ -296,12 +296,12 @@ def _walk_all(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, i, scale, stack, sta
     node = 0
     sp = 0
     while True:
-        node, tn, tf, sp, vis, live = _descend(nodes, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf,
+        node, tn, tf, sp, vis, live = _descend(nodes, splits, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf,
                                                slack, stack, stack_t0, stack_t1, sp)
         visits += vis
         if live:
             visits += 1
-            cnt = np.int64(-1.0 - nodes[node, 1])
+            cnt = -1 - np.int64(nodes[node, 1])
             first = np.int64(nodes[node, 0])
             for q in range(first, first + cnt):
                 j = q
@@ -324,7 +324,7 @@ def _walk_all(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, i, scale, stack, sta
 
 
 @parallel_kernel
-def count(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
+def count(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
@@ -337,7 +337,7 @@ def count(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
         buf_p = np.empty(64, np.int64)
         buf_t = np.empty(64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, nodes, tris, prim_ids, O, D, TMIN,
+            nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, nodes, splits, tris, prim_ids, O, D, TMIN,
                                                             TMAX, i, scale, stack, stack_t0, stack_t1, mbox,
                                                             buf_p, buf_t)
             out_count[i] = nh
@@ -348,7 +348,7 @@ def count(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
 
 
 @parallel_kernel
-def fill(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
+def fill(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
     n = O.shape[0]
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(box)
@@ -361,7 +361,7 @@ def fill(box, nodes, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t)
         buf_t = np.empty(64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
             if offsets[i + 1] > offsets[i]:
-                nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, nodes, tris, prim_ids, O, D,
+                nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, nodes, splits, tris, prim_ids, O, D,
                                                                 TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
                                                                 mbox, buf_p, buf_t)
                 k = min(nh, offsets[i + 1] - offsets[i])
