@@ -165,3 +165,15 @@ def structure(request):
 @pytest.fixture(params=DTYPES)
 def dtype(request):
     return request.param
+
+
+def pytest_collection_modifyitems(config, items):
+    """With pytest-xdist (``--dist loadgroup``), run all tests of one structure in one worker, so that
+    each worker compiles the kernels of its own structures once (compilation dominates a cold run)."""
+    for item in items:
+        callspec = getattr(item, "callspec", None)
+        if callspec is not None and "structure" in callspec.params:
+            group = str(callspec.params["structure"])
+        else:
+            group = item.module.__name__
+        item.add_marker(pytest.mark.xdist_group(group))
