@@ -6,6 +6,8 @@ IEEE Symposium on Interactive Ray Tracing, 2006.
 * Every triangle contributes, per axis, a *start* and an *end* event at the ends of its extent
   clipped to the node ("perfect splits": the extent is that of the triangle clipped to the node box
   by Sutherland-Hodgman, not of its bounding box), or one *planar* event when that extent is flat.
+  Extents are rounded outward to float32, the precision of the stored planes, so every candidate
+  plane strictly inside a node is stored exactly and the SAH is evaluated for the stored tree.
 * The three per-axis event lists are sorted once, at the root, by ``(position, type)`` with
   ``end < planar < start``. A node sweeps its lists once (O(N)) evaluating the SAH
   ``lambda * (C_t + C_i * (A_L N_L + A_R N_R) / A)`` at every candidate plane, with planar triangles
