@@ -39,16 +39,27 @@ class GridLayout(NamedTuple):
     grid_dims : (g, 4) int64
         ``nx, ny, nz, first``: the grid's resolution and its first cell in the cell arrays (cells of a
         grid are consecutive, x fastest: ``first + (k*ny + j)*nx + i``).
-    cells : (c, 2) int32
-        ``(start, count)``: with ``count >= 0`` the cell lists ``items[start:start+count]``; with
-        ``count < 0`` it holds the finer grid ``-count - 1`` instead (nested grids), which always
-        comes after its parent in the grid order. One 8-byte load per cell visited.
+    cells : (c,) int32
+        One entry per cell: ``r >= 0``, the cell lists ``items[list_start[r]:list_start[r+1]]``;
+        ``-1`` (:data:`~spacetrees.grid._traverse.EMPTY`), the cell is empty; ``<= -2``, it holds the
+        finer grid ``-2 - value`` instead (nested grids), which always comes after its parent in the
+        grid order. Lists are numbered in cell order.
+    occupied : (ceil(c / 8),) uint8
+        Bit ``c & 7`` of byte ``c >> 3`` is set when cell ``c`` is not empty (little-endian bit order,
+        ``np.packbits(cells != -1, bitorder="little")``): the walk reads this bit for every cell it
+        crosses and the cell's entry only when the bit is set.
+    list_start : (r + 1,) int32
+        Start of each list in ``items`` (non-decreasing; ``list_start[r+1]`` ends list ``r``).
+    list_box : (r, 6) float64
+        Bounds of each list's triangles clipped to its (slightly padded) cell, ``lo, hi``: a ray is
+        tested against it before the list's triangles.
     items : (k,) int32
         Rows of ``tris`` listed by the cells, ascending within a cell.
     tris : (m', 9) float32 or float64
-        Non-degenerate triangles, in scene order.
+        Non-degenerate triangles, in first-reference order (the order the lists first name them),
+        so that a cell's triangles are (mostly) consecutive rows.
     prim_ids : (m',) int64
-        Scene triangle index of each row of ``tris`` (ascending).
+        Scene triangle index of each row of ``tris``.
     params : (2,) int64
         ``mailbox`` entries (0 or a power of two) and the number of grid levels.
     """
@@ -56,6 +67,9 @@ class GridLayout(NamedTuple):
     grid_box: np.ndarray
     grid_dims: np.ndarray
     cells: np.ndarray
+    occupied: np.ndarray
+    list_start: np.ndarray
+    list_box: np.ndarray
     items: np.ndarray
     tris: np.ndarray
     prim_ids: np.ndarray
@@ -117,8 +131,8 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells):
     """Bin ``tris`` into a root grid of ``resolution`` and, while ``max_depth`` allows, a finer grid in
     every cell listing more than ``threshold`` triangles (``sub_density`` cells per triangle of it).
 
-    Returns the layout arrays ``grid_box, grid_dims, cells, items`` and the number of
-    levels built.
+    Returns the layout arrays ``grid_box, grid_dims, cells, list_start, list_box, items`` (see
+    :class:`GridLayout`; triangle rows as in ``tris``) and the number of levels built.
     """
     m = len(tris)
     lo, hi = _root_box(tris)
@@ -197,17 +211,35 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells):
         all_child.append(child)
     counts = np.concatenate(all_counts)
     child = np.concatenate(all_child).astype(np.int64)
-    start = np.zeros(len(counts), np.int64)
-    np.cumsum(counts[:-1], out=start[1:])
-    if len(counts) and start[-1] + counts[-1] >= 2**31:
+    items = np.ascontiguousarray(np.concatenate(all_items))
+    if len(items) >= 2**31:
         raise ValueError("the grid would hold 2**31 or more triangle references; lower the resolution/density")
-    cells = np.empty((len(counts), 2), np.int32)
-    cells[:, 0] = start
-    cells[:, 1] = np.where(child >= 0, -child - 1, counts)
-    return (
-        np.ascontiguousarray(np.concatenate(boxes)), np.ascontiguousarray(np.concatenate(dims)),
-        cells, np.ascontiguousarray(np.concatenate(all_items)), levels,
-    )
+    grid_box = np.ascontiguousarray(np.concatenate(boxes))
+    grid_dims = np.ascontiguousarray(np.concatenate(dims))
+    listed = np.flatnonzero(counts > 0)  # child cells have count 0
+    cells = np.full(len(counts), _traverse.EMPTY, np.int32)
+    cells[listed] = np.arange(len(listed), dtype=np.int32)
+    nested = child >= 0
+    cells[nested] = (_traverse.CHILD0 - child[nested]).astype(np.int32)
+    list_start = np.zeros(len(listed) + 1, np.int32)
+    np.cumsum(counts[listed], out=list_start[1:])
+    list_box = np.empty((len(listed), 6))
+    if len(listed):
+        _build.list_boxes(tris, items, list_start, _padded_cell_boxes(grid_box, grid_dims, listed, scale), list_box)
+    return grid_box, grid_dims, cells, list_start, list_box, items, levels
+
+
+def _padded_cell_boxes(grid_box, grid_dims, cells, scale):
+    """Boxes ``(k, 6)`` of global cells ``cells``, enlarged on every side by twice the binning pad
+    (:func:`_build.cell_pad`), so that they hold every point a cell's list was binned for."""
+    owner = np.searchsorted(grid_dims[:, 3], cells, side="right") - 1
+    n = grid_dims[owner, :3]
+    local = cells - grid_dims[owner, 3]
+    idx = np.stack([local % n[:, 0], (local // n[:, 0]) % n[:, 1], local // (n[:, 0] * n[:, 1])], 1)
+    lo = grid_box[owner, :3]
+    cs = (grid_box[owner, 3:] - lo) / n
+    pad = 2.0 * (_build.REL_PAD * cs + _build.ABS_PAD * scale)
+    return np.ascontiguousarray(np.concatenate([lo + idx * cs - pad, lo + (idx + 1) * cs + pad], axis=1))
 
 
 class _GridBase(Accelerator):
@@ -251,7 +283,8 @@ class _GridBase(Accelerator):
         tris = np.ascontiguousarray(tris[ids])
         if len(tris) == 0:
             e = np.zeros
-            self.layout = GridLayout(e((0, 6)), e((0, 4), np.int64), e((0, 2), np.int32),
+            self.layout = GridLayout(e((0, 6)), e((0, 4), np.int64), e(0, np.int32), e(0, np.uint8),
+                                     e(1, np.int32), e((0, 6)),
                                      e(0, np.int32), tris, ids, np.array([mailbox, 0], np.int64))
             self._restore()
             return
@@ -261,10 +294,12 @@ class _GridBase(Accelerator):
             _check_cells(want, max_cells, f"density {density} over {len(tris):,} triangles")
             res = auto_resolution((hi - lo)[None], [want])[0]
             _check_cells(int(np.prod(res)), max_cells, f"density {density} over {len(tris):,} triangles")
-        grid_box, grid_dims, cells, items, levels = build_grids(
+        grid_box, grid_dims, cells, list_start, list_box, items, levels = build_grids(
             tris, res, sub_density, threshold, max_depth, max_cells)
-        self.layout = GridLayout(grid_box, grid_dims, cells, items, tris, ids,
-                                 np.array([mailbox, levels], np.int64))
+        perm, items = _build.first_reference_order(items, len(tris))  # a cell's triangles: nearby rows
+        occupied = np.packbits(cells != _traverse.EMPTY, bitorder="little")
+        self.layout = GridLayout(grid_box, grid_dims, cells, occupied, list_start, list_box, items,
+                                 np.ascontiguousarray(tris[perm]), ids[perm], np.array([mailbox, levels], np.int64))
         self._restore()
 
     def _kernel_args(self):
@@ -276,9 +311,9 @@ class _GridBase(Accelerator):
         def fail(why):
             raise ValueError(f"corrupt {self.NAME} structure: {why}")
 
-        want = {"grid_box": (np.float64, 2), "grid_dims": (np.int64, 2), "cells": (np.int32, 2),
-                "items": (np.int32, 1), "prim_ids": (np.int64, 1),
-                "params": (np.int64, 1)}
+        want = {"grid_box": (np.float64, 2), "grid_dims": (np.int64, 2), "cells": (np.int32, 1),
+                "occupied": (np.uint8, 1), "list_start": (np.int32, 1), "list_box": (np.float64, 2),
+                "items": (np.int32, 1), "prim_ids": (np.int64, 1), "params": (np.int64, 1)}
         for name, (dt, nd) in want.items():
             a = getattr(L, name)
             if not isinstance(a, np.ndarray) or a.dtype != dt or a.ndim != nd:
@@ -287,8 +322,11 @@ class _GridBase(Accelerator):
             fail(f"tris must be (m, 9) {np.dtype(self.dtype).name}")
         g = len(L.grid_box)
         c = len(L.cells)
-        if L.grid_box.shape != (g, 6) or L.grid_dims.shape != (g, 4) or L.cells.shape != (c, 2):
-            fail("grid and cell arrays have inconsistent shapes")
+        r = len(L.list_start) - 1
+        if L.grid_box.shape != (g, 6) or L.grid_dims.shape != (g, 4) or r < 0 or L.list_box.shape != (r, 6):
+            fail("grid and list arrays have inconsistent shapes")
+        if not np.array_equal(L.occupied, np.packbits(L.cells != _traverse.EMPTY, bitorder="little")):
+            fail("occupied must hold one bit per cell, set where the cell is not empty")
         if L.prim_ids.shape != (len(L.tris),) or L.params.shape != (2,):
             fail("prim_ids or params have the wrong shape")
         mb, levels = int(L.params[0]), int(L.params[1])
@@ -300,12 +338,12 @@ class _GridBase(Accelerator):
             fail("grid resolutions must be positive")
         if g and np.any(np.prod(L.grid_dims[:, :3].astype(np.float64), axis=1) + L.grid_dims[:, 3] > c):
             fail("a grid's cells lie outside the cell arrays")
-        start = L.cells[:, 0].astype(np.int64)
-        cnt = L.cells[:, 1].astype(np.int64)
-        leaf = cnt >= 0
-        if np.any(start < 0) or np.any(start[leaf] + cnt[leaf] > len(L.items)):
+        starts = L.list_start.astype(np.int64)
+        if starts[0] < 0 or np.any(np.diff(starts) < 0) or starts[-1] > len(L.items):
             fail("cell lists lie outside items")
-        child = np.where(leaf, -1, -cnt - 1)
+        if c and L.cells.max() >= r:
+            fail("cells name lists that do not exist")
+        child = np.where(L.cells <= _traverse.CHILD0, _traverse.CHILD0 - L.cells.astype(np.int64), -1)
         if len(L.items) and (L.items.min() < 0 or L.items.max() >= len(L.tris)):
             fail("cell items out of range")
         if c and child.max() >= g:
@@ -321,8 +359,9 @@ class _GridBase(Accelerator):
 
     def _info(self):
         L = self.layout
-        leaf = L.cells[:, 1] >= 0
-        counts = np.where(leaf, L.cells[:, 1], 0).astype(np.int64)
+        leaf = L.cells > _traverse.CHILD0
+        sizes = np.diff(L.list_start.astype(np.int64))
+        counts = np.where(L.cells >= 0, sizes[np.maximum(L.cells, 0)] if len(sizes) else 0, 0)
         nonempty = counts > 0
         out = {
             "depth": self.depth,

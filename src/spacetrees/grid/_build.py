@@ -156,3 +156,72 @@ def grid_depths(grid_dims, cell_child):
                     return depth
                 depth[ch] = max(depth[ch], depth[k] + 1)
     return depth
+
+
+@parallel_kernel
+def list_boxes(tris, items, list_start, cell_box, out):
+    """Bounds of each cell list's triangles clipped to the cell: ``out[r]`` is the union over the
+    triangles ``items[list_start[r]:list_start[r+1]]`` of (triangle bounding box ∩ ``cell_box[r]``),
+    so it holds every point of those triangles inside the (padded) cell box. A list whose clipped
+    boxes come out empty (only possible through rounding) gets the whole cell box."""
+    for r in prange(out.shape[0]):
+        lx = np.inf
+        ly = np.inf
+        lz = np.inf
+        hx = -np.inf
+        hy = -np.inf
+        hz = -np.inf
+        for q in range(list_start[r], list_start[r + 1]):
+            j = items[q]
+            x0 = min(np.float64(tris[j, 0]), min(np.float64(tris[j, 3]), np.float64(tris[j, 6])))
+            x1 = max(np.float64(tris[j, 0]), max(np.float64(tris[j, 3]), np.float64(tris[j, 6])))
+            y0 = min(np.float64(tris[j, 1]), min(np.float64(tris[j, 4]), np.float64(tris[j, 7])))
+            y1 = max(np.float64(tris[j, 1]), max(np.float64(tris[j, 4]), np.float64(tris[j, 7])))
+            z0 = min(np.float64(tris[j, 2]), min(np.float64(tris[j, 5]), np.float64(tris[j, 8])))
+            z1 = max(np.float64(tris[j, 2]), max(np.float64(tris[j, 5]), np.float64(tris[j, 8])))
+            lx = min(lx, max(x0, cell_box[r, 0]))
+            ly = min(ly, max(y0, cell_box[r, 1]))
+            lz = min(lz, max(z0, cell_box[r, 2]))
+            hx = max(hx, min(x1, cell_box[r, 3]))
+            hy = max(hy, min(y1, cell_box[r, 4]))
+            hz = max(hz, min(z1, cell_box[r, 5]))
+        if not (lx <= hx and ly <= hy and lz <= hz):
+            lx, ly, lz = cell_box[r, 0], cell_box[r, 1], cell_box[r, 2]
+            hx, hy, hz = cell_box[r, 3], cell_box[r, 4], cell_box[r, 5]
+        out[r, 0] = lx
+        out[r, 1] = ly
+        out[r, 2] = lz
+        out[r, 3] = hx
+        out[r, 4] = hy
+        out[r, 5] = hz
+
+
+@kernel
+def first_reference_order(items, m):
+    """Renumber ``m`` triangle rows in the order the cell lists first reference them.
+
+    Returns
+    -------
+    perm : (m,) int64
+        Old row of each new row (rows no list references come last, in their old order).
+    new_items : (k,) int32
+        ``items`` in the new numbering.
+    """
+    new = np.full(m, -1, np.int64)
+    perm = np.empty(m, np.int64)
+    k = 0
+    for q in range(items.shape[0]):
+        j = items[q]
+        if new[j] < 0:
+            new[j] = k
+            perm[k] = j
+            k += 1
+    for j in range(m):
+        if new[j] < 0:
+            new[j] = k
+            perm[k] = j
+            k += 1
+    out = np.empty(items.shape[0], np.int32)
+    for q in range(items.shape[0]):
+        out[q] = new[items[q]]
+    return perm, out

@@ -1,12 +1,23 @@
-"""Grid traversal kernels: the 3-D DDA of Amanatides and Woo, nested, with a per-ray mailbox.
+"""Grid traversal kernels: the 3-D DDA of Amanatides and Woo, nested, with cell bounds and a mailbox.
 
 J. Amanatides and A. Woo, "A Fast Voxel Traversal Algorithm for Ray Tracing", Eurographics 1987.
 The ray is clipped to the root grid's box; traversal starts in the cell holding the entry point (or
 the origin, when it lies inside) and steps to the face neighbour whose boundary plane the ray crosses
-first. Each boundary distance is recomputed from the cell index (``(lo + i*cs - o) / d``) rather than
-accumulated, so no drift builds up over long walks. A cell that holds a finer grid (nested grids) is
-entered by pushing the current DDA state on a stack bounded by :data:`MAX_LEVELS` and starting a DDA
-in the child over the parent cell's t-range.
+first. The per-ray, per-grid constants (step, flat index step, exit index, boundary offset) are set up
+once per grid; a step updates one cell coordinate and the flat cell index, and recomputes the crossed
+axis' next boundary distance from the cell index (``(lo + (i + off) * cs - o) / d``) rather than
+accumulating it, so no drift builds up over long walks. A cell that holds a finer grid (nested grids)
+is entered by pushing the current DDA state on a stack bounded by :data:`MAX_LEVELS` and starting a
+DDA in the child over the parent cell's t-range.
+
+Occupancy: a bit per cell (``occupied``, 1/32 of the cell array, so it stays in cache) says whether
+the cell is empty; the cell's entry is only loaded for the few cells that are not.
+
+Cell bounds: every non-empty cell stores the bounding box of its triangles clipped to the (padded)
+cell, and the ray is slab-tested against it (conservatively, as the BVH tests its boxes) before the
+cell's triangles are: a ray that crosses a cell but misses the part of it the triangles occupy tests
+none of them. The triangles themselves are stored in first-reference (cell) order, so that a cell's
+triangles are (mostly) consecutive rows.
 
 Closest hit: a cell is visited only while its entry distance is ``<= widen(best_t, slack)``; a hit
 found in a cell but lying beyond that cell's exit ("the ray hit the object, but not in this cell")
@@ -16,11 +27,14 @@ cell up to ``tmax`` and keep each triangle once (a sorted per-ray list), whateve
 
 Mailbox: a direct-mapped cache of the last tested triangle rows, ``params[0]`` entries (a power of
 two; 0 disables it), allocated once per chunk of rays and so private to the thread tracing them: it
-works with rays in parallel and costs no memory per triangle (a stamp per triangle per thread would
-cost ``4 m`` bytes per chunk). Entries are keyed by ``(ray index, row)``, so nothing is reset between
-rays. Triangles that share cells are neighbours in mesh order, so their low bits rarely collide; 64
-entries avoid about 90% of the repeated tests that an unbounded mailbox would (see
-``benchmarks/grid_resolution.py``).
+works with rays in parallel and costs no memory per triangle. Entries are keyed by ``(ray index,
+row)``, so nothing is reset between rays; rows of a cell are (nearly) consecutive, so their low bits
+rarely collide.
+
+Compilation: the walk is one serial kernel, :func:`_trace_chunk`, that traces a chunk of rays in any
+of the three modes; the four parallel kernels only split the rays into chunks and call it. The walk
+is thus compiled once per storage dtype (not once per query kind, and not through the parallel
+lowering, which is slow on a large loop body), and costs one call per chunk of :data:`RAY_CHUNK` rays.
 """
 
 from __future__ import annotations
@@ -29,10 +43,13 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
-from .._geometry import INF, SLAB_SCALE, closer, ray_setup, ray_slack, sort_hits, tri_hit, widen
+from .._geometry import INF, SLAB_SCALE, closer, ray_setup, ray_slack, slab, sort_hits, tri_hit, widen
 
 #: Grid levels a walk can descend through (root included); builders cap ``max_depth`` below it.
 MAX_LEVELS = 8
+#: ``cells`` value of an empty cell; a value ``<= CHILD0`` holds the finer grid ``CHILD0 - value``.
+EMPTY = -1
+CHILD0 = -2
 CLOSEST = 0
 ANY = 1
 ALL = 2
@@ -89,17 +106,8 @@ def _cell_of(p, lo, cs, n):
 
 
 @inline_kernel
-def _cross(c, lo, cs, o, d, inv):
-    """Distance at which the ray leaves cell ``c`` along one axis (``inf`` when parallel to it)."""
-    if d > 0.0 and inv < INF:
-        return (lo + (c + 1) * cs - o) * inv
-    if d < 0.0 and inv > -INF:
-        return (lo + c * cs - o) * inv
-    return INF
-
-
-@inline_kernel
 def _step(d, inv):
+    """DDA step along one axis: +1, -1, or 0 when the ray is parallel to it (``1/d`` infinite)."""
     if d > 0.0 and inv < INF:
         return 1
     if d < 0.0 and inv > -INF:
@@ -108,7 +116,50 @@ def _step(d, inv):
 
 
 @inline_kernel
-def _walk(grid_box, grid_dims, cells, items, tris, prim_ids, params, scale,
+def _next_t(c, off, lo, cs, o, inv, st):
+    """Distance at which the ray leaves cell ``c`` along one axis (``inf`` when parallel to it):
+    the boundary ``lo + (c + off) * cs`` with ``off = 1`` stepping up, ``0`` stepping down."""
+    if st == 0:
+        return INF
+    return (lo + (c + off) * cs - o) * inv
+
+
+@inline_kernel
+def _exit_index(n, st):
+    """Cell index at which a walk stepping by ``st`` leaves a grid of ``n`` cells (never, for 0)."""
+    if st > 0:
+        return n
+    if st < 0:
+        return -1
+    return -2
+
+
+@inline_kernel
+def _insert(buf_p, buf_t, nh, p, t):
+    """Insert hit ``(p, t)`` into the prim-sorted list ``buf_p[:nh]`` unless ``p`` is already there;
+    returns the new length (``len(buf_p) + 1`` when it does not fit)."""
+    lo = 0
+    hi = nh
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if buf_p[mid] < p:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo < nh and buf_p[lo] == p:
+        return nh
+    if nh == buf_p.shape[0]:
+        return nh + 1
+    for k in range(nh, lo, -1):
+        buf_p[k] = buf_p[k - 1]
+        buf_t[k] = buf_t[k - 1]
+    buf_p[lo] = p
+    buf_t[lo] = t
+    return nh + 1
+
+
+@inline_kernel
+def _walk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
           ray, ox, oy, oz, dx, dy, dz, tmin, tmax, mode, mbox, si, sf, buf_p, buf_t):
     """Trace one ray through the (nested) grid.
 
@@ -160,287 +211,283 @@ def _walk(grid_box, grid_dims, cells, items, tris, prim_ids, params, scale,
     stx = _step(dx, ivx)
     sty = _step(dy, ivy)
     stz = _step(dz, ivz)
-    cur_tmax = tmax  # tmax for the triangle tests: shrinks to the best hit
-    # ---- start the DDA in the root grid over [t0, t1]
+    offx = 1 if stx > 0 else 0
+    offy = 1 if sty > 0 else 0
+    offz = 1 if stz > 0 else 0
+    cur_tmax = tmax  # tmax for the triangle and cell-bounds tests: shrinks to the best hit
+    limit = widen(tmax, slack)  # cells starting beyond this are not visited
+    # DDA state of the grid being walked (saved in si/sf when a child grid is entered)
     lev = 0
     g = 0
     ta = t0
     tend = t1
-    while True:  # (re)entered for every grid pushed; `ta`, `tend` give its t-range
+    fresh = True
+    cx = 0
+    cy = 0
+    cz = 0
+    cell = 0
+    last = False
+    tmx = INF
+    tmy = INF
+    tmz = INF
+    tcur = t0
+    while True:  # (re)entered for every grid pushed or resumed
         lox = grid_box[g, 0]
         loy = grid_box[g, 1]
         loz = grid_box[g, 2]
         nx = grid_dims[g, 0]
         ny = grid_dims[g, 1]
         nz = grid_dims[g, 2]
-        first = grid_dims[g, 3]
         csx = (grid_box[g, 3] - lox) / nx
         csy = (grid_box[g, 4] - loy) / ny
         csz = (grid_box[g, 5] - loz) / nz
-        cx = _cell_of(ox + ta * dx, lox, csx, nx)
-        cy = _cell_of(oy + ta * dy, loy, csy, ny)
-        cz = _cell_of(oz + ta * dz, loz, csz, nz)
-        tmx = _cross(cx, lox, csx, ox, dx, ivx)
-        tmy = _cross(cy, loy, csy, oy, dy, ivy)
-        tmz = _cross(cz, loz, csz, oz, dz, ivz)
-        tcur = ta
-        last = False
-        pushed = False
+        ex = _exit_index(nx, stx)
+        ey = _exit_index(ny, sty)
+        ez = _exit_index(nz, stz)
+        fsy = sty * nx
+        fsz = stz * nx * ny
+        if fresh:  # start the DDA of grid g over [ta, tend]
+            cx = _cell_of(ox + ta * dx, lox, csx, nx)
+            cy = _cell_of(oy + ta * dy, loy, csy, ny)
+            cz = _cell_of(oz + ta * dz, loz, csz, nz)
+            tmx = _next_t(cx, offx, lox, csx, ox, ivx, stx)
+            tmy = _next_t(cy, offy, loy, csy, oy, ivy, sty)
+            tmz = _next_t(cz, offz, loz, csz, oz, ivz, stz)
+            cell = grid_dims[g, 3] + (cz * ny + cy) * nx + cx
+            tcur = ta
+            last = False
+            fresh = False
+        stop = False
         while True:
-            if tcur > widen(cur_tmax, slack):
+            if tcur > limit:
+                stop = True
                 break
-            # the cell's t-range is [tcur, t_out]
-            if tmx <= tmy and tmx <= tmz:
-                axis = 0
-                t_out = tmx
-            elif tmy <= tmz:
-                axis = 1
-                t_out = tmy
-            else:
-                axis = 2
-                t_out = tmz
-            if t_out >= tend:
-                t_out = tend
-                last = True
-            cell = first + (cz * ny + cy) * nx + cx
-            visits += 1
+            # the cell's t-range is [tcur, t_out]; then advance this level to its next cell
+            cur = cell
             t_in = tcur
-            # advance this level to its next cell before descending or testing
-            if not last:
-                if axis == 0:
+            if tmx <= tmy and tmx <= tmz:
+                t_out = tmx
+                if t_out >= tend:
+                    t_out = tend
+                    last = True
+                else:
                     cx += stx
-                    if cx < 0 or cx >= nx:
+                    if cx == ex:
                         last = True
                     else:
-                        tmx = _cross(cx, lox, csx, ox, dx, ivx)
-                elif axis == 1:
+                        cell += stx
+                        tmx = _next_t(cx, offx, lox, csx, ox, ivx, stx)
+            elif tmy <= tmz:
+                t_out = tmy
+                if t_out >= tend:
+                    t_out = tend
+                    last = True
+                else:
                     cy += sty
-                    if cy < 0 or cy >= ny:
+                    if cy == ey:
                         last = True
                     else:
-                        tmy = _cross(cy, loy, csy, oy, dy, ivy)
+                        cell += fsy
+                        tmy = _next_t(cy, offy, loy, csy, oy, ivy, sty)
+            else:
+                t_out = tmz
+                if t_out >= tend:
+                    t_out = tend
+                    last = True
                 else:
                     cz += stz
-                    if cz < 0 or cz >= nz:
+                    if cz == ez:
                         last = True
                     else:
-                        tmz = _cross(cz, loz, csz, oz, dz, ivz)
+                        cell += fsz
+                        tmz = _next_t(cz, offz, loz, csz, oz, ivz, stz)
             tcur = t_out
-            c0 = cells[cell, 0]
-            cn = cells[cell, 1]
-            if cn < 0 and lev + 1 < MAX_LEVELS:  # the cell holds grid -cn-1
+            visits += 1
+            r = cells[cur] if (occupied[cur >> 3] >> (cur & 7)) & 1 else EMPTY
+            if r >= 0:  # a list: test the cell's bounds, then its triangles
+                hit_box, tn = slab(list_box, r, ox, oy, oz, ivx, ivy, ivz, tmin, cur_tmax, slack)
+                if hit_box:
+                    for q in range(list_start[r], list_start[r + 1]):
+                        j = items[q]
+                        if mb > 0:
+                            slot = j & (mb - 1)
+                            key = stamp + j
+                            if mbox[slot] == key:
+                                skips += 1
+                                continue
+                            mbox[slot] = key
+                        tests += 1
+                        t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, shx, shy, shz, tmin, cur_tmax)
+                        if t < INF:
+                            p = prim_ids[j]
+                            if mode == CLOSEST:
+                                if closer(t, p, best_t, best_p):
+                                    best_t = t
+                                    best_p = p
+                                    bu = u
+                                    bv = v
+                                    cur_tmax = t
+                                    limit = widen(t, slack)
+                            elif mode == ANY:
+                                return t, p, u, v, visits, tests, skips, nh
+                            else:
+                                nh = _insert(buf_p, buf_t, nh, p, t)
+                                if nh > buf_p.shape[0]:
+                                    return best_t, best_p, bu, bv, visits, tests, skips, nh
+            elif r <= CHILD0 and lev + 1 < MAX_LEVELS:  # the cell holds a finer grid: walk it first
                 si[lev, 0] = g
                 si[lev, 1] = cx
                 si[lev, 2] = cy
                 si[lev, 3] = cz
-                si[lev, 4] = 1 if last else 0
+                si[lev, 4] = cell
+                si[lev, 5] = 1 if last else 0
                 sf[lev, 0] = tmx
                 sf[lev, 1] = tmy
                 sf[lev, 2] = tmz
                 sf[lev, 3] = tend
                 sf[lev, 4] = tcur
                 lev += 1
-                g = -cn - 1
+                g = CHILD0 - r
                 ta = t_in
                 tend = t_out
-                pushed = True
+                fresh = True
                 break
-            for q in range(c0, c0 + cn):
-                j = items[q]
-                if mb > 0:
-                    slot = j & (mb - 1)
-                    key = stamp + j
-                    if mbox[slot] == key:
-                        skips += 1
-                        continue
-                    mbox[slot] = key
-                tests += 1
-                t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, shx, shy, shz, tmin, cur_tmax)
-                if t < INF:
-                    p = prim_ids[j]
-                    if mode == CLOSEST:
-                        if closer(t, p, best_t, best_p):
-                            best_t = t
-                            best_p = p
-                            bu = u
-                            bv = v
-                            cur_tmax = t
-                    elif mode == ANY:
-                        return t, p, u, v, visits, tests, skips, nh
-                    else:
-                        nh = _insert(buf_p, buf_t, nh, p, t)
-                        if nh > buf_p.shape[0]:
-                            return best_t, best_p, bu, bv, visits, tests, skips, nh
-            while last and lev > 0:  # this grid is done: resume the parent's walk
-                lev -= 1
-                g = si[lev, 0]
-                lox = grid_box[g, 0]
-                loy = grid_box[g, 1]
-                loz = grid_box[g, 2]
-                nx = grid_dims[g, 0]
-                ny = grid_dims[g, 1]
-                nz = grid_dims[g, 2]
-                first = grid_dims[g, 3]
-                csx = (grid_box[g, 3] - lox) / nx
-                csy = (grid_box[g, 4] - loy) / ny
-                csz = (grid_box[g, 5] - loz) / nz
-                cx = si[lev, 1]
-                cy = si[lev, 2]
-                cz = si[lev, 3]
-                last = si[lev, 4] != 0
-                tmx = sf[lev, 0]
-                tmy = sf[lev, 1]
-                tmz = sf[lev, 2]
-                tend = sf[lev, 3]
-                tcur = sf[lev, 4]
             if last:
                 break
-        if not pushed:
+        if stop:
+            break
+        if fresh:
+            continue
+        # this grid is done: resume the nearest enclosing walk that has cells left
+        resumed = False
+        while lev > 0:
+            lev -= 1
+            g = si[lev, 0]
+            cx = si[lev, 1]
+            cy = si[lev, 2]
+            cz = si[lev, 3]
+            cell = si[lev, 4]
+            last = si[lev, 5] != 0
+            tmx = sf[lev, 0]
+            tmy = sf[lev, 1]
+            tmz = sf[lev, 2]
+            tend = sf[lev, 3]
+            tcur = sf[lev, 4]
+            if not last:
+                resumed = True
+                break
+        if not resumed:
             break
     return best_t, best_p, bu, bv, visits, tests, skips, nh
 
 
 @kernel
-def _insert(buf_p, buf_t, nh, p, t):
-    """Insert hit ``(p, t)`` into the prim-sorted list ``buf_p[:nh]`` unless ``p`` is already there;
-    returns the new length (``len(buf_p) + 1`` when it does not fit)."""
-    lo = 0
-    hi = nh
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if buf_p[mid] < p:
-            lo = mid + 1
-        else:
-            hi = mid
-    if lo < nh and buf_p[lo] == p:
-        return nh
-    if nh == buf_p.shape[0]:
-        return nh + 1
-    for k in range(nh, lo, -1):
-        buf_p[k] = buf_p[k - 1]
-        buf_t[k] = buf_t[k - 1]
-    buf_p[lo] = p
-    buf_t[lo] = t
-    return nh + 1
+def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
+                 O, D, TMIN, TMAX, i0, i1, mode, out_t, out_prim, out_u, out_v, counters,
+                 offsets, fill_prim, fill_t):
+    """Trace rays ``i0 .. i1-1`` in ``mode`` and write their results.
 
-
-@parallel_kernel
-def closest(grid_box, grid_dims, cells, items, tris, prim_ids, params,
-            O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
-    n = O.shape[0]
+    ``CLOSEST`` writes ``out_t, out_prim, out_u, out_v``; ``ANY`` writes ``out_prim``; ``ALL``
+    writes the number of distinct hits to ``out_prim`` when ``offsets`` is empty, else the hits of
+    ray ``i`` (sorted by ``t``, then prim) to ``fill_prim/fill_t[offsets[i]:offsets[i+1]]``.
+    ``counters`` (``(n, 3)`` or ``(0, 3)``) gets cells visited, tests and mailbox skips.
+    """
     want = counters.shape[0] > 0
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    scale = _scale(grid_box)
-    for c in prange(n_chunks):
-        mbox = np.full(max(params[0], 1), -1, np.int64)
-        si = np.empty((MAX_LEVELS, 5), np.int64)
-        sf = np.empty((MAX_LEVELS, 5))
-        buf_p = np.empty(1, np.int64)
-        buf_t = np.empty(1)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+    filling = offsets.shape[0] > 0
+    mbox = np.full(max(params[0], 1), -1, np.int64)
+    si = np.empty((MAX_LEVELS, 6), np.int64)
+    sf = np.empty((MAX_LEVELS, 5))
+    cap = 16 if mode == ALL else 1
+    buf_p = np.empty(cap, np.int64)
+    buf_t = np.empty(cap)
+    for i in range(i0, i1):
+        if filling and offsets[i + 1] == offsets[i]:
+            continue
+        while True:
             bt, bp, bu, bv, visits, tests, skips, nh = _walk(
-                grid_box, grid_dims, cells, items, tris, prim_ids, params, scale, i,
-                O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], CLOSEST,
+                grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale, i,
+                O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], mode,
                 mbox, si, sf, buf_p, buf_t)
+            if nh <= buf_p.shape[0]:
+                break
+            # more distinct hits than the buffers hold: grow them and walk again
+            buf_p = np.empty(2 * buf_p.shape[0], np.int64)
+            buf_t = np.empty(2 * buf_t.shape[0])
+            mbox[:] = -1
+        if mode == CLOSEST:
             out_t[i] = bt
             out_prim[i] = bp
             out_u[i] = bu
             out_v[i] = bv
-            if want:
-                counters[i, 0] = visits
-                counters[i, 1] = tests
-                counters[i, 2] = skips
+        elif mode == ANY:
+            out_prim[i] = bp
+        elif not filling:
+            out_prim[i] = nh
+        else:
+            start = offsets[i]
+            k = min(nh, offsets[i + 1] - start)
+            for q in range(k):
+                fill_prim[start + q] = buf_p[q]
+                fill_t[start + q] = buf_t[q]
+            sort_hits(fill_t, fill_prim, start, start + k)
+        if want:
+            counters[i, 0] = visits
+            counters[i, 1] = tests
+            counters[i, 2] = skips
 
 
 @parallel_kernel
-def any_hit(grid_box, grid_dims, cells, items, tris, prim_ids, params,
+def closest(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params,
+            O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
+    n = O.shape[0]
+    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    scale = _scale(grid_box)
+    no_i = np.zeros(0, np.int64)
+    no_f = np.zeros(0)
+    for c in prange(n_chunks):
+        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
+                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), CLOSEST,
+                     out_t, out_prim, out_u, out_v, counters, no_i, no_i, no_f)
+
+
+@parallel_kernel
+def any_hit(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params,
             O, D, TMIN, TMAX, out_prim, counters):
     n = O.shape[0]
-    want = counters.shape[0] > 0
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(grid_box)
+    no_i = np.zeros(0, np.int64)
+    no_f = np.zeros(0)
     for c in prange(n_chunks):
-        mbox = np.full(max(params[0], 1), -1, np.int64)
-        si = np.empty((MAX_LEVELS, 5), np.int64)
-        sf = np.empty((MAX_LEVELS, 5))
-        buf_p = np.empty(1, np.int64)
-        buf_t = np.empty(1)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            bt, bp, bu, bv, visits, tests, skips, nh = _walk(
-                grid_box, grid_dims, cells, items, tris, prim_ids, params, scale, i,
-                O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], ANY,
-                mbox, si, sf, buf_p, buf_t)
-            out_prim[i] = bp
-            if want:
-                counters[i, 0] = visits
-                counters[i, 1] = tests
-                counters[i, 2] = skips
+        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
+                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), ANY,
+                     no_f, out_prim, no_f, no_f, counters, no_i, no_i, no_f)
 
 
 @parallel_kernel
-def count(grid_box, grid_dims, cells, items, tris, prim_ids, params,
+def count(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params,
           O, D, TMIN, TMAX, out_count, counters):
     n = O.shape[0]
-    want = counters.shape[0] > 0
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(grid_box)
+    no_i = np.zeros(0, np.int64)
+    no_f = np.zeros(0)
     for c in prange(n_chunks):
-        mbox = np.full(max(params[0], 1), -1, np.int64)
-        si = np.empty((MAX_LEVELS, 5), np.int64)
-        sf = np.empty((MAX_LEVELS, 5))
-        buf_p = np.empty(16, np.int64)
-        buf_t = np.empty(16)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            bt, bp, bu, bv, visits, tests, skips, nh = _walk(
-                grid_box, grid_dims, cells, items, tris, prim_ids, params, scale, i,
-                O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], ALL,
-                mbox, si, sf, buf_p, buf_t)
-            while nh > buf_p.shape[0]:  # more distinct hits than the buffers hold: grow, walk again
-                buf_p = np.empty(2 * buf_p.shape[0], np.int64)
-                buf_t = np.empty(2 * buf_t.shape[0])
-                mbox[:] = -1
-                bt, bp, bu, bv, visits, tests, skips, nh = _walk(
-                    grid_box, grid_dims, cells, items, tris, prim_ids, params, scale, i,
-                    O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], ALL,
-                    mbox, si, sf, buf_p, buf_t)
-            out_count[i] = nh
-            if want:
-                counters[i, 0] = visits
-                counters[i, 1] = tests
-                counters[i, 2] = skips
+        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
+                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), ALL,
+                     no_f, out_count, no_f, no_f, counters, no_i, no_i, no_f)
 
 
 @parallel_kernel
-def fill(grid_box, grid_dims, cells, items, tris, prim_ids, params,
+def fill(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params,
          O, D, TMIN, TMAX, offsets, out_prim, out_t):
     n = O.shape[0]
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(grid_box)
+    no_i = np.zeros(0, np.int64)
+    no_f = np.zeros(0)
+    no_c = np.zeros((0, 3), np.int64)
     for c in prange(n_chunks):
-        mbox = np.full(max(params[0], 1), -1, np.int64)
-        si = np.empty((MAX_LEVELS, 5), np.int64)
-        sf = np.empty((MAX_LEVELS, 5))
-        buf_p = np.empty(16, np.int64)
-        buf_t = np.empty(16)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            start = offsets[i]
-            end = offsets[i + 1]
-            if end == start:
-                continue
-            bt, bp, bu, bv, visits, tests, skips, nh = _walk(
-                grid_box, grid_dims, cells, items, tris, prim_ids, params, scale, i,
-                O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], ALL,
-                mbox, si, sf, buf_p, buf_t)
-            while nh > buf_p.shape[0]:  # more distinct hits than the buffers hold: grow, walk again
-                buf_p = np.empty(2 * buf_p.shape[0], np.int64)
-                buf_t = np.empty(2 * buf_t.shape[0])
-                mbox[:] = -1
-                bt, bp, bu, bv, visits, tests, skips, nh = _walk(
-                    grid_box, grid_dims, cells, items, tris, prim_ids, params, scale, i,
-                    O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], ALL,
-                    mbox, si, sf, buf_p, buf_t)
-            k = min(nh, end - start)
-            for q in range(k):
-                out_prim[start + q] = buf_p[q]
-                out_t[start + q] = buf_t[q]
-            sort_hits(out_t, out_prim, start, start + k)
+        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
+                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), ALL,
+                     no_f, no_i, no_f, no_f, no_c, offsets, out_prim, out_t)
