@@ -213,6 +213,77 @@ def test_nested_grid_nests_and_agrees_on_stadium():
            dtype="float32", what="camera rays on the stadium")
 
 
+def test_cell_bounds_hold_their_triangles_and_rows_are_in_cell_order():
+    scene = _soup(n=80, seed=21, size=0.2)
+    for name, opts in (("grid", {"resolution": (5, 4, 3)}), ("nested_grid", {"resolution": (3, 3, 2), "threshold": 3})):
+        accel = st.build(scene, name, dtype="float64", **opts)
+        L = accel.layout
+        np.testing.assert_array_equal(np.sort(L.prim_ids), np.arange(scene.n_triangles))  # a permutation
+        first = L.items[np.sort(np.unique(L.items, return_index=True)[1])]
+        np.testing.assert_array_equal(first, np.arange(len(first)))  # rows numbered by first reference
+        np.testing.assert_array_equal(L.occupied, np.packbits(L.cells != -1, bitorder="little"))
+        # every point of a listed triangle inside its cell lies in the cell's bounds
+        w = np.array([(a, b) for a in np.linspace(0, 1, 9) for b in np.linspace(0, 1, 9) if a + b <= 1])
+        bary = np.column_stack([1 - w.sum(1), w])  # (p, 3)
+        for g in range(len(L.grid_box)):
+            n = L.grid_dims[g, :3]
+            lo, cs = L.grid_box[g, :3], (L.grid_box[g, 3:] - L.grid_box[g, :3]) / n
+            for local in range(int(np.prod(n))):
+                r = L.cells[L.grid_dims[g, 3] + local]
+                if r < 0:
+                    continue
+                idx = np.array([local % n[0], (local // n[0]) % n[1], local // (n[0] * n[1])])
+                clo, chi = lo + idx * cs, lo + (idx + 1) * cs
+                box = L.list_box[r]
+                assert np.all(box[:3] >= clo - 1e-5 * cs) and np.all(box[3:] <= chi + 1e-5 * cs)
+                tri = L.tris[L.items[L.list_start[r]:L.list_start[r + 1]]].reshape(-1, 3, 3)
+                pts = np.einsum("pk,tkc->tpc", bary, tri).reshape(-1, 3)
+                inside = np.all((pts >= clo) & (pts <= chi), axis=1)
+                assert np.all(pts[inside] >= box[:3]) and np.all(pts[inside] <= box[3:])
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_triangles_in_cell_planes_and_rays_at_their_vertices(dtype):
+    """Axis-aligned squares lying in the grid's cell planes (flat cell bounds on a cell face), hit at
+    their vertices and edges, and grazed by rays lying in their plane."""
+    frame = np.array([[0, 0, 0, 1e-3, 0, 0, 0, 1e-3, 0], [1, 1, 1, 1, 1 - 1e-3, 1, 1 - 1e-3, 1, 1.0]])
+    res = (4, 4, 4)
+    b = np.array(st.build(_tri_scene(frame), "grid", resolution=res).info()["bounds"])
+    cs = (b[3:] - b[:3]) / res
+    rng = np.random.default_rng(22)
+    squares = []
+    for axis in range(3):
+        u, v = [a for a in range(3) if a != axis]
+        for k in range(1, 4):
+            i, j = rng.integers(1, 3, 2)  # inside the frame: the bounds stay those of the frame
+            p = np.zeros(3)
+            p[axis] = b[axis] + k * cs[axis]
+            p[u] = b[u] + i * cs[u]
+            p[v] = b[v] + j * cs[v]
+            du = np.zeros(3)
+            dv = np.zeros(3)
+            du[u] = cs[u]
+            dv[v] = cs[v]
+            squares += [np.concatenate([p, p + du, p + du + dv]), np.concatenate([p, p + du + dv, p + dv])]
+    tris = np.concatenate([frame, np.array(squares)])
+    scene = _tri_scene(tris)
+    verts = tris.reshape(-1, 3)
+    targets = np.concatenate([verts, 0.5 * (verts + np.roll(verts, 1, axis=0))])  # vertices and edge midpoints
+    o = rng.uniform(-0.2, 1.2, (len(targets), 3))
+    d = targets - o
+    o2 = targets + rng.normal(size=targets.shape)
+    d2 = rng.normal(size=targets.shape)
+    # rays lying in the squares' planes, through their vertices
+    square_verts = verts[len(frame) * 3:]  # 6 triangles (18 vertices) per plane axis
+    o3 = np.repeat(square_verts, 2, axis=0)
+    d3 = rng.normal(size=o3.shape)
+    d3[np.arange(len(d3)), np.repeat(np.arange(3), 36)] = 0.0
+    o3 = o3 - 2.0 * d3
+    variants = {"grid": ("grid", {"resolution": res}), "nested": ("nested_grid", {"resolution": res, "threshold": 1})}
+    _check(scene, np.concatenate([o, o2, o3]), np.concatenate([d, d2, d3]), variants=variants, dtype=dtype,
+           what="squares in cell planes")
+
+
 def test_options_are_validated():
     scene = scene_by_name("cornell")
     with pytest.raises(ValueError, match="max_cells"):
@@ -251,6 +322,9 @@ def test_corrupt_layout_is_rejected(tmp_path):
         "layout_cells": lambda a: np.where(a < 0, -1, a + 7).astype(np.int32),
         "layout_grid_dims": lambda a: a * 50,
         "layout_params": lambda a: np.array([3, 1], np.int64),
+        "layout_occupied": lambda a: a ^ np.uint8(0xFF),
+        "layout_list_start": lambda a: a[::-1].copy(),
+        "layout_list_box": lambda a: a[:-1],
     }
     for key, corrupt in bad_cases.items():
         arrays = dict(good)

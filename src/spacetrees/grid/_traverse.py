@@ -33,8 +33,10 @@ rarely collide.
 
 Compilation: the walk is one serial kernel, :func:`_trace_chunk`, that traces a chunk of rays in any
 of the three modes; the four parallel kernels only split the rays into chunks and call it. The walk
-is thus compiled once per storage dtype (not once per query kind, and not through the parallel
-lowering, which is slow on a large loop body), and costs one call per chunk of :data:`RAY_CHUNK` rays.
+is thus compiled once per storage dtype (the mode is passed as a plain ``int64``, not a literal, so
+that Numba does not specialise it per query kind; the mode tests sit off the per-cell path), not
+through the parallel lowering, which is slow on a large loop body, and costs one call per chunk of
+:data:`RAY_CHUNK` rays.
 """
 
 from __future__ import annotations
@@ -446,7 +448,7 @@ def closest(grid_box, grid_dims, cells, occupied, list_start, list_box, items, t
     no_f = np.zeros(0)
     for c in prange(n_chunks):
         _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
-                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), CLOSEST,
+                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), np.int64(CLOSEST),
                      out_t, out_prim, out_u, out_v, counters, no_i, no_i, no_f)
 
 
@@ -460,7 +462,7 @@ def any_hit(grid_box, grid_dims, cells, occupied, list_start, list_box, items, t
     no_f = np.zeros(0)
     for c in prange(n_chunks):
         _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
-                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), ANY,
+                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), np.int64(ANY),
                      no_f, out_prim, no_f, no_f, counters, no_i, no_i, no_f)
 
 
@@ -474,7 +476,7 @@ def count(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tri
     no_f = np.zeros(0)
     for c in prange(n_chunks):
         _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
-                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), ALL,
+                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), np.int64(ALL),
                      no_f, out_count, no_f, no_f, counters, no_i, no_i, no_f)
 
 
@@ -489,5 +491,5 @@ def fill(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris
     no_c = np.zeros((0, 3), np.int64)
     for c in prange(n_chunks):
         _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
-                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), ALL,
+                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), np.int64(ALL),
                      no_f, no_i, no_f, no_f, no_c, offsets, out_prim, out_t)
