@@ -3,10 +3,12 @@
 For the uniform grid on ``uniform``, ``stadium`` and ``sphere`` it sweeps the density ``lambda``
 (cells = lambda * N, cubic cells) and records closest-hit rays/s, build time, bytes per triangle and
 the per-ray counters (cells visited, triangle tests, tests the mailbox avoided). It then measures the
-mailbox (sizes 0, 4, 16, 64 at the default density), the nested grid against the uniform grid on
-``stadium``, and the BVH on every scene, all on the same camera rays in the same run, with 2 threads,
-each timing the median of several repeats. Results go to ``OUT/grid_resolution.json`` and a plot
-``OUT/grid_resolution.png``.
+mailbox (sizes 0, 4, 16, 64 at the default density), the nested grid against the uniform grid, and
+the BVH on every scene, all on the same rays in the same run (each grid's runs interleaved with the
+BVH's), with 2 threads, each timing the median of several repeats. Two ray sets, as in
+``spacetrees bench``: ``camera`` (the scene's default view) and ``random`` (origins uniform in the
+scene bounds, directions uniform on the sphere; the same number of rays). Results go to
+``OUT/grid_resolution.json`` (``scenes[name][ray set]``) and a plot ``OUT/grid_resolution.png``.
 
 Usage::
 
@@ -23,8 +25,10 @@ from pathlib import Path
 import numpy as np
 
 import spacetrees as st
+from spacetrees.bench import random_rays
 from spacetrees.grid import DEFAULT_DENSITY
 
+RAY_SETS = ("camera", "random")
 DENSITIES = [0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0]
 QUICK_DENSITIES = [0.25, 1.0, 2.0, 4.0, 16.0]
 
@@ -102,23 +106,29 @@ def main(argv=None):
     result = {"threads": args.threads, "rays": size * size, "default_density": DEFAULT_DENSITY, "scenes": {}}
     for name, scene in scenes(args.quick).items():
         side = size // 2 if name == "stadium" else size  # the uniform grid is very slow there
-        o, d = st.Camera.default_for(scene, side, side).rays()
-        print(f"{name}: {scene.n_triangles:,} triangles, {len(o):,} camera rays", flush=True)
-        r = {"triangles": int(scene.n_triangles), "rays": len(o)}
         bvh = st.build(scene, "bvh")
-        r["bvh"] = measure(scene, "bvh", o, d, args)
-        r["sweep"] = [measure(scene, "grid", o, d, args, bvh, density=lam) for lam in densities]
-        r["grid_default"] = measure(scene, "grid", o, d, args, bvh)
-        r["mailbox"] = [measure(scene, "grid", o, d, args, bvh, mailbox=mb) for mb in (0, 4, 16, 64)]
-        r["nested_grid"] = measure(scene, "nested_grid", o, d, args, bvh)
-        r["grid_over_bvh"] = r["grid_default"]["vs_bvh"]
-        r["nested_over_grid"] = r["nested_grid"]["vs_bvh"] / r["grid_default"]["vs_bvh"]
-        mb0 = r["mailbox"][0]["tests_per_ray"]
-        r["mailbox_saving"] = {str(m["options"]["mailbox"]): 1 - m["tests_per_ray"] / max(mb0, 1e-12) for m in r["mailbox"]}
-        print(f"  grid/bvh = {r['grid_over_bvh']:.2f}   nested/grid = {r['nested_over_grid']:.1f}   "
-              f"mailbox saves (16, 64 entries) {100 * r['mailbox_saving']['16']:.1f}%, "
-              f"{100 * r['mailbox_saving']['64']:.1f}% of tests", flush=True)
-        result["scenes"][name] = r
+        result["scenes"][name] = {"triangles": int(scene.n_triangles)}
+        for ray_set in RAY_SETS:
+            if ray_set == "camera":
+                o, d = st.Camera.default_for(scene, side, side).rays()
+            else:
+                o, d = (a.astype(np.float64) for a in random_rays(scene, side * side, 0))
+            print(f"{name}: {scene.n_triangles:,} triangles, {len(o):,} {ray_set} rays", flush=True)
+            r = {"rays": len(o)}
+            r["bvh"] = measure(scene, "bvh", o, d, args)
+            r["sweep"] = [measure(scene, "grid", o, d, args, bvh, density=lam) for lam in densities]
+            r["grid_default"] = measure(scene, "grid", o, d, args, bvh)
+            r["mailbox"] = [measure(scene, "grid", o, d, args, bvh, mailbox=mb) for mb in (0, 4, 16, 64)]
+            r["nested_grid"] = measure(scene, "nested_grid", o, d, args, bvh)
+            r["grid_over_bvh"] = r["grid_default"]["vs_bvh"]
+            r["nested_over_grid"] = r["nested_grid"]["vs_bvh"] / r["grid_default"]["vs_bvh"]
+            mb0 = r["mailbox"][0]["tests_per_ray"]
+            r["mailbox_saving"] = {str(m["options"]["mailbox"]): 1 - m["tests_per_ray"] / max(mb0, 1e-12)
+                                   for m in r["mailbox"]}
+            print(f"  grid/bvh = {r['grid_over_bvh']:.2f}   nested/grid = {r['nested_over_grid']:.1f}   "
+                  f"mailbox saves (16, 64 entries) {100 * r['mailbox_saving']['16']:.1f}%, "
+                  f"{100 * r['mailbox_saving']['64']:.1f}% of tests", flush=True)
+            result["scenes"][name][ray_set] = r
         del bvh
     (out_dir / "grid_resolution.json").write_text(json.dumps(result, indent=1))
     _plot(result, out_dir / "grid_resolution.png")
@@ -137,17 +147,20 @@ def _plot(result, path):
     names = list(result["scenes"])
     fig, axes = plt.subplots(1, len(names), figsize=(5 * len(names), 4))
     for ax, name in zip(np.atleast_1d(axes), names):
-        r = result["scenes"][name]
-        lam = [s["options"]["density"] for s in r["sweep"]]
-        ax.plot(lam, [s["rays_per_s"] / 1e6 for s in r["sweep"]], "o-", label="grid")
-        ax.plot(lam, [s["bvh_rays_per_s"] / 1e6 for s in r["sweep"]], "k--", label="bvh (interleaved runs)")
-        ax.axhline(r["nested_grid"]["rays_per_s"] / 1e6, color="g", ls=":", label="nested_grid (default)")
+        sc = result["scenes"][name]
+        for ray_set, style in zip(RAY_SETS, ("-", ":")):
+            r = sc[ray_set]
+            lam = [s["options"]["density"] for s in r["sweep"]]
+            ax.plot(lam, [s["vs_bvh"] for s in r["sweep"]], "o" + style, label=f"grid / bvh ({ray_set})")
+            ax.axhline(r["nested_grid"]["vs_bvh"], color="g", ls=style, lw=0.8, label=f"nested_grid / bvh ({ray_set})")
+        ax.axhline(1 / 1.5, color="k", lw=0.8, ls="--", label="bar: within 1.5x of the BVH")
         ax.axvline(result["default_density"], color="r", lw=0.8, label="default density")
         ax.set_xscale("log", base=2)
+        ax.set_yscale("log")
         ax.set_xlabel("density (cells per triangle)")
-        ax.set_ylabel("closest-hit Mrays/s")
-        ax.set_title(f"{name} ({r['triangles']:,} triangles)")
-        ax.legend(fontsize=8)
+        ax.set_ylabel("closest-hit rays/s relative to the BVH")
+        ax.set_title(f"{name} ({sc['triangles']:,} triangles)")
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 

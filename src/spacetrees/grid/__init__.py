@@ -17,7 +17,10 @@ from .._common import triangle_arrays
 from .._validate import check_float, check_int
 from . import _build, _traverse
 
-#: Default cells per triangle, chosen from ``benchmarks/grid_resolution.py`` (see its report).
+#: Default cells per triangle, chosen from ``benchmarks/grid_resolution.py``: with cell bounds the
+#: rays/s curve is flat on ``uniform`` from 0.25 to 4 cells per triangle (0.74-0.84x the BVH, camera
+#: and random rays), and ``sphere`` (a surface: its non-empty cells hold ~26 triangles at density 2)
+#: gains up to density 4-8; 2 is within noise of the best on both at 70 bytes per triangle (4: 84).
 DEFAULT_DENSITY = 2.0
 #: Default limit on the total number of cells (about 12 bytes each).
 DEFAULT_MAX_CELLS = 1 << 25
