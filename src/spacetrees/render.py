@@ -236,7 +236,14 @@ def run_demo(scene_name="stadium", path="demo.png", size=(512, 384), structures=
           f"image {size[0]}x{size[1]}, shadow rays toward 2 lights, 1 mirror bounce")
     rows = []
     reference = None
+    from .accel import _REGISTRY
+
     for name in tqdm(names, desc="structures", unit="structure"):
+        limit = getattr(_REGISTRY.get(name), "BENCH_MAX_TRIANGLES", None)
+        if limit is not None and scene.n_triangles > limit and structures is None:
+            rows.append({"structure": name, "error": f"skipped: builds slowly above {limit} triangles "
+                         f"(ask for it with --structures {name}, or use --scene cornell)"})
+            continue
         try:
             accel = build(scene, name)
         except Exception as exc:  # report and go on: one broken structure must not hide the others
@@ -272,7 +279,7 @@ def _print_table(rows):
     print("-" * len(head))
     for r in rows:
         if "error" in r:
-            print(f"{r['structure']:<12} failed: {r['error']}")
+            print(f"{r['structure']:<12} {r['error'] if r['error'].startswith('skipped') else 'failed: ' + r['error']}")
             continue
         print(f"{r['structure']:<12} {r['build_s']:>8.3f} {r['MB']:>8.1f} {r['Mrays_s']:>8.2f} {r['nodes']:>10.1f} "
               f"{r['tests']:>10.1f} {r['render_s']:>9.3f} {100 * r['cache']:>11.1f}%  {r['image']}")

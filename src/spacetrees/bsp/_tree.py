@@ -120,6 +120,9 @@ class BSPTree(Accelerator):
         Storage precision of the triangles used by the ray queries.
     """
 
+    #: The autopartition's build grows faster than linearly (about 5 s for 20k and 25 s for 60k
+    #: triangles on a 2-core machine); ``spacetrees demo`` and ``spacetrees bench`` skip larger scenes.
+    BENCH_MAX_TRIANGLES = 60_000
     NAME = "bsp"
     OPTIONS = {
         "merge_coplanar": True, "heuristic": "mix", "candidates": 16, "eval_sample": 2000, "split_weight": 1.0,
