@@ -218,47 +218,6 @@ def slab(bounds, k, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
     return t0 <= t1, t0
 
 
-@inline_kernel
-def slab_at(bounds, k, c0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
-    """Like :func:`slab` for the box stored in columns ``c0 .. c0+5`` of row ``k`` (wide BVH nodes)."""
-    if ix >= 0.0:
-        a = (np.float64(bounds[k, c0 + 0]) - ox) * ix
-        b = (np.float64(bounds[k, c0 + 3]) - ox) * ix
-    else:
-        a = (np.float64(bounds[k, c0 + 3]) - ox) * ix
-        b = (np.float64(bounds[k, c0 + 0]) - ox) * ix
-    t0 = tmin
-    t1 = widen(tmax, slack)
-    b = b * SLAB_SCALE + slack
-    if a > t0:
-        t0 = a
-    if b < t1:
-        t1 = b
-    if iy >= 0.0:
-        a = (np.float64(bounds[k, c0 + 1]) - oy) * iy
-        b = (np.float64(bounds[k, c0 + 4]) - oy) * iy
-    else:
-        a = (np.float64(bounds[k, c0 + 4]) - oy) * iy
-        b = (np.float64(bounds[k, c0 + 1]) - oy) * iy
-    b = b * SLAB_SCALE + slack
-    if a > t0:
-        t0 = a
-    if b < t1:
-        t1 = b
-    if iz >= 0.0:
-        a = (np.float64(bounds[k, c0 + 2]) - oz) * iz
-        b = (np.float64(bounds[k, c0 + 5]) - oz) * iz
-    else:
-        a = (np.float64(bounds[k, c0 + 5]) - oz) * iz
-        b = (np.float64(bounds[k, c0 + 2]) - oz) * iz
-    b = b * SLAB_SCALE + slack
-    if a > t0:
-        t0 = a
-    if b < t1:
-        t1 = b
-    return t0 <= t1, t0
-
-
 @kernel
 def ray_interval_box(lo, hi, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
     """Like :func:`slab` for one box given as two 3-tuples; returns ``(hit, tnear, tfar)``."""
