@@ -93,6 +93,33 @@ def _visit_row(nodes, refs, row, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tlimi
     return nh
 
 
+@inline_kernel
+def _ray_start(root, O, D, TMIN, TMAX, i, scale, empty):
+    """Per-ray set-up shared by every traversal: interval, reciprocal direction, near-plane offsets,
+    rounding slack, the root box test (``ok``) and the watertight-test constants."""
+    tmin = TMIN[i]
+    tmax = TMAX[i]
+    ox = O[i, 0]
+    oy = O[i, 1]
+    oz = O[i, 2]
+    dx = D[i, 0]
+    dy = D[i, 1]
+    dz = D[i, 2]
+    ix = 1.0 / dx
+    iy = 1.0 / dy
+    iz = 1.0 / dz
+    nx = 0 if ix >= 0.0 else 3
+    ny = 0 if iy >= 0.0 else 3
+    nz = 0 if iz >= 0.0 else 3
+    slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
+    ok = (tmin <= tmax) and not empty
+    if ok:
+        ok, tn = slab(root.reshape(1, 6), 0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+    kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
+    return (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack,
+            kx, ky, kz, sx, sy, sz, O[i, kx], O[i, ky], O[i, kz])
+
+
 @parallel_kernel
 def closest(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
     n = O.shape[0]
@@ -115,30 +142,11 @@ def closest(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim
             bv = 0.0
             visits = 0
             tests = 0
-            tmin = TMIN[i]
-            tmax = TMAX[i]
-            ox = O[i, 0]
-            oy = O[i, 1]
-            oz = O[i, 2]
-            dx = D[i, 0]
-            dy = D[i, 1]
-            dz = D[i, 2]
-            ix = 1.0 / dx
-            iy = 1.0 / dy
-            iz = 1.0 / dz
-            nx = 0 if ix >= 0.0 else 3
-            ny = 0 if iy >= 0.0 else 3
-            nz = 0 if iz >= 0.0 else 3
-            slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
-            ok = (tmin <= tmax) and not empty
-            if ok:
+            (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack,
+             kx, ky, kz, sx, sy, sz, okx, oky, okz) = _ray_start(root, O, D, TMIN, TMAX, i, scale, empty)
+            if tmin <= tmax and not empty:
                 visits += 1
-                ok, tn = slab(root.reshape(1, 6), 0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
             if ok:
-                kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
-                okx = O[i, kx]
-                oky = O[i, ky]
-                okz = O[i, kz]
                 idx = 0
                 cnt = 0
                 sp = 0
@@ -207,30 +215,11 @@ def any_hit(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_prim, count
             found_p = -1
             visits = 0
             tests = 0
-            tmin = TMIN[i]
-            tmax = TMAX[i]
-            ox = O[i, 0]
-            oy = O[i, 1]
-            oz = O[i, 2]
-            dx = D[i, 0]
-            dy = D[i, 1]
-            dz = D[i, 2]
-            ix = 1.0 / dx
-            iy = 1.0 / dy
-            iz = 1.0 / dz
-            nx = 0 if ix >= 0.0 else 3
-            ny = 0 if iy >= 0.0 else 3
-            nz = 0 if iz >= 0.0 else 3
-            slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
-            ok = (tmin <= tmax) and not empty
-            if ok:
+            (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack,
+             kx, ky, kz, sx, sy, sz, okx, oky, okz) = _ray_start(root, O, D, TMIN, TMAX, i, scale, empty)
+            if tmin <= tmax and not empty:
                 visits += 1
-                ok, tn = slab(root.reshape(1, 6), 0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
             if ok:
-                kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
-                okx = O[i, kx]
-                oky = O[i, ky]
-                okz = O[i, kz]
                 idx = 0
                 cnt = 0
                 sp = 0
@@ -276,28 +265,14 @@ def _walk_all(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, out_prim, 
     hits = 0
     visits = 0
     tests = 0
-    tmin = TMIN[i]
-    tmax = TMAX[i]
-    if nodes.shape[0] == 0 or not (tmin <= tmax):
+    empty = nodes.shape[0] == 0
+    (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack,
+     kx, ky, kz, sx, sy, sz, okx, oky, okz) = _ray_start(root, O, D, TMIN, TMAX, i, _scale(root), empty)
+    if empty or not (tmin <= tmax):
         return 0, 0, 0
-    ox = O[i, 0]
-    oy = O[i, 1]
-    oz = O[i, 2]
-    ix = 1.0 / D[i, 0]
-    iy = 1.0 / D[i, 1]
-    iz = 1.0 / D[i, 2]
-    nx = 0 if ix >= 0.0 else 3
-    ny = 0 if iy >= 0.0 else 3
-    nz = 0 if iz >= 0.0 else 3
-    slack = ray_slack(ox, oy, oz, D[i, 0], D[i, 1], D[i, 2], _scale(root))
     visits += 1
-    ok, tn = slab(root.reshape(1, 6), 0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
     if not ok:
         return 0, visits, 0
-    kx, ky, kz, sx, sy, sz = ray_setup(D[i, 0], D[i, 1], D[i, 2])
-    okx = O[i, kx]
-    oky = O[i, ky]
-    okz = O[i, kz]
     sp = 0
     idx = 0
     cnt = 0
