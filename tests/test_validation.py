@@ -73,6 +73,33 @@ def test_ray_validation():
     assert a.intersect(np.zeros(3), [1.0, 0, 0], 2.0, 1.0).prim == -1
 
 
+
+def test_prepare_rays_broadcasting_and_dtypes():
+    """The fused ray set-up: every broadcast form and input dtype gives the float64 rows one would
+    get by broadcasting by hand; invalid rays get an empty interval; a bad interval shape is refused."""
+    from spacetrees._validate import prepare_rays
+
+    rng = np.random.default_rng(3)
+    o = rng.normal(size=(4, 1, 3))
+    d = rng.normal(size=(1, 5, 3)).astype(np.float32)
+    tmax = rng.uniform(1, 2, size=(4, 5))
+    O, D, TMIN, TMAX, shape = prepare_rays(o, d, 0.5, tmax)
+    assert shape == (4, 5) and O.dtype == D.dtype == TMIN.dtype == np.float64
+    assert np.array_equal(O, np.broadcast_to(o, (4, 5, 3)).reshape(-1, 3))
+    assert np.array_equal(D, np.broadcast_to(d, (4, 5, 3)).reshape(-1, 3).astype(np.float64))
+    assert np.all(TMIN == 0.5) and np.array_equal(TMAX, tmax.reshape(-1))
+    # integer and float16 input, one origin for many rays, per-ray tmin broadcast along an axis
+    O, D, TMIN, TMAX, shape = prepare_rays(np.array([1, 2, 3]), np.ones((2, 3), np.float16), np.array([0, 1]), 9)
+    assert shape == (2,) and np.array_equal(O, [[1, 2, 3], [1, 2, 3]]) and np.array_equal(TMIN, [0, 1])
+    # invalid rays: NaN origin, inf direction, zero direction, NaN interval
+    o = np.array([[np.nan, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]])
+    d = np.array([[1, 0, 0], [np.inf, 0, 0], [0, -0.0, 0], [1, 0, 0], [0, 0, 1]])
+    O, D, TMIN, TMAX, _ = prepare_rays(o, d, np.array([0, 0, 0, np.nan, 0]), 5.0)
+    assert np.all(TMIN[:4] == np.inf) and np.all(TMAX[:4] == -np.inf) and np.all(np.isfinite(O))
+    assert TMIN[4] == 0 and TMAX[4] == 5 and np.array_equal(D[4], [0, 0, 1])
+    with pytest.raises(ValueError, match="tmin"):
+        prepare_rays(np.zeros((3, 3)), np.ones((3, 3)), np.zeros((3, 1)), 1.0)
+
 def test_load_files_and_errors(tmp_path):
     import trimesh
 

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._config import kernel
+from numba import prange
+
+from ._config import RAY_CHUNK, kernel, parallel_kernel
 
 DTYPES = ("float32", "float64")
 
@@ -108,53 +110,76 @@ def prepare_rays(origins, directions, tmin, tmax):
     o = _ray_array(origins, "origins")
     d = _ray_array(directions, "directions")
     try:
-        o, d = np.broadcast_arrays(o, d)
+        shape = np.broadcast_shapes(o.shape, d.shape)
     except ValueError:
         raise ValueError(
             f"origins {o.shape} and directions {d.shape} do not broadcast to a common (..., 3) shape"
         ) from None
-    shape = o.shape[:-1]
-    tmin_a = _interval(tmin, "tmin", shape)
-    tmax_a = _interval(tmax, "tmax", shape)
-    O = np.ascontiguousarray(o.reshape(-1, 3), dtype=np.float64)
-    D = np.ascontiguousarray(d.reshape(-1, 3), dtype=np.float64)
-    if not O.flags.writeable or np.shares_memory(O, origins if isinstance(origins, np.ndarray) else O[:0]):
-        O = O.copy()
-    if not D.flags.writeable or np.shares_memory(D, directions if isinstance(directions, np.ndarray) else D[:0]):
-        D = D.copy()
-    TMIN = _flat_interval(tmin_a)
-    TMAX = _flat_interval(tmax_a)
-    if len(O):
-        _sanitize(O, D, TMIN, TMAX)
+    shape = shape[:-1]
+    n = int(np.prod(shape, dtype=np.int64))
+    o2 = _rows(o, shape, n, (3,))
+    d2 = _rows(d, shape, n, (3,))
+    lo = _rows(_interval(tmin, "tmin", shape), shape, n, ())
+    hi = _rows(_interval(tmax, "tmax", shape), shape, n, ())
+    O = np.empty((n, 3))
+    D = np.empty((n, 3))
+    TMIN = np.empty(n)
+    TMAX = np.empty(n)
+    if n:
+        _prepare(o2, d2, lo, hi, O, D, TMIN, TMAX)
     return O, D, TMIN, TMAX, shape
 
 
-def _flat_interval(a):
-    if a.ndim == 0 or a.strides == (0,) * a.ndim:  # a broadcast scalar
-        return np.full(a.size, float(a.reshape(-1)[0]) if a.size else 0.0)
-    return np.array(a.reshape(-1), dtype=np.float64)
+def _rows(a, shape, n, tail):
+    """``a`` (broadcastable to ``shape + tail``) as a C-contiguous array of 1 or ``n`` rows of ``tail``.
+
+    A value shared by every ray (one origin, a scalar interval) stays a single row, so the ray set-up
+    kernel reads it without it being copied ``n`` times.
+    """
+    if a.size == int(np.prod(tail, dtype=np.int64)):  # one value for every ray
+        return np.ascontiguousarray(a.reshape((1,) + tail))
+    return np.ascontiguousarray(np.broadcast_to(a, shape + tail).reshape((n,) + tail))
 
 
-@kernel
-def _sanitize(O, D, TMIN, TMAX):
-    """Give invalid rays (NaN/inf component, zero direction, NaN interval) an empty interval."""
-    for i in range(O.shape[0]):
-        ok = TMIN[i] == TMIN[i] and TMAX[i] == TMAX[i]
-        nonzero = False
-        for q in range(3):
-            if not (abs(O[i, q]) < np.inf and abs(D[i, q]) < np.inf):
-                ok = False
-            if D[i, q] != 0.0:
-                nonzero = True
-        if not (ok and nonzero):
-            O[i, 0] = 0.0
-            O[i, 1] = 0.0
-            O[i, 2] = 0.0
-            D[i, 0] = 1.0
-            D[i, 1] = 0.0
-            D[i, 2] = 0.0
-            TMIN[i] = np.inf
-            TMAX[i] = -np.inf
+@parallel_kernel
+def _prepare(o, d, lo, hi, O, D, TMIN, TMAX):
+    """Copy rays to float64 ``O, D, TMIN, TMAX`` (inputs have 1 or ``n`` rows) and give invalid rays
+    (NaN/inf component, zero direction, NaN interval) an empty interval."""
+    n = O.shape[0]
+    one_o = o.shape[0] == 1
+    one_d = d.shape[0] == 1
+    one_lo = lo.shape[0] == 1
+    one_hi = hi.shape[0] == 1
+    n_chunks = (n + RAY_CHUNK * 16 - 1) // (RAY_CHUNK * 16)
+    for c in prange(n_chunks):
+        for i in range(c * RAY_CHUNK * 16, min(n, (c + 1) * RAY_CHUNK * 16)):
+            io = 0 if one_o else i
+            jd = 0 if one_d else i
+            a = np.float64(lo[0 if one_lo else i])
+            b = np.float64(hi[0 if one_hi else i])
+            ok = a == a and b == b
+            nonzero = False
+            for q in range(3):
+                x = np.float64(o[io, q])
+                y = np.float64(d[jd, q])
+                O[i, q] = x
+                D[i, q] = y
+                if not (abs(x) < np.inf and abs(y) < np.inf):
+                    ok = False
+                if y != 0.0:
+                    nonzero = True
+            if ok and nonzero:
+                TMIN[i] = a
+                TMAX[i] = b
+            else:
+                O[i, 0] = 0.0
+                O[i, 1] = 0.0
+                O[i, 2] = 0.0
+                D[i, 0] = 1.0
+                D[i, 1] = 0.0
+                D[i, 2] = 0.0
+                TMIN[i] = np.inf
+                TMAX[i] = -np.inf
 
 
 def _ray_array(value, name):
@@ -166,7 +191,7 @@ def _ray_array(value, name):
         raise TypeError(f"{name} must be a float array of shape (..., 3), got dtype {arr.dtype}")
     if arr.ndim < 1 or arr.shape[-1] != 3:
         raise ValueError(f"{name} must have shape (..., 3), got {arr.shape}")
-    return arr.astype(np.float64, copy=False)
+    return arr if arr.dtype in (np.float32, np.float64) else arr.astype(np.float64)
 
 
 def _interval(value, name, shape):
@@ -174,6 +199,9 @@ def _interval(value, name, shape):
     if arr.dtype == object or arr.dtype.kind not in "fiu":
         raise TypeError(f"{name} must be a float or an array of floats, got dtype {arr.dtype}")
     try:
-        return np.broadcast_to(arr.astype(np.float64), shape)
+        ok = np.broadcast_shapes(arr.shape, shape) == tuple(shape)
     except ValueError:
-        raise ValueError(f"{name} of shape {arr.shape} does not broadcast to the ray shape {shape}") from None
+        ok = False
+    if not ok:
+        raise ValueError(f"{name} of shape {arr.shape} does not broadcast to the ray shape {shape}")
+    return arr if arr.dtype in (np.float32, np.float64) else arr.astype(np.float64)
