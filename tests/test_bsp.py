@@ -396,6 +396,32 @@ def test_heuristics_info_and_options():
         paint(BSPTree(scene), st.Camera.default_for(scene, 8, 8), order="sideways")
 
 
+def test_area_candidates_try_large_polygons_first():
+    # a 100 x 100 floor (two triangles, merged into one quad) under a soup of small triangles
+    soup = _soup(60, 5, size=0.2)
+    v = np.concatenate([soup.vertices + [0.0, 0.0, 1.0],
+                        [[-50.0, -50.0, 0.0], [50.0, -50.0, 0.0], [50.0, 50.0, 0.0], [-50.0, 50.0, 0.0]]])
+    n = len(soup.vertices)
+    f = np.concatenate([soup.faces, [[n, n + 1, n + 2], [n, n + 2, n + 3]]])
+    scene = st.Scene(v, f)
+    # drawn by area only, the floor (99.9% of the area) is the root's splitter
+    tree = BSPTree(scene, heuristic="fewest_splits", candidates=0, area_candidates=1, dtype="float64")
+    assert np.allclose(np.abs(tree.layout.planes[0]), [0, 0, 1, 0], atol=1e-9)
+    for opts in ({}, {"candidates": 0, "area_candidates": 4}, {"area_candidates": 0}):
+        tree = BSPTree(scene, heuristic="fewest_splits", **opts)
+        info = tree.info()
+        assert info["fragments"] == info["polygons_in"] + info["splits"] - info["dropped"]
+        again = BSPTree(scene, heuristic="fewest_splits", **opts)
+        assert np.array_equal(tree.layout.planes, again.layout.planes)  # seeded: the same tree
+        eye = np.array([0.3, -2.0, 2.5])
+        order = tree.back_to_front(eye)
+        assert sorted(order.tolist()) == list(range(tree.n_fragments))
+    with pytest.raises(ValueError, match="area_candidates"):
+        BSPTree(scene, candidates=0, area_candidates=0)
+    with pytest.raises(ValueError, match="area_candidates"):
+        BSPTree(scene, area_candidates=-1)
+
+
 def test_save_load_paints_the_same(tmp_path):
     tree = _tree("building")
     path = tmp_path / "bsp.npz"

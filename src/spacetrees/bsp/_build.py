@@ -212,23 +212,43 @@ def _split(fv, fstart, fcount, f, a, b, c, d, eps, fbuf, bbuf):
 
 
 @kernel
-def _choose(ids, heuristic, k_cand, ws, wb, eps, n_eval, fv, fstart, fcount, fsrc, src_plane):
-    """Index (into ``ids``) of the splitter for this subset."""
+def _choose(ids, heuristic, k_cand, k_area, ws, wb, eps, n_eval, fv, fstart, fcount, fsrc, farea, src_plane):
+    """Index (into ``ids``) of the splitter for this subset.
+
+    Candidates: every fragment of a subset of at most ``k_cand + k_area`` fragments; in a larger one
+    ``k_area`` fragments drawn with a probability proportional to their area and ``k_cand`` drawn
+    uniformly (with replacement; a plane drawn twice is scored once). Each candidate's plane is
+    scored on the whole subset, or on a uniform sample of ``n_eval`` of its fragments. ``FEWEST_SPLITS``
+    takes the candidate splitting the fewest fragments, ties broken by the most fragments lying in the
+    plane (they leave the problem), then by balance ``|front - back|``; ``BALANCED`` and ``MIX``
+    minimise their weighted sums.
+    """
     m = ids.shape[0]
     if heuristic == FIRST or m == 1:
         return 0
     if heuristic == RANDOM:
         return np.random.randint(0, m)
-    if heuristic == FEWEST_SPLITS:
-        w_split = 1.0
-        w_bal = 1.0 / (m + 1.0)
-    elif heuristic == BALANCED:
+    if heuristic == BALANCED:
         w_split = 1.0 / (m + 1.0)
         w_bal = 1.0
     else:
         w_split = ws
         w_bal = wb
-    n_c = m if m <= k_cand else k_cand
+    if m <= k_cand + k_area:
+        cands = np.arange(m)
+    else:
+        cands = np.empty(k_cand + k_area, np.int64)
+        if k_area > 0:
+            cum = np.empty(m)
+            acc = 0.0
+            for q in range(m):
+                acc += farea[ids[q]]
+                cum[q] = acc
+            for j in range(k_area):
+                q = np.searchsorted(cum, np.random.random() * acc, side="right")
+                cands[j] = min(q, m - 1)
+        for j in range(k_cand):
+            cands[k_area + j] = np.random.randint(0, m)
     n_e = m if m <= n_eval else n_eval
     evals = np.empty(n_e, np.int64)
     if n_e == m:
@@ -239,9 +259,20 @@ def _choose(ids, heuristic, k_cand, ws, wb, eps, n_eval, fv, fstart, fcount, fsr
             evals[q] = np.random.randint(0, m)
     best = 0
     best_score = np.inf
-    for ci in range(n_c):
-        cand = ci if n_c == m else np.random.randint(0, m)
+    best_splits = m + 1
+    best_cop = -1
+    best_bal = m + 1
+    for ci in range(cands.shape[0]):
+        cand = cands[ci]
         p = fsrc[ids[cand]]
+        # a plane already scored (same source polygon) gives the same score
+        dup = False
+        for cj in range(ci):
+            if fsrc[ids[cands[cj]]] == p:
+                dup = True
+                break
+        if dup:
+            continue
         a = src_plane[p, 0]
         b = src_plane[p, 1]
         c = src_plane[p, 2]
@@ -249,6 +280,7 @@ def _choose(ids, heuristic, k_cand, ws, wb, eps, n_eval, fv, fstart, fcount, fsr
         front = 0
         back = 0
         splits = 0
+        cop = 0
         for q in range(n_e):
             r = _classify(fv, fstart, fcount, ids[evals[q]], a, b, c, d, eps, src_plane, fsrc)
             if r == _FRONT:
@@ -259,15 +291,26 @@ def _choose(ids, heuristic, k_cand, ws, wb, eps, n_eval, fv, fstart, fcount, fsr
                 splits += 1
                 front += 1
                 back += 1
-        score = w_split * splits + w_bal * abs(front - back)
-        if score < best_score:
-            best_score = score
-            best = cand
+            else:
+                cop += 1
+        bal = abs(front - back)
+        if heuristic == FEWEST_SPLITS:
+            if splits < best_splits or (splits == best_splits and (
+                    cop > best_cop or (cop == best_cop and bal < best_bal))):
+                best_splits = splits
+                best_cop = cop
+                best_bal = bal
+                best = cand
+        else:
+            score = w_split * splits + w_bal * bal
+            if score < best_score:
+                best_score = score
+                best = cand
     return best
 
 
 @kernel
-def build_tree(in_verts, in_off, src_plane, heuristic, k_cand, ws, wb, eps, area_min, seed, max_fragments, n_eval):
+def build_tree(in_verts, in_off, src_plane, src_area, heuristic, k_cand, k_area, ws, wb, eps, area_min, seed, max_fragments, n_eval):
     """Build the BSP tree over convex input polygons.
 
     Parameters
@@ -278,10 +321,13 @@ def build_tree(in_verts, in_off, src_plane, heuristic, k_cand, ws, wb, eps, area
         Offsets.
     src_plane : (n, 4) float64
         Plane of each input polygon (unit normal), from :func:`input_planes`.
+    src_area : (n,) float64
+        Area of each input polygon (fragments carry their own area).
     heuristic : int
         One of ``FIRST, RANDOM, FEWEST_SPLITS, BALANCED, MIX``.
-    k_cand : int
-        Candidates tried per node (all of them when the subset is not larger).
+    k_cand, k_area : int
+        Candidates tried per node, drawn uniformly and by area (every fragment when the subset holds
+        at most ``k_cand + k_area``); see :func:`_choose`.
     ws, wb : float
         Weights of splits and of ``|front - back|`` for ``MIX``.
     eps : float
@@ -321,6 +367,7 @@ def build_tree(in_verts, in_off, src_plane, heuristic, k_cand, ws, wb, eps, area
     fstart = np.empty(cap_f, np.int64)
     fcount = np.empty(cap_f, np.int64)
     fsrc = np.empty(cap_f, np.int64)
+    farea = np.empty(cap_f)
     nv = 0
     nf = 0
     init = np.empty(n_in, np.int64)
@@ -334,6 +381,7 @@ def build_tree(in_verts, in_off, src_plane, heuristic, k_cand, ws, wb, eps, area
         fstart[nf] = nv
         fcount[nf] = cnt
         fsrc[nf] = i
+        farea[nf] = src_area[i]
         nv += cnt
         # polygons without a plane (degenerate) are left out
         if src_plane[i, 0] != 0.0 or src_plane[i, 1] != 0.0 or src_plane[i, 2] != 0.0:
@@ -364,7 +412,8 @@ def build_tree(in_verts, in_off, src_plane, heuristic, k_cand, ws, wb, eps, area
         m = ids.shape[0]
         if m == 0:
             continue
-        cidx = _choose(ids, heuristic, k_cand, ws, wb, eps, n_eval, fv, fstart, fcount, fsrc, src_plane)
+        cidx = _choose(ids, heuristic, k_cand, k_area, ws, wb, eps, n_eval, fv, fstart, fcount, fsrc, farea,
+                       src_plane)
         p = fsrc[ids[cidx]]
         a = src_plane[p, 0]
         b = src_plane[p, 1]
@@ -430,7 +479,8 @@ def build_tree(in_verts, in_off, src_plane, heuristic, k_cand, ws, wb, eps, area
                 for piece in range(2):
                     buf = fbuf if piece == 0 else bbuf
                     cnt = n1 if piece == 0 else n2
-                    if cnt < 3 or not _piece_area(buf, cnt) > area_min:
+                    piece_area = _piece_area(buf, cnt) if cnt >= 3 else 0.0
+                    if not piece_area > area_min:
                         dropped += 1
                         continue
                     if nf == fstart.shape[0]:
@@ -438,6 +488,7 @@ def build_tree(in_verts, in_off, src_plane, heuristic, k_cand, ws, wb, eps, area
                         fstart = _grow1(fstart, cap)
                         fcount = _grow1(fcount, cap)
                         fsrc = _grow1(fsrc, cap)
+                        farea = _grow1(farea, cap)
                     if nv + cnt > fv.shape[0]:
                         fv = _grow2(fv, 2 * (nv + cnt))
                     for q2 in range(cnt):
@@ -447,6 +498,7 @@ def build_tree(in_verts, in_off, src_plane, heuristic, k_cand, ws, wb, eps, area
                     fstart[nf] = nv
                     fcount[nf] = cnt
                     fsrc[nf] = fsrc[f]
+                    farea[nf] = piece_area
                     nv += cnt
                     if piece == 0:
                         front[n_front] = nf

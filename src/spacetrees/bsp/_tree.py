@@ -100,11 +100,17 @@ class BSPTree(Accelerator):
         and the painter's triangle-id image still give the original triangles.
     heuristic : {"mix", "fewest_splits", "balanced", "random", "first"}
         Split choice: the first polygon of the subset, a random one, the candidate causing the
-        fewest splits (ties by balance), the most balanced one (``|front - back|`` smallest), or the
+        fewest splits (ties: the most fragments in its plane, then balance), the most balanced one (``|front - back|`` smallest), or the
         weighted sum ``split_weight * splits + balance_weight * |front - back|``.
     candidates : int
-        Candidates tried per node by the scoring heuristics: every polygon of subsets up to this
-        size, a random sample of this many in larger ones.
+        Candidates drawn uniformly per node by the scoring heuristics (with replacement). Subsets of
+        at most ``candidates + area_candidates`` fragments try every fragment.
+    area_candidates : int
+        Further candidates per node drawn with a probability proportional to the fragment's area
+        (large polygons, which later planes would cut into many pieces, are tried early). The
+        default 32 (with 16 uniform) was measured on the kitchen (34,751 merged polygons):
+        fewest-splits fragments 57,223 with ``area_candidates=0``, 55,263 with 32 (54,902 with 4
+        uniform + 32, 55,604 with 4 + 64: a plateau); 16 or 64 uniform candidates alone give 57-58k.
     eval_sample : int
         In subsets larger than this, a candidate is scored on a random sample of this many polygons.
     split_weight, balance_weight : float
@@ -125,7 +131,8 @@ class BSPTree(Accelerator):
     BENCH_MAX_TRIANGLES = 60_000
     NAME = "bsp"
     OPTIONS = {
-        "merge_coplanar": True, "heuristic": "mix", "candidates": 16, "eval_sample": 2000, "split_weight": 1.0,
+        "merge_coplanar": True, "heuristic": "mix", "candidates": 16, "area_candidates": 32,
+        "eval_sample": 2000, "split_weight": 1.0,
         "balance_weight": 0.1, "eps": 1e-7, "seed": 0, "max_fragments": 0, "dtype": "float32",
     }
     Layout = BSPLayout
@@ -140,13 +147,16 @@ class BSPTree(Accelerator):
     # ------------------------------------------------------------------ build
     def _build(self, scene, o):
         heuristic = check_choice("heuristic", o["heuristic"], tuple(_build.HEURISTICS))
-        cand = check_int("candidates", o["candidates"], 1, 1 << 20)
+        cand = check_int("candidates", o["candidates"], 0, 1 << 20)
         n_eval = check_int("eval_sample", o["eval_sample"], 1, 1 << 30)
         ws = check_float("split_weight", o["split_weight"], 0.0)
         wb = check_float("balance_weight", o["balance_weight"], 0.0)
         eps = check_float("eps", o["eps"], 0.0)
         seed = check_int("seed", o["seed"], 0, 2**32 - 1)
         budget = check_int("max_fragments", o["max_fragments"], 0)
+        k_area = check_int("area_candidates", o["area_candidates"], 0, 1 << 20)
+        if cand + k_area < 1:
+            raise ValueError("options 'candidates' and 'area_candidates' must not both be 0")
         merge = o["merge_coplanar"]
         if not isinstance(merge, (bool, np.bool_)):
             raise ValueError(f"option 'merge_coplanar' must be a bool, got {merge!r}")
@@ -172,7 +182,7 @@ class BSPTree(Accelerator):
             eps_abs = eps * diag if diag > 0 else eps
             verts, offsets, poly_toff, poly_tris = merge_polygons(verts, self.scene.geom[ids], eps_abs)
         self.layout = _build_layout(verts, offsets, poly_toff, poly_tris, tris, ids, bounds, heuristic, cand, n_eval,
-                                    ws, wb, eps, diag, scale, seed, budget)
+                                    ws, wb, eps, diag, scale, seed, budget, k_area)
 
     def _kernel_args(self):
         L = self.layout
@@ -385,20 +395,22 @@ def merge_polygons(verts, group, eps_abs):
 
 
 def _build_layout(verts, offsets, poly_toff, poly_tris, tris, ids, bounds, heuristic, cand, n_eval, ws, wb, eps, diag,
-                  scale, seed, budget):
+                  scale, seed, budget, k_area=0):
     eps_abs = eps * diag if diag > 0 else eps
     area_min = 1e-6 * eps_abs * eps_abs
     planes_in = np.zeros((len(offsets) - 1, 4))
+    areas = np.zeros(len(offsets) - 1)
     loose = np.zeros(0, np.int64)
     if len(tris):
         # polygons whose vertices are not within eps/2 of their own computed plane (nearly collinear
         # slivers, where the normal is rounding noise) cannot be partitioned reliably: keep them apart
-        planes_in, _, bad = _unreliable(verts, offsets, eps_abs)
+        planes_in, areas, bad = _unreliable(verts, offsets, eps_abs)
         rows = poly_tris[np.repeat(bad, np.diff(poly_toff))]
         loose = np.sort(rows).astype(np.int64)
         planes_in[bad] = 0.0
     (planes, children, node_polys, _depth, order, fv, fstart, fcount, fsrc, stats) = _build.build_tree(
-        verts, offsets, planes_in, _build.HEURISTICS[heuristic], cand, ws, wb, eps_abs, area_min, seed, budget, n_eval)
+        verts, offsets, planes_in, areas, _build.HEURISTICS[heuristic], cand, k_area, ws, wb, eps_abs, area_min,
+        seed, budget, n_eval)
     if stats[3] != 0:
         raise ValueError(
             f"BSP build exceeded max_fragments={budget} fragments with heuristic {heuristic!r}; "
