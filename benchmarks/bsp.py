@@ -9,7 +9,7 @@ Usage::
   (``--quick``: the teapot only), each on two polygon inputs: the triangles
   (``merge_coplanar=False``) and the merged coplanar convex polygons (``merge_coplanar=True``);
   then, per mesh and input, the ratio of fragments out ``random / fewest_splits`` (the 2x bar on
-  the kitchen compares both heuristics on the same input);
+  the kitchen compares both heuristics on the same input), printed at the end as a Markdown table;
 * painter: a 512x512 view of the bunny, build once, median time per frame over the frames after the
   first (orbiting camera), back to front (painter) and front to back (span filling), with polygons
   visited / drawn / skipped;
@@ -66,6 +66,27 @@ def ratios(rows):
                                 splits_ratio=round(fr["splits"] / max(1, ff["splits"]), 3)))
                 print(json.dumps({"ratio": out[-1]}), flush=True)
     return out
+
+
+def table(rows, ratio_rows):
+    """The heuristics as a Markdown table, and the kitchen's 2x bar (fewest_splits against random)."""
+    lines = ["| mesh | input | polygons in | heuristic | fragments | splits | depth | balance | build s |",
+             "|---|---|---:|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['mesh']} | {r['input']} | {r['polygons_in']:,} | {r['heuristic']} | {r['fragments']:,} "
+                     f"| {r['splits']:,} | {r['depth']} | {r['balance']:.3f} | {r['build_seconds']:.1f} |")
+    lines += ["", "| mesh | input | fragments random | fragments fewest_splits | random / fewest_splits |",
+              "|---|---|---:|---:|---:|"]
+    for r in ratio_rows:
+        lines.append(f"| {r['mesh']} | {r['input']} | {r['fragments_random']:,} | {r['fragments_fewest_splits']:,} "
+                     f"| {r['fragments_ratio']:.2f}x |")
+    print("\n".join(lines), flush=True)
+    for r in ratio_rows:
+        if r["mesh"].startswith("kitchen"):
+            verdict = "met" if r["fragments_ratio"] >= 2.0 else "NOT met"
+            print(f"kitchen ({r['input']}): random / fewest_splits = {r['fragments_ratio']:.2f}x (2x bar {verdict})",
+                  flush=True)
+    return lines
 
 
 def orbit(scene, n, size):
@@ -170,6 +191,7 @@ def main(argv=None):
     if args.only in (None, "heuristics"):
         results["heuristics"] = heuristics(meshes, names, ["fewest_splits", "balanced", "mix", "random"])
         results["ratios"] = ratios(results["heuristics"])
+        results["table"] = table(results["heuristics"], results["ratios"])
     if args.only == "heuristics":
         return _write(results, args.out)
     size = (512, 512)
