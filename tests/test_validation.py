@@ -150,6 +150,12 @@ def test_structure_files(tmp_path):
     with pytest.raises(ValueError, match="version"):
         st.load_structure(tmp_path / "future.npz")
     meta["version"] = 1
+    del meta["layout_version"]  # a file from before the bvh's plane-major rows (layout version 1)
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+    np.savez(tmp_path / "old_layout.npz", **arrays)
+    with pytest.raises(ValueError, match="layout version 1"):
+        st.load_structure(tmp_path / "old_layout.npz")
+    meta["layout_version"] = 2
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     arrays["layout_prim_ids"] = arrays["layout_prim_ids"] + 10_000  # indices out of range
     np.savez(tmp_path / "broken.npz", **arrays)

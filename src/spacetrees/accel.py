@@ -201,6 +201,9 @@ class Accelerator:
 
     NAME = "abstract"
     OPTIONS: dict = {"dtype": "float32"}
+    #: Version of the structure's own layout in saved files; bumped when the meaning of its arrays
+    #: changes, so that an old file is refused instead of being misread.
+    LAYOUT_VERSION = 1
 
     def __init__(self, scene, **options):
         self.options = check_options(self.NAME, options, self.OPTIONS)
@@ -362,6 +365,7 @@ class Accelerator:
         arrays = {f"layout_{k}": v for k, v in self.layout._asdict().items()}
         meta = {
             "format": "spacetrees", "version": FORMAT_VERSION, "structure": self.NAME,
+            "layout_version": self.LAYOUT_VERSION,
             "options": self.options, "build_seconds": self.build_seconds,
             "layout_fields": list(self.layout._fields), "names": self.scene.names,
         }
@@ -416,6 +420,11 @@ def load_structure(path):
     if name not in _REGISTRY:
         raise ValueError(f"{path!r} holds unknown structure {name!r}")
     cls = _REGISTRY[name]
+    if meta.get("layout_version", 1) != cls.LAYOUT_VERSION:
+        raise ValueError(
+            f"{path!r} holds a {name!r} structure of layout version {meta.get('layout_version', 1)!r}; "
+            f"this spacetrees reads version {cls.LAYOUT_VERSION}: rebuild and save it again"
+        )
     fields = meta["layout_fields"]
     if list(cls.Layout._fields) != fields:
         raise ValueError(f"{path!r}: layout fields {fields} do not match structure {name!r}")

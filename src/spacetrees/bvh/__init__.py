@@ -20,9 +20,9 @@ class BVHLayout(NamedTuple):
     root : (6,) float32 or float64
         Box of the whole tree ``lox, loy, loz, hix, hiy, hiz``.
     nodes : (r, 8 W) float32 or float64
-        One row per interior node: columns ``6 s .. 6 s + 5`` hold the box of child slot ``s`` (exact
-        in the storage precision: extremes of the stored vertices; an unused slot holds an inverted
-        box); columns ``6 W + 2 s`` and ``6 W + 2 s + 1`` hold the slot's ``(index, count)`` as integers
+        One row per interior node. Columns ``k W + s`` hold plane ``k`` (``lox, loy, loz, hix, hiy,
+        hiz``) of the box of child slot ``s`` (structure of arrays; exact in the storage precision:
+        extremes of the stored vertices; an unused slot holds an inverted box); columns ``6 W + 2 s`` and ``6 W + 2 s + 1`` hold the slot's ``(index, count)`` as integers
         of the same item size (read through ``nodes.view(int32 or int64)``): ``count > 0`` is a leaf of
         ``tris[index:index+count]``, ``count == 0`` is the row ``index``. Row 0 is the root.
     tris : (m', 9) float32 or float64
@@ -60,6 +60,8 @@ class BVH(Accelerator):
     """
 
     NAME = "bvh"
+    #: 2: rows store the child boxes plane-major (structure of arrays); 1 (slot-major) files are refused.
+    LAYOUT_VERSION = 2
     OPTIONS = {
         "method": "sah", "max_leaf_size": 8, "max_depth": 64, "bins": 16, "width": 4,
         "traversal_cost": 1.0, "intersection_cost": 1.0, "dtype": "float32",
@@ -96,7 +98,7 @@ class BVH(Accelerator):
         full_refs[:, :width] = refs
         nodes = np.empty((len(boxes), 8 * W), self.dtype)
         ints = nodes.view(_int_type(self.dtype))
-        nodes[:, : 6 * W] = full_boxes.reshape(len(boxes), 6 * W)
+        nodes[:, : 6 * W] = full_boxes.transpose(0, 2, 1).reshape(len(boxes), 6 * W)  # SoA: plane-major
         ints[:, 6 * W:] = full_refs.reshape(len(refs), 2 * W)
         root = bounds[0] if len(bounds) else np.array([np.inf] * 3 + [-np.inf] * 3)
         self.layout = BVHLayout(
@@ -133,7 +135,7 @@ class BVH(Accelerator):
         L = self.layout
         W = L.nodes.shape[1] // 8 if L.nodes.ndim == 2 and L.nodes.shape[1] else 0
         refs = L.nodes.view(_int_type(L.nodes.dtype))[:, 6 * W:].reshape(-1, W, 2) if W else np.zeros((0, 1, 2))
-        real = np.all(np.isfinite(L.nodes[:, : 6 * W].reshape(-1, W, 6)), axis=-1) if W else np.zeros((0, 1), bool)
+        real = np.all(np.isfinite(_slot_boxes(L.nodes)), axis=-1) if W else np.zeros((0, 1), bool)
         leaves = real & (refs[..., 1] > 0)
         return {
             "width": int(self.options["width"]),
@@ -159,7 +161,7 @@ def _wide_sah(root, nodes, refs, real, ct, ci):
     if len(nodes) == 0:
         return 0.0
     W = nodes.shape[1] // 8
-    boxes = nodes[:, : 6 * W].reshape(-1, W, 6).astype(np.float64)
+    boxes = _slot_boxes(nodes).astype(np.float64)
     a_root = max(float(_area(root.astype(np.float64))), 1e-300)
     area = np.where(real, _area(np.where(real[..., None], boxes, 0)), 0.0)
     leaf = real & (refs[..., 1] > 0)
@@ -168,6 +170,12 @@ def _wide_sah(root, nodes, refs, real, ct, ci):
     inner = real & (refs[..., 1] == 0)
     row_area[refs[..., 0][inner]] = area[inner]
     return float((row_area.sum() * W * ct + (area[leaf] * refs[..., 1][leaf]).sum() * ci) / a_root)
+
+
+def _slot_boxes(nodes):
+    """``(r, W, 6)`` view of the child boxes stored plane-major in the rows."""
+    W = nodes.shape[1] // 8
+    return nodes[:, : 6 * W].reshape(-1, 6, W).transpose(0, 2, 1)
 
 
 def _int_type(dtype):

@@ -8,8 +8,10 @@ starts beyond the closest hit found meanwhile is skipped. At most ``W - 1`` entr
 level, so the stack is sized from the depth bound (``STACK_SIZE``).
 
 Row layout (``nodes``, shape ``(r, 8 W)`` with ``W = WIDTH = 4``, storage dtype; ``refs`` is the same memory viewed as an
-integer array of the same item size): columns ``6 s .. 6 s + 5`` hold the box of slot ``s``; columns
-``6 W + 2 s`` and ``6 W + 2 s + 1`` hold the slot's ``(index, count)``.
+integer array of the same item size), structure of arrays: columns ``k W + s`` (``k = 0..5`` for
+``lox, loy, loz, hix, hiy, hiz``) hold the box of slot ``s``; columns ``6 W + 2 s`` and ``6 W + 2 s + 1``
+hold the slot's ``(index, count)``. Keeping each plane of the ``W`` slots contiguous makes the slot loop
+a run of equal-stride loads.
 """
 
 from __future__ import annotations
@@ -46,40 +48,46 @@ def _visit_row(nodes, refs, row, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tlimi
     """Test the ``WIDTH`` child boxes of ``row`` (conservative slab tests, Ize 2013) against
     ``[tmin, tlimit]``; return how many were hit, sorted by entry distance into ``hit_t, hit_i, hit_c``.
 
-    ``nx, ny, nz`` are the per-ray column offsets (0 or 3) of the near planes. The far distance is
-    scaled by ``1 + 2 gamma(3)`` and widened by ``slack`` once, after taking the minimum over the axes
-    (the scaling is monotone, so this equals scaling each axis). NaNs from ``0 * inf`` (a ray lying in
-    a box face) are dropped by the comparison order.
+    ``nx, ny, nz`` are the per-ray column offsets of the near planes (see :func:`_ray_start`); the far
+    planes are ``3 W`` columns away. The far distance is scaled by ``1 + 2 gamma(3)`` and widened by
+    ``slack`` once, after taking the minimum over the axes (the scaling is monotone, so this equals
+    scaling each axis). NaNs from ``0 * inf`` (a ray lying in a box face) are dropped by the
+    comparison order. ``hit_t`` has ``3 W`` entries: the slab results go to ``hit_t[W:3W]`` first (a
+    branch-free loop over the slots), then the hit slots are insertion-sorted into ``hit_t[:W]``.
+    Indices are unsigned so that the loads carry no negative-index wraparound.
     """
-    nh = 0
-    for s in range(WIDTH):
-        c0 = 6 * s
-        a = (np.float64(nodes[row, c0 + nx]) - ox) * ix
-        b = (np.float64(nodes[row, c0 + 3 - nx]) - ox) * ix
-        t0 = tmin
-        bm = INF
-        if a > t0:
-            t0 = a
-        if b < bm:
-            bm = b
-        a = (np.float64(nodes[row, c0 + 1 + ny]) - oy) * iy
-        b = (np.float64(nodes[row, c0 + 4 - ny]) - oy) * iy
-        if a > t0:
-            t0 = a
-        if b < bm:
-            bm = b
-        a = (np.float64(nodes[row, c0 + 2 + nz]) - oz) * iz
-        b = (np.float64(nodes[row, c0 + 5 - nz]) - oz) * iz
-        if a > t0:
-            t0 = a
-        if b < bm:
-            bm = b
+    W = WIDTH
+    r = np.uint64(row)
+    ux = np.uint64(nx)
+    uy = np.uint64(ny)
+    uz = np.uint64(nz)
+    fx = np.uint64(3 * W - nx)
+    fy = np.uint64(5 * W - ny)
+    fz = np.uint64(7 * W - nz)
+    for s in range(W):
+        us = np.uint64(s)
+        a = (np.float64(nodes[r, ux + us]) - ox) * ix
+        b = (np.float64(nodes[r, fx + us]) - ox) * ix
+        t0 = a if a > tmin else tmin
+        bm = b if b < INF else INF
+        a = (np.float64(nodes[r, uy + us]) - oy) * iy
+        b = (np.float64(nodes[r, fy + us]) - oy) * iy
+        t0 = a if a > t0 else t0
+        bm = b if b < bm else bm
+        a = (np.float64(nodes[r, uz + us]) - oz) * iz
+        b = (np.float64(nodes[r, fz + us]) - oz) * iz
+        t0 = a if a > t0 else t0
+        bm = b if b < bm else bm
         t1 = bm * SLAB_SCALE + slack
-        if tlimit < t1:
-            t1 = tlimit
-        if t0 <= t1:
-            idx = refs[row, 6 * WIDTH + 2 * s]
-            cnt = refs[row, 6 * WIDTH + 2 * s + 1]
+        hit_t[W + s] = t0
+        hit_t[2 * W + s] = tlimit if tlimit < t1 else t1
+    nh = 0
+    for s in range(W):
+        t0 = hit_t[W + s]
+        if t0 <= hit_t[2 * W + s]:
+            us = np.uint64(6 * W + 2 * s)
+            idx = refs[r, us]
+            cnt = refs[r, us + np.uint64(1)]
             q = nh
             while q > 0 and hit_t[q - 1] > t0:
                 hit_t[q] = hit_t[q - 1]
@@ -108,9 +116,10 @@ def _ray_start(root, O, D, TMIN, TMAX, i, scale, empty):
     ix = 1.0 / dx
     iy = 1.0 / dy
     iz = 1.0 / dz
-    nx = 0 if ix >= 0.0 else 3
-    ny = 0 if iy >= 0.0 else 3
-    nz = 0 if iz >= 0.0 else 3
+    # SoA row columns: x lows at 0, y lows at W, z lows at 2W, x highs at 3W, ...
+    nx = 0 if ix >= 0.0 else 3 * WIDTH
+    ny = WIDTH if iy >= 0.0 else 4 * WIDTH
+    nz = 2 * WIDTH if iz >= 0.0 else 5 * WIDTH
     slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
     ok = (tmin <= tmax) and not empty
     if ok:
@@ -132,7 +141,7 @@ def closest(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim
         stack_i = np.empty(STACK_SIZE, np.int64)
         stack_c = np.empty(STACK_SIZE, np.int64)
         stack_t = np.empty(STACK_SIZE)
-        hit_t = np.empty(4)
+        hit_t = np.empty(3 * WIDTH)
         hit_i = np.empty(4, np.int64)
         hit_c = np.empty(4, np.int64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
@@ -208,7 +217,7 @@ def any_hit(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_prim, count
     for c in prange(n_chunks):
         stack_i = np.empty(STACK_SIZE, np.int64)
         stack_c = np.empty(STACK_SIZE, np.int64)
-        hit_t = np.empty(4)
+        hit_t = np.empty(3 * WIDTH)
         hit_i = np.empty(4, np.int64)
         hit_c = np.empty(4, np.int64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
@@ -315,7 +324,7 @@ def count(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_count, counte
     for c in prange(n_chunks):
         stack_i = np.empty(STACK_SIZE, np.int64)
         stack_c = np.empty(STACK_SIZE, np.int64)
-        hit_t = np.empty(4)
+        hit_t = np.empty(3 * WIDTH)
         hit_i = np.empty(4, np.int64)
         hit_c = np.empty(4, np.int64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
@@ -335,7 +344,7 @@ def fill(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim,
     for c in prange(n_chunks):
         stack_i = np.empty(STACK_SIZE, np.int64)
         stack_c = np.empty(STACK_SIZE, np.int64)
-        hit_t = np.empty(4)
+        hit_t = np.empty(3 * WIDTH)
         hit_i = np.empty(4, np.int64)
         hit_c = np.empty(4, np.int64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
