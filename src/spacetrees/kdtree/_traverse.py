@@ -53,26 +53,35 @@ def _descend(nodes, splits, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, sl
     """
     visits = 0
     while True:
-        code = nodes[node, 1]
+        code = nodes[2 * node + 1]
         if code < 0:
             return node, tn, tf, sp, visits, True
         visits += 1
-        p = np.float64(splits[node, 0])
+        p = np.float64(splits[2 * node])
         c = np.int64(code)
         a = c & 3
-        right = c >> 2
+        right = c >> 4
         if a == 0:
             near, vn, ntf, vf, ftn = plane_split(ox, dx, ix, p, tn, tf, slack)
         elif a == 1:
             near, vn, ntf, vf, ftn = plane_split(oy, dy, iy, p, tn, tf, slack)
         else:
             near, vn, ntf, vf, ftn = plane_split(oz, dz, iz, p, tn, tf, slack)
+        # an empty-leaf child (flag bits 4: low, 8: high) is passed over, not visited
         if near == 0:
             nc = node + 1
             fc = right
+            if c & 4:
+                vn = False
+            if c & 8:
+                vf = False
         else:
             nc = right
             fc = node + 1
+            if c & 8:
+                vn = False
+            if c & 4:
+                vf = False
         if vn and vf:
             stack[sp] = fc
             stack_t0[sp] = ftn
@@ -142,8 +151,8 @@ def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_pri
                     visits += vis
                     if live:
                         visits += 1
-                        cnt = -1 - np.int64(nodes[node, 1])
-                        first = np.int64(nodes[node, 0])
+                        cnt = -1 - np.int64(nodes[2 * node + 1])
+                        first = np.int64(nodes[2 * node])
                         for q in range(first, first + cnt):
                             j = q
                             if mailbox_seen(mbox, prim_ids[j]):
@@ -233,8 +242,8 @@ def any_hit(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_prim, coun
                     visits += vis
                     if live:
                         visits += 1
-                        cnt = -1 - np.int64(nodes[node, 1])
-                        first = np.int64(nodes[node, 0])
+                        cnt = -1 - np.int64(nodes[2 * node + 1])
+                        first = np.int64(nodes[2 * node])
                         for q in range(first, first + cnt):
                             j = q
                             if mailbox_seen(mbox, prim_ids[j]):
@@ -301,8 +310,8 @@ def _walk_all(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, i, scale, st
         visits += vis
         if live:
             visits += 1
-            cnt = -1 - np.int64(nodes[node, 1])
-            first = np.int64(nodes[node, 0])
+            cnt = -1 - np.int64(nodes[2 * node + 1])
+            first = np.int64(nodes[2 * node])
             for q in range(first, first + cnt):
                 j = q
                 if mailbox_seen(mbox, prim_ids[j]):
