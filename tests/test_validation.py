@@ -176,6 +176,22 @@ def test_camera_validation():
     assert d[0, 2] > d[-1, 2] and d[0, 1] > d[3, 1]
 
 
+
+def test_default_camera_follows_the_files_up_axis(tmp_path):
+    """OBJ/PLY scans are y-up, STL parts z-up: the default camera looks down on both from above."""
+    import trimesh
+
+    box = trimesh.creation.box((1.0, 2.0, 3.0))
+    for ext, up in ((".obj", 1), (".stl", 2)):
+        box.export(tmp_path / f"box{ext}")
+        scene = st.load(tmp_path / f"box{ext}")
+        cam = st.Camera.default_for(scene)
+        centre = scene.bounds.mean(axis=0)
+        assert np.allclose(scene.up, np.eye(3)[up])
+        assert cam.eye[up] - centre[up] > 0.3 * np.linalg.norm(cam.eye - centre)  # above, looking down
+    with pytest.raises(ValueError, match="up"):
+        st.Camera.default_for(scene, up=(0, 0, 0))
+
 def test_demo_scenes():
     assert {"stadium", "uniform", "sphere", "soup"} <= set(st.demo_scenes())
     with pytest.raises(ValueError, match="valid names"):

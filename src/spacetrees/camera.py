@@ -76,18 +76,45 @@ class Camera:
         return np.stack([px, py], axis=1), z
 
     @classmethod
-    def default_for(cls, scene, width=512, height=512, fov=45.0, direction=(1.0, -1.6, 0.9)):
-        """A camera that frames ``scene`` (or its ``default_view`` when it has one)."""
+    def default_for(cls, scene, width=512, height=512, fov=45.0, direction=(1.0, -1.6, 0.9), up=None):
+        """A camera that frames ``scene`` (or its ``default_view`` when it has one).
+
+        Parameters
+        ----------
+        scene : Scene
+        width, height : int
+        fov : float
+            Vertical field of view in degrees.
+        direction : (3,) float
+            From the scene's centre towards the eye, in a z-up frame.
+        up : (3,) float, optional
+            Up axis of the scene; default ``scene.up`` when set (meshes read by :func:`load`), else z.
+            ``direction`` is turned with it (z-up to y-up maps ``(x, y, z)`` to ``(x, z, -y)``).
+        """
         view = getattr(scene, "default_view", None)
         if view is not None:
             return cls(view["eye"], view["target"], view.get("up", (0, 0, 1)), view.get("fov", fov), width, height)
+        up = np.asarray(up if up is not None else (getattr(scene, "up", None) or (0.0, 0.0, 1.0)), float)
+        if up.shape != (3,) or not np.all(np.isfinite(up)) or not np.any(up):
+            raise ValueError(f"up must be a non-zero finite 3-vector, got {up!r}")
+        up = up / np.linalg.norm(up)
         lo, hi = scene.bounds
         centre = (lo + hi) / 2
         radius = max(float(np.linalg.norm(hi - lo)) / 2, 1e-9)
         direction = np.asarray(direction, float)
-        direction /= np.linalg.norm(direction)
+        direction = direction / np.linalg.norm(direction)
+        # rotate the z-up direction so that its z component lies along `up`
+        z = np.array([0.0, 0.0, 1.0])
+        if not np.allclose(up, z):
+            if np.allclose(up, -z):
+                direction = direction * np.array([1.0, -1.0, -1.0])
+            else:
+                axis = np.cross(z, up)
+                sin, cos = np.linalg.norm(axis), float(z @ up)
+                k = axis / sin
+                direction = direction * cos + np.cross(k, direction) * sin + k * (k @ direction) * (1 - cos)
         dist = radius / np.sin(np.radians(fov) / 2) * 1.05
-        return cls(centre + direction * dist, centre, (0, 0, 1), fov, width, height)
+        return cls(centre + direction * dist, centre, up, fov, width, height)
 
     def __repr__(self):
         return f"Camera(eye={self.eye.tolist()}, target={self.target.tolist()}, fov={self.fov}, {self.width}x{self.height})"

@@ -50,7 +50,11 @@ def default_lights(scene):
     if view is not None:  # light the part of the scene the default camera looks at
         c = np.asarray(view["target"], float)
         r = float(np.linalg.norm(np.asarray(view["eye"], float) - c)) * 0.8
-    pos = np.array([c + np.array([0.6, -0.9, 1.4]) * r, c + np.array([-1.2, -0.2, 0.8]) * r])
+    offsets = np.array([[0.6, -0.9, 1.4], [-1.2, -0.2, 0.8]])  # z-up
+    up = getattr(scene, "up", None)
+    if up is not None and np.allclose(up, (0.0, 1.0, 0.0)):  # y-up meshes: (x, y, z) -> (x, z, -y)
+        offsets = offsets[:, [0, 2, 1]] * np.array([1.0, 1.0, -1.0])
+    pos = c + offsets * r
     return pos, np.array([0.75, 0.3])
 
 

@@ -129,7 +129,9 @@ class Scene:
 def load(path):
     """Read a mesh file into a :class:`Scene` (OBJ, PLY, STL, OFF, glTF/GLB, ... through trimesh).
 
-    Files with several objects (OBJ groups, glTF nodes) keep a per-triangle geometry id.
+    Files with several objects (OBJ groups, glTF nodes) keep a per-triangle geometry id. The scene's
+    ``up`` attribute is set to the format's customary up axis (z for STL, y otherwise), which
+    :meth:`Camera.default_for` uses.
 
     Parameters
     ----------
@@ -155,5 +157,8 @@ def load(path):
         scene = Scene.from_trimesh(loaded)
         if scene.n_triangles == 0:
             raise ValueError(f"{path!r} holds no triangles")
+        # the file formats' customary up axis, used by Camera.default_for: CAD formats (STL) are z-up;
+        # OBJ/PLY/OFF scans and glTF (by its specification) are y-up
+        scene.up = (0.0, 0.0, 1.0) if path.lower().endswith(".stl") else (0.0, 1.0, 0.0)
         return scene
     raise ValueError(f"{path!r} holds no triangles (trimesh read a {type(loaded).__name__})")
