@@ -129,77 +129,114 @@ def _ray_start(root, O, D, TMIN, TMAX, i, scale, empty):
             kx, ky, kz, sx, sy, sz, O[i, kx], O[i, ky], O[i, kz])
 
 
+#: Walk modes: what a leaf hit does.
+CLOSEST, ANY, COUNT, FILL = 0, 1, 2, 3
+
+
+@inline_kernel
+def _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, mode, out_prim, out_t, offset,
+          stack_i, stack_c, stack_t, hit_t, hit_i, hit_c):
+    """Ordered stack walk of ray ``i`` (inlined, ``mode`` a constant at each call site).
+
+    ``CLOSEST`` shrinks ``tmax`` to each nearer hit and skips popped subtrees that start beyond it;
+    ``ANY`` stops at the first hit; ``COUNT`` counts every hit and ``FILL`` also writes them to
+    ``out_prim, out_t`` from ``offset``. Returns ``(t, prim, u, v, hits, nodes visited, tests)``.
+    """
+    W = WIDTH
+    best_t = INF
+    best_p = -1
+    bu = 0.0
+    bv = 0.0
+    hits = 0
+    visits = 0
+    tests = 0
+    (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack,
+     kx, ky, kz, sx, sy, sz, okx, oky, okz) = _ray_start(root, O, D, TMIN, TMAX, i, scale, empty)
+    if tmin <= tmax and not empty:
+        visits += 1
+    if ok:
+        idx = 0
+        cnt = 0
+        sp = 0
+        done = False
+        while True:
+            if cnt > 0:
+                for j in range(idx, idx + cnt):
+                    tests += 1
+                    t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+                    if t < INF:
+                        p = prim_ids[j]
+                        if mode == CLOSEST:
+                            if closer(t, p, best_t, best_p):
+                                best_t = t
+                                best_p = p
+                                bu = u
+                                bv = v
+                                tmax = t
+                        elif mode == ANY:
+                            best_t = t
+                            best_p = p
+                            done = True
+                            break
+                        else:
+                            if mode == FILL:
+                                out_prim[offset + hits] = p
+                                out_t[offset + hits] = t
+                            hits += 1
+                if done:
+                    break
+            else:
+                visits += W
+                nh = _visit_row(nodes, refs, idx, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin,
+                                widen(tmax, slack), slack, hit_t, hit_i, hit_c)
+                if nh > 0:
+                    for q in range(nh - 1, 0, -1):
+                        stack_i[sp] = hit_i[q]
+                        stack_c[sp] = hit_c[q]
+                        stack_t[sp] = hit_t[q]
+                        sp += 1
+                    idx = hit_i[0]
+                    cnt = hit_c[0]
+                    continue
+            found = False
+            limit = widen(tmax, slack)
+            while sp > 0:
+                sp -= 1
+                if mode != CLOSEST or stack_t[sp] <= limit:
+                    idx = stack_i[sp]
+                    cnt = stack_c[sp]
+                    found = True
+                    break
+            if not found:
+                break
+    return best_t, best_p, bu, bv, hits, visits, tests
+
+
+@inline_kernel
+def _scratch():
+    """Per-chunk traversal scratch: the stack (index, count, entry distance) and the row-test slots."""
+    return (np.empty(STACK_SIZE, np.int64), np.empty(STACK_SIZE, np.int64), np.empty(STACK_SIZE),
+            np.empty(3 * WIDTH), np.empty(WIDTH, np.int64), np.empty(WIDTH, np.int64))
+
+
 @parallel_kernel
 def closest(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
     n = O.shape[0]
-    W = WIDTH
     want = counters.shape[0] > 0
     empty = nodes.shape[0] == 0
     scale = _scale(root)
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    for c in prange(n_chunks):
-        stack_i = np.empty(STACK_SIZE, np.int64)
-        stack_c = np.empty(STACK_SIZE, np.int64)
-        stack_t = np.empty(STACK_SIZE)
-        hit_t = np.empty(3 * WIDTH)
-        hit_i = np.empty(4, np.int64)
-        hit_c = np.empty(4, np.int64)
+    no_p = np.empty(0, np.int64)
+    no_t = np.empty(0)
+    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
+        stack_i, stack_c, stack_t, hit_t, hit_i, hit_c = _scratch()
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            best_t = INF
-            best_p = -1
-            bu = 0.0
-            bv = 0.0
-            visits = 0
-            tests = 0
-            (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack,
-             kx, ky, kz, sx, sy, sz, okx, oky, okz) = _ray_start(root, O, D, TMIN, TMAX, i, scale, empty)
-            if tmin <= tmax and not empty:
-                visits += 1
-            if ok:
-                idx = 0
-                cnt = 0
-                sp = 0
-                while True:
-                    if cnt > 0:
-                        for j in range(idx, idx + cnt):
-                            tests += 1
-                            t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
-                            if t < INF:
-                                p = prim_ids[j]
-                                if closer(t, p, best_t, best_p):
-                                    best_t = t
-                                    best_p = p
-                                    bu = u
-                                    bv = v
-                                    tmax = t
-                    else:
-                        visits += W
-                        nh = _visit_row(nodes, refs, idx, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin,
-                                        widen(tmax, slack), slack, hit_t, hit_i, hit_c)
-                        if nh > 0:
-                            for q in range(nh - 1, 0, -1):
-                                stack_i[sp] = hit_i[q]
-                                stack_c[sp] = hit_c[q]
-                                stack_t[sp] = hit_t[q]
-                                sp += 1
-                            idx = hit_i[0]
-                            cnt = hit_c[0]
-                            continue
-                    found = False
-                    limit = widen(tmax, slack)
-                    while sp > 0:
-                        sp -= 1
-                        if stack_t[sp] <= limit:
-                            idx = stack_i[sp]
-                            cnt = stack_c[sp]
-                            found = True
-                            break
-                    if not found:
-                        break
-            out_t[i] = best_t
-            out_prim[i] = best_p
-            out_u[i] = bu
-            out_v[i] = bv
+            t, p, u, v, _, visits, tests = _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale,
+                                                 empty, CLOSEST, no_p, no_t, 0,
+                                                 stack_i, stack_c, stack_t, hit_t, hit_i, hit_c)
+            out_t[i] = t
+            out_prim[i] = p
+            out_u[i] = u
+            out_v[i] = v
             if want:
                 counters[i, 0] = visits
                 counters[i, 1] = tests
@@ -209,127 +246,38 @@ def closest(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim
 @parallel_kernel
 def any_hit(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
     n = O.shape[0]
-    W = WIDTH
     want = counters.shape[0] > 0
     empty = nodes.shape[0] == 0
     scale = _scale(root)
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    for c in prange(n_chunks):
-        stack_i = np.empty(STACK_SIZE, np.int64)
-        stack_c = np.empty(STACK_SIZE, np.int64)
-        hit_t = np.empty(3 * WIDTH)
-        hit_i = np.empty(4, np.int64)
-        hit_c = np.empty(4, np.int64)
+    no_p = np.empty(0, np.int64)
+    no_t = np.empty(0)
+    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
+        stack_i, stack_c, stack_t, hit_t, hit_i, hit_c = _scratch()
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            found_p = -1
-            visits = 0
-            tests = 0
-            (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack,
-             kx, ky, kz, sx, sy, sz, okx, oky, okz) = _ray_start(root, O, D, TMIN, TMAX, i, scale, empty)
-            if tmin <= tmax and not empty:
-                visits += 1
-            if ok:
-                idx = 0
-                cnt = 0
-                sp = 0
-                while True:
-                    if cnt > 0:
-                        for j in range(idx, idx + cnt):
-                            tests += 1
-                            t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
-                            if t < INF:
-                                found_p = prim_ids[j]
-                                break
-                        if found_p >= 0:
-                            break
-                    else:
-                        visits += W
-                        nh = _visit_row(nodes, refs, idx, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin,
-                                        widen(tmax, slack), slack, hit_t, hit_i, hit_c)
-                        if nh > 0:
-                            for q in range(nh - 1, 0, -1):
-                                stack_i[sp] = hit_i[q]
-                                stack_c[sp] = hit_c[q]
-                                sp += 1
-                            idx = hit_i[0]
-                            cnt = hit_c[0]
-                            continue
-                    if sp == 0:
-                        break
-                    sp -= 1
-                    idx = stack_i[sp]
-                    cnt = stack_c[sp]
-            out_prim[i] = found_p
+            t, p, u, v, _, visits, tests = _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale,
+                                                 empty, ANY, no_p, no_t, 0,
+                                                 stack_i, stack_c, stack_t, hit_t, hit_i, hit_c)
+            out_prim[i] = p
             if want:
                 counters[i, 0] = visits
                 counters[i, 1] = tests
                 counters[i, 2] = 0
 
 
-@kernel
-def _walk_all(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, out_prim, out_t, offset, write,
-              stack_i, stack_c, hit_t, hit_i, hit_c):
-    """Visit every leaf ray ``i`` meets; count its hits, or write them from ``offset`` when ``write``."""
-    W = WIDTH
-    hits = 0
-    visits = 0
-    tests = 0
-    empty = nodes.shape[0] == 0
-    (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack,
-     kx, ky, kz, sx, sy, sz, okx, oky, okz) = _ray_start(root, O, D, TMIN, TMAX, i, _scale(root), empty)
-    if empty or not (tmin <= tmax):
-        return 0, 0, 0
-    visits += 1
-    if not ok:
-        return 0, visits, 0
-    sp = 0
-    idx = 0
-    cnt = 0
-    while True:
-        if cnt > 0:
-            for j in range(idx, idx + cnt):
-                tests += 1
-                t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
-                if t < INF:
-                    if write:
-                        out_prim[offset + hits] = prim_ids[j]
-                        out_t[offset + hits] = t
-                    hits += 1
-        else:
-            visits += W
-            nh = _visit_row(nodes, refs, idx, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, widen(tmax, slack), slack,
-                            hit_t, hit_i, hit_c)
-            if nh > 0:
-                for q in range(nh - 1, 0, -1):
-                    stack_i[sp] = hit_i[q]
-                    stack_c[sp] = hit_c[q]
-                    sp += 1
-                idx = hit_i[0]
-                cnt = hit_c[0]
-                continue
-        if sp == 0:
-            break
-        sp -= 1
-        idx = stack_i[sp]
-        cnt = stack_c[sp]
-    return hits, visits, tests
-
-
 @parallel_kernel
 def count(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
     n = O.shape[0]
     want = counters.shape[0] > 0
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    dummy_t = np.empty(0)
-    for c in prange(n_chunks):
-        stack_i = np.empty(STACK_SIZE, np.int64)
-        stack_c = np.empty(STACK_SIZE, np.int64)
-        hit_t = np.empty(3 * WIDTH)
-        hit_i = np.empty(4, np.int64)
-        hit_c = np.empty(4, np.int64)
+    empty = nodes.shape[0] == 0
+    scale = _scale(root)
+    no_p = np.empty(0, np.int64)
+    no_t = np.empty(0)
+    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
+        stack_i, stack_c, stack_t, hit_t, hit_i, hit_c = _scratch()
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            hits, visits, tests = _walk_all(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, out_count,
-                                            dummy_t, 0, False, stack_i, stack_c, hit_t, hit_i, hit_c)
+            t, p, u, v, hits, visits, tests = _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale,
+                                                    empty, COUNT, no_p, no_t, 0,
+                                                    stack_i, stack_c, stack_t, hit_t, hit_i, hit_c)
             out_count[i] = hits
             if want:
                 counters[i, 0] = visits
@@ -340,15 +288,12 @@ def count(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_count, counte
 @parallel_kernel
 def fill(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
     n = O.shape[0]
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    for c in prange(n_chunks):
-        stack_i = np.empty(STACK_SIZE, np.int64)
-        stack_c = np.empty(STACK_SIZE, np.int64)
-        hit_t = np.empty(3 * WIDTH)
-        hit_i = np.empty(4, np.int64)
-        hit_c = np.empty(4, np.int64)
+    empty = nodes.shape[0] == 0
+    scale = _scale(root)
+    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
+        stack_i, stack_c, stack_t, hit_t, hit_i, hit_c = _scratch()
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
             if offsets[i + 1] > offsets[i]:
-                _walk_all(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, out_prim, out_t, offsets[i],
-                          True, stack_i, stack_c, hit_t, hit_i, hit_c)
+                _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, FILL, out_prim, out_t,
+                      offsets[i], stack_i, stack_c, stack_t, hit_t, hit_i, hit_c)
                 sort_hits(out_t, out_prim, offsets[i], offsets[i + 1])
