@@ -11,7 +11,7 @@ tested once per ray where a small direct-mapped mailbox (keyed by scene prim id)
 and ``count``/``intersect_all`` report each triangle once exactly (hits are de-duplicated).
 
 Node records are read through flat ``(2k,)`` views (word ``2k + 1`` the code, ``2k`` the float32
-plane), and the empty-leaf bits of an interior code let the walk pass over an empty child instead of
+plane) with unsigned indices (no negative-index wrap-around code on the per-step path), and the empty-leaf bits of an interior code let the walk pass over an empty child instead of
 descending into it (no push, pop or leaf visit for empty space; measured 8-15% fewer ns/ray on random
 rays over bunny, dragon and sphere, single-threaded).
 
@@ -58,11 +58,11 @@ def _descend(nodes, splits, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, sl
     """
     visits = 0
     while True:
-        code = nodes[2 * node + 1]
+        code = nodes[np.uint64(2 * node + 1)]
         if code < 0:
             return node, tn, tf, sp, visits, True
         visits += 1
-        p = np.float64(splits[2 * node])
+        p = np.float64(splits[np.uint64(2 * node)])
         c = np.int64(code)
         a = c & 3
         right = c >> 4
@@ -156,8 +156,8 @@ def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_pri
                     visits += vis
                     if live:
                         visits += 1
-                        cnt = -1 - np.int64(nodes[2 * node + 1])
-                        first = np.int64(nodes[2 * node])
+                        cnt = -1 - np.int64(nodes[np.uint64(2 * node + 1)])
+                        first = np.int64(nodes[np.uint64(2 * node)])
                         for q in range(first, first + cnt):
                             j = q
                             if mailbox_seen(mbox, prim_ids[j]):
@@ -247,8 +247,8 @@ def any_hit(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_prim, coun
                     visits += vis
                     if live:
                         visits += 1
-                        cnt = -1 - np.int64(nodes[2 * node + 1])
-                        first = np.int64(nodes[2 * node])
+                        cnt = -1 - np.int64(nodes[np.uint64(2 * node + 1)])
+                        first = np.int64(nodes[np.uint64(2 * node)])
                         for q in range(first, first + cnt):
                             j = q
                             if mailbox_seen(mbox, prim_ids[j]):
@@ -315,8 +315,8 @@ def _walk_all(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, i, scale, st
         visits += vis
         if live:
             visits += 1
-            cnt = -1 - np.int64(nodes[2 * node + 1])
-            first = np.int64(nodes[2 * node])
+            cnt = -1 - np.int64(nodes[np.uint64(2 * node + 1)])
+            first = np.int64(nodes[np.uint64(2 * node)])
             for q in range(first, first + cnt):
                 j = q
                 if mailbox_seen(mbox, prim_ids[j]):
