@@ -111,6 +111,39 @@ def auto_resolution(extent, cells):
     return np.clip(res, 1, 1 << 20).astype(np.int64)
 
 
+#: Probe grid of the nested grid's root rule: about this many triangles per probe cell...
+PROBE_TRIANGLES_PER_CELL = 16
+#: ...and a probe cell holding more than this many times the mean count of the non-empty probe cells
+#: is a cluster, whose triangles the root resolution leaves to finer levels.
+CLUSTER_FACTOR = 8.0
+
+
+def spread_triangles(tris, lo, hi):
+    """Number of triangles that are not in dense clusters (the root rule of :class:`NestedGrid`).
+
+    Triangle centroids are counted in a probe grid of about ``m / PROBE_TRIANGLES_PER_CELL`` cubic
+    cells; the triangles of probe cells holding more than ``CLUSTER_FACTOR`` times the mean count of
+    the non-empty probe cells are left out. A uniform scene keeps (nearly) all of its triangles; the
+    teapot in a stadium keeps only the stadium's, so the root grid is sized for the sparse part of
+    the scene and the clusters get their own finer grids (the hierarchy of uniform grids of Jevans
+    and Wyvill 1989 and Cazals, Drettakis and Puech 1995).
+
+    Returns
+    -------
+    int
+        At least 1.
+    """
+    m = len(tris)
+    res = auto_resolution((hi - lo)[None], [max(1.0, m / PROBE_TRIANGLES_PER_CELL)])[0]
+    c = tris.astype(np.float64).reshape(m, 3, 3).mean(axis=1)
+    idx = np.clip(((c - lo) / (hi - lo) * res).astype(np.int64), 0, res - 1)
+    flat = (idx[:, 2] * res[1] + idx[:, 1]) * res[0] + idx[:, 0]
+    counts = np.bincount(flat, minlength=int(np.prod(res)))
+    nonempty = counts[counts > 0]
+    mean = m / max(1, len(nonempty))
+    return max(1, int(nonempty[nonempty <= CLUSTER_FACTOR * mean].sum()))
+
+
 def _root_box(tris):
     """Bounds of the triangles, with a minimum thickness on flat axes and a tiny margin."""
     t = tris.astype(np.float64).reshape(-1, 3)
@@ -130,7 +163,7 @@ def _check_cells(total, max_cells, what):
         )
 
 
-def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells):
+def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, max_sub_cells=None):
     """Bin ``tris`` into a root grid of ``resolution`` and, while ``max_depth`` allows, a finer grid in
     every cell listing more than ``threshold`` triangles (``sub_density`` cells per triangle of it).
 
@@ -186,7 +219,10 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells):
         cs = (grid_box[owner, 3:] - glo) / n
         clo = glo + idx * cs
         chi = glo + (idx + 1) * cs
-        sub = auto_resolution(chi - clo, sub_density * cell_counts[crowded])
+        want = sub_density * cell_counts[crowded]
+        if max_sub_cells is not None:
+            want = np.minimum(want, max_sub_cells)
+        sub = auto_resolution(chi - clo, want)
         n_sub = np.prod(sub, axis=1)
         _check_cells(total + int(n_sub.sum()), max_cells, f"a nested grid of {levels + 1} levels")
         first_grid = len(grid_dims)
@@ -254,15 +290,18 @@ class _GridBase(Accelerator):
     _k_count = staticmethod(_traverse.count)
     _k_fill = staticmethod(_traverse.fill)
 
-    def _nesting(self, o):  # (sub_density, threshold, max_depth)
-        return 1.0, 1, 0
+    def _nesting(self, o):  # (sub_density, threshold, max_depth, max_sub_cells)
+        return 1.0, 1, 0, None
+
+    def _root_triangles(self, tris, lo, hi):  # the N of the root's ``density * N`` cells
+        return len(tris)
 
     def _build(self, scene, o):
         max_cells = check_int("max_cells", o["max_cells"], 1, 1 << 40)
         mailbox = check_int("mailbox", o["mailbox"], 0, 1 << 12)
         if mailbox & (mailbox - 1):
             raise ValueError(f"mailbox must be 0 or a power of two, got {mailbox}")
-        sub_density, threshold, max_depth = self._nesting(o)
+        sub_density, threshold, max_depth, max_sub = self._nesting(o)
         res_opt, dens_opt = o["resolution"], o["density"]
         if res_opt is not None and dens_opt is not None:
             raise ValueError("give resolution or density, not both")
@@ -293,12 +332,12 @@ class _GridBase(Accelerator):
             return
         if res_opt is None:
             lo, hi = _root_box(tris)
-            want = density * len(tris)
+            want = density * self._root_triangles(tris, lo, hi)
             _check_cells(want, max_cells, f"density {density} over {len(tris):,} triangles")
             res = auto_resolution((hi - lo)[None], [want])[0]
             _check_cells(int(np.prod(res)), max_cells, f"density {density} over {len(tris):,} triangles")
         grid_box, grid_dims, cells, list_start, list_box, items, levels = build_grids(
-            tris, res, sub_density, threshold, max_depth, max_cells)
+            tris, res, sub_density, threshold, max_depth, max_cells, max_sub)
         perm, items = _build.first_reference_order(items, len(tris))  # a cell's triangles: nearby rows
         occupied = np.packbits(cells != _traverse.EMPTY, bitorder="little")
         self.layout = GridLayout(grid_box, grid_dims, cells, occupied, list_start, list_box, items,
@@ -306,7 +345,8 @@ class _GridBase(Accelerator):
         self._restore()
 
     def _kernel_args(self):
-        return tuple(self.layout)
+        # the layout, then the per-grid cell sizes derived from it (not stored: see _restore)
+        return tuple(self.layout) + (self._grid_cs,)
 
     def _restore(self):
         L = self.layout
@@ -359,6 +399,10 @@ class _GridBase(Accelerator):
         if g and (depth.min() < 0 or depth.max() >= _traverse.MAX_LEVELS):
             fail("grid nesting is inconsistent or deeper than the traversal supports")
         self.depth = int(depth.max()) if g else 0
+        # cell size (hi - lo) / n of every grid (the same division as the builder's) and its inverse,
+        # so that entering or resuming a grid in the walk costs no division
+        cs = (L.grid_box[:, 3:] - L.grid_box[:, :3]) / np.maximum(L.grid_dims[:, :3], 1)
+        self._grid_cs = np.ascontiguousarray(np.concatenate([cs, 1.0 / cs], axis=1))
 
     def _info(self):
         L = self.layout
@@ -438,7 +482,7 @@ class NestedGrid(_GridBase):
     NAME = "nested_grid"
     DEFAULT_DENSITY = 1.0
     OPTIONS = {"resolution": None, "density": None, "threshold": 16, "sub_density": 2.0, "max_depth": 3,
-               "max_cells": DEFAULT_MAX_CELLS, "mailbox": 64, "dtype": "float32"}
+               "max_sub_cells": 512, "max_cells": DEFAULT_MAX_CELLS, "mailbox": 64, "dtype": "float32"}
 
     def _nesting(self, o):
         sub = check_float("sub_density", o["sub_density"], 0.0)
@@ -446,4 +490,9 @@ class NestedGrid(_GridBase):
             raise ValueError(f"sub_density must be > 0, got {o['sub_density']!r}")
         threshold = check_int("threshold", o["threshold"], 1)
         depth = check_int("max_depth", o["max_depth"], 0, _traverse.MAX_LEVELS - 1)
-        return sub, threshold, depth
+        max_sub = o.get("max_sub_cells")
+        max_sub = None if max_sub is None else check_int("max_sub_cells", max_sub, 1)
+        return sub, threshold, depth, max_sub
+
+    def _root_triangles(self, tris, lo, hi):
+        return spread_triangles(tris, lo, hi)

@@ -97,9 +97,12 @@ def _clip(grid_box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
 
 
 @inline_kernel
-def _cell_of(p, lo, cs, n):
-    """Index of the cell holding coordinate ``p`` along one axis, clamped to ``[0, n-1]``."""
-    x = np.floor((p - lo) / cs)
+def _cell_of(p, lo, inv_cs, n):
+    """Index of the cell holding coordinate ``p`` along one axis (``inv_cs`` = 1 / cell size),
+    clamped to ``[0, n-1]``. Rounding can put a point within an ulp of a boundary in the neighbour
+    cell; the walk then starts there, over a sliver of t-range, and every triangle of that sliver is
+    also listed by the neighbour (cells are binned with padded boxes), so no hit is lost."""
+    x = np.floor((p - lo) * inv_cs)
     if not x >= 0.0:  # also catches NaN
         return 0
     if x >= n - 1:
@@ -160,256 +163,264 @@ def _insert(buf_p, buf_t, nh, p, t):
     return nh + 1
 
 
-@inline_kernel
-def _walk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
-          ray, ox, oy, oz, dx, dy, dz, tmin, tmax, mode, mbox, si, sf, buf_p, buf_t):
-    """Trace one ray through the (nested) grid.
-
-    Returns
-    -------
-    best_t, best_p, bu, bv : closest (or any) hit; ``best_p = -1`` on a miss
-    visits, tests, skips : cells visited, triangle tests, tests avoided by the mailbox
-    nh : number of distinct hits in ``buf_p[:nh]`` / ``buf_t[:nh]`` (``mode == ALL``), or
-        ``len(buf_p) + 1`` when they do not fit (the caller grows the buffers and walks again)
-    """
-    best_t = INF
-    best_p = -1
-    bu = 0.0
-    bv = 0.0
-    visits = 0
-    tests = 0
-    skips = 0
-    nh = 0
-    if grid_box.shape[0] == 0 or not (tmin <= tmax):
-        return best_t, best_p, bu, bv, visits, tests, skips, nh
-    ivx = 1.0 / dx
-    ivy = 1.0 / dy
-    ivz = 1.0 / dz
-    slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
-    t0, t1 = _clip(grid_box, ox, oy, oz, ivx, ivy, ivz, tmin, tmax, slack)
-    if not t0 <= t1:
-        return best_t, best_p, bu, bv, visits, tests, skips, nh
-    kx, ky, kz, shx, shy, shz = ray_setup(dx, dy, dz)
-    if kx == 0:
-        okx = ox
-    elif kx == 1:
-        okx = oy
-    else:
-        okx = oz
-    if ky == 0:
-        oky = ox
-    elif ky == 1:
-        oky = oy
-    else:
-        oky = oz
-    if kz == 0:
-        okz = ox
-    elif kz == 1:
-        okz = oy
-    else:
-        okz = oz
-    mb = params[0]
-    stamp = ray * 2147483648  # mailbox keys are (ray, row): no reset between rays
-    stx = _step(dx, ivx)
-    sty = _step(dy, ivy)
-    stz = _step(dz, ivz)
-    offx = 1 if stx > 0 else 0
-    offy = 1 if sty > 0 else 0
-    offz = 1 if stz > 0 else 0
-    cur_tmax = tmax  # tmax for the triangle and cell-bounds tests: shrinks to the best hit
-    limit = widen(tmax, slack)  # cells starting beyond this are not visited
-    # DDA state of the grid being walked (saved in si/sf when a child grid is entered)
-    lev = 0
-    g = 0
-    ta = t0
-    tend = t1
-    fresh = True
-    cx = 0
-    cy = 0
-    cz = 0
-    cell = 0
-    last = False
-    tmx = INF
-    tmy = INF
-    tmz = INF
-    tcur = t0
-    while True:  # (re)entered for every grid pushed or resumed
-        lox = grid_box[g, 0]
-        loy = grid_box[g, 1]
-        loz = grid_box[g, 2]
-        nx = grid_dims[g, 0]
-        ny = grid_dims[g, 1]
-        nz = grid_dims[g, 2]
-        csx = (grid_box[g, 3] - lox) / nx
-        csy = (grid_box[g, 4] - loy) / ny
-        csz = (grid_box[g, 5] - loz) / nz
-        ex = _exit_index(nx, stx)
-        ey = _exit_index(ny, sty)
-        ez = _exit_index(nz, stz)
-        fsy = sty * nx
-        fsz = stz * nx * ny
-        if fresh:  # start the DDA of grid g over [ta, tend]
-            cx = _cell_of(ox + ta * dx, lox, csx, nx)
-            cy = _cell_of(oy + ta * dy, loy, csy, ny)
-            cz = _cell_of(oz + ta * dz, loz, csz, nz)
-            tmx = _next_t(cx, offx, lox, csx, ox, ivx, stx)
-            tmy = _next_t(cy, offy, loy, csy, oy, ivy, sty)
-            tmz = _next_t(cz, offz, loz, csz, oz, ivz, stz)
-            cell = grid_dims[g, 3] + (cz * ny + cy) * nx + cx
-            tcur = ta
-            last = False
-            fresh = False
-        stop = False
-        while True:
-            if tcur > limit:
-                stop = True
-                break
-            # the cell's t-range is [tcur, t_out]; then advance this level to its next cell
-            cur = cell
-            t_in = tcur
-            if tmx <= tmy and tmx <= tmz:
-                t_out = tmx
-                if t_out >= tend:
-                    t_out = tend
-                    last = True
-                else:
-                    cx += stx
-                    if cx == ex:
-                        last = True
-                    else:
-                        cell += stx
-                        tmx = _next_t(cx, offx, lox, csx, ox, ivx, stx)
-            elif tmy <= tmz:
-                t_out = tmy
-                if t_out >= tend:
-                    t_out = tend
-                    last = True
-                else:
-                    cy += sty
-                    if cy == ey:
-                        last = True
-                    else:
-                        cell += fsy
-                        tmy = _next_t(cy, offy, loy, csy, oy, ivy, sty)
-            else:
-                t_out = tmz
-                if t_out >= tend:
-                    t_out = tend
-                    last = True
-                else:
-                    cz += stz
-                    if cz == ez:
-                        last = True
-                    else:
-                        cell += fsz
-                        tmz = _next_t(cz, offz, loz, csz, oz, ivz, stz)
-            tcur = t_out
-            visits += 1
-            r = cells[cur] if (occupied[cur >> 3] >> (cur & 7)) & 1 else EMPTY
-            if r >= 0:  # a list: test the cell's bounds, then its triangles
-                hit_box, tn = slab(list_box, r, ox, oy, oz, ivx, ivy, ivz, tmin, cur_tmax, slack)
-                if hit_box:
-                    for q in range(list_start[r], list_start[r + 1]):
-                        j = items[q]
-                        if mb > 0:
-                            slot = j & (mb - 1)
-                            key = stamp + j
-                            if mbox[slot] == key:
-                                skips += 1
-                                continue
-                            mbox[slot] = key
-                        tests += 1
-                        t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, shx, shy, shz, tmin, cur_tmax)
-                        if t < INF:
-                            p = prim_ids[j]
-                            if mode == CLOSEST:
-                                if closer(t, p, best_t, best_p):
-                                    best_t = t
-                                    best_p = p
-                                    bu = u
-                                    bv = v
-                                    cur_tmax = t
-                                    limit = widen(t, slack)
-                            elif mode == ANY:
-                                return t, p, u, v, visits, tests, skips, nh
-                            else:
-                                nh = _insert(buf_p, buf_t, nh, p, t)
-                                if nh > buf_p.shape[0]:
-                                    return best_t, best_p, bu, bv, visits, tests, skips, nh
-            elif r <= CHILD0 and lev + 1 < MAX_LEVELS:  # the cell holds a finer grid: walk it first
-                si[lev, 0] = g
-                si[lev, 1] = cx
-                si[lev, 2] = cy
-                si[lev, 3] = cz
-                si[lev, 4] = cell
-                si[lev, 5] = 1 if last else 0
-                sf[lev, 0] = tmx
-                sf[lev, 1] = tmy
-                sf[lev, 2] = tmz
-                sf[lev, 3] = tend
-                sf[lev, 4] = tcur
-                lev += 1
-                g = CHILD0 - r
-                ta = t_in
-                tend = t_out
-                fresh = True
-                break
-            if last:
-                break
-        if stop:
-            break
-        if fresh:
-            continue
-        # this grid is done: resume the nearest enclosing walk that has cells left
-        resumed = False
-        while lev > 0:
-            lev -= 1
-            g = si[lev, 0]
-            cx = si[lev, 1]
-            cy = si[lev, 2]
-            cz = si[lev, 3]
-            cell = si[lev, 4]
-            last = si[lev, 5] != 0
-            tmx = sf[lev, 0]
-            tmy = sf[lev, 1]
-            tmz = sf[lev, 2]
-            tend = sf[lev, 3]
-            tcur = sf[lev, 4]
-            if not last:
-                resumed = True
-                break
-        if not resumed:
-            break
-    return best_t, best_p, bu, bv, visits, tests, skips, nh
-
-
 @kernel
-def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
-                 O, D, TMIN, TMAX, i0, i1, mode, out_t, out_prim, out_u, out_v, counters,
+def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
+                 scale, O, D, TMIN, TMAX, i0, i1, mode, out_t, out_prim, out_u, out_v, counters,
                  offsets, fill_prim, fill_t):
-    """Trace rays ``i0 .. i1-1`` in ``mode`` and write their results.
+    """Trace rays ``i0 .. i1-1`` through the (nested) grid in ``mode`` and write their results.
 
     ``CLOSEST`` writes ``out_t, out_prim, out_u, out_v``; ``ANY`` writes ``out_prim``; ``ALL``
     writes the number of distinct hits to ``out_prim`` when ``offsets`` is empty, else the hits of
     ray ``i`` (sorted by ``t``, then prim) to ``fill_prim/fill_t[offsets[i]:offsets[i+1]]``.
     ``counters`` (``(n, 3)`` or ``(0, 3)``) gets cells visited, tests and mailbox skips.
+
+    The walk is written out in the ray loop rather than in a helper: an inlined helper taking the
+    layout arrays makes Numba reference-count each of them on every call (two atomic operations per
+    array per ray, about as long as the whole walk of a ray that crosses a few empty cells).
     """
     want = counters.shape[0] > 0
     filling = offsets.shape[0] > 0
-    mbox = np.full(max(params[0], 1), -1, np.int64)
+    mb = params[0]
+    mbox = np.full(max(mb, 1), -1, np.int64)
     si = np.empty((MAX_LEVELS, 6), np.int64)
     sf = np.empty((MAX_LEVELS, 5))
     cap = 16 if mode == ALL else 1
     buf_p = np.empty(cap, np.int64)
     buf_t = np.empty(cap)
+    have_grid = grid_box.shape[0] > 0
     for i in range(i0, i1):
         if filling and offsets[i + 1] == offsets[i]:
             continue
-        while True:
-            bt, bp, bu, bv, visits, tests, skips, nh = _walk(
-                grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale, i,
-                O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], TMIN[i], TMAX[i], mode,
-                mbox, si, sf, buf_p, buf_t)
+        tmin = TMIN[i]
+        tmax = TMAX[i]
+        best_t = INF
+        best_p = -1
+        bu = 0.0
+        bv = 0.0
+        visits = 0
+        tests = 0
+        skips = 0
+        nh = 0
+        while have_grid and tmin <= tmax:  # one walk (again only when the ALL buffers overflowed)
+            best_t = INF
+            best_p = -1
+            visits = 0
+            tests = 0
+            skips = 0
+            nh = 0
+            ox = O[i, 0]
+            oy = O[i, 1]
+            oz = O[i, 2]
+            dx = D[i, 0]
+            dy = D[i, 1]
+            dz = D[i, 2]
+            ivx = 1.0 / dx
+            ivy = 1.0 / dy
+            ivz = 1.0 / dz
+            slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
+            t0, t1 = _clip(grid_box, ox, oy, oz, ivx, ivy, ivz, tmin, tmax, slack)
+            if not t0 <= t1:
+                break
+            kx, ky, kz, shx, shy, shz = ray_setup(dx, dy, dz)
+            if kx == 0:
+                okx = ox
+            elif kx == 1:
+                okx = oy
+            else:
+                okx = oz
+            if ky == 0:
+                oky = ox
+            elif ky == 1:
+                oky = oy
+            else:
+                oky = oz
+            if kz == 0:
+                okz = ox
+            elif kz == 1:
+                okz = oy
+            else:
+                okz = oz
+            stamp = i * 2147483648  # mailbox keys are (ray, row): no reset between rays
+            stx = _step(dx, ivx)
+            sty = _step(dy, ivy)
+            stz = _step(dz, ivz)
+            offx = 1 if stx > 0 else 0
+            offy = 1 if sty > 0 else 0
+            offz = 1 if stz > 0 else 0
+            cur_tmax = tmax  # tmax for the triangle and cell-bounds tests: shrinks to the best hit
+            limit = widen(tmax, slack)  # cells starting beyond this are not visited
+            done = False  # any hit found, or the ALL buffers are full
+            # DDA state of the grid being walked (saved in si/sf when a child grid is entered)
+            lev = 0
+            g = 0
+            ta = t0
+            tend = t1
+            fresh = True
+            cx = 0
+            cy = 0
+            cz = 0
+            cell = 0
+            last = False
+            tmx = INF
+            tmy = INF
+            tmz = INF
+            tcur = t0
+            while True:  # (re)entered for every grid pushed or resumed
+                lox = grid_box[g, 0]
+                loy = grid_box[g, 1]
+                loz = grid_box[g, 2]
+                nx = grid_dims[g, 0]
+                ny = grid_dims[g, 1]
+                nz = grid_dims[g, 2]
+                csx = grid_cs[g, 0]
+                csy = grid_cs[g, 1]
+                csz = grid_cs[g, 2]
+                ex = _exit_index(nx, stx)
+                ey = _exit_index(ny, sty)
+                ez = _exit_index(nz, stz)
+                fsy = sty * nx
+                fsz = stz * nx * ny
+                if fresh:  # start the DDA of grid g over [ta, tend]
+                    cx = _cell_of(ox + ta * dx, lox, grid_cs[g, 3], nx)
+                    cy = _cell_of(oy + ta * dy, loy, grid_cs[g, 4], ny)
+                    cz = _cell_of(oz + ta * dz, loz, grid_cs[g, 5], nz)
+                    tmx = _next_t(cx, offx, lox, csx, ox, ivx, stx)
+                    tmy = _next_t(cy, offy, loy, csy, oy, ivy, sty)
+                    tmz = _next_t(cz, offz, loz, csz, oz, ivz, stz)
+                    cell = grid_dims[g, 3] + (cz * ny + cy) * nx + cx
+                    tcur = ta
+                    last = False
+                    fresh = False
+                stop = False
+                while True:
+                    if tcur > limit:
+                        stop = True
+                        break
+                    # the cell's t-range is [tcur, t_out]; then advance this level to its next cell
+                    cur = cell
+                    t_in = tcur
+                    if tmx <= tmy and tmx <= tmz:
+                        t_out = tmx
+                        if t_out >= tend:
+                            t_out = tend
+                            last = True
+                        else:
+                            cx += stx
+                            if cx == ex:
+                                last = True
+                            else:
+                                cell += stx
+                                tmx = _next_t(cx, offx, lox, csx, ox, ivx, stx)
+                    elif tmy <= tmz:
+                        t_out = tmy
+                        if t_out >= tend:
+                            t_out = tend
+                            last = True
+                        else:
+                            cy += sty
+                            if cy == ey:
+                                last = True
+                            else:
+                                cell += fsy
+                                tmy = _next_t(cy, offy, loy, csy, oy, ivy, sty)
+                    else:
+                        t_out = tmz
+                        if t_out >= tend:
+                            t_out = tend
+                            last = True
+                        else:
+                            cz += stz
+                            if cz == ez:
+                                last = True
+                            else:
+                                cell += fsz
+                                tmz = _next_t(cz, offz, loz, csz, oz, ivz, stz)
+                    tcur = t_out
+                    visits += 1
+                    r = cells[cur] if (occupied[cur >> 3] >> (cur & 7)) & 1 else EMPTY
+                    if r >= 0:  # a list: test the cell's bounds, then its triangles
+                        hit_box, tn = slab(list_box, r, ox, oy, oz, ivx, ivy, ivz, tmin, cur_tmax, slack)
+                        if hit_box:
+                            for q in range(list_start[r], list_start[r + 1]):
+                                j = items[q]
+                                if mb > 0:
+                                    slot = j & (mb - 1)
+                                    key = stamp + j
+                                    if mbox[slot] == key:
+                                        skips += 1
+                                        continue
+                                    mbox[slot] = key
+                                tests += 1
+                                t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, shx, shy, shz, tmin, cur_tmax)
+                                if t < INF:
+                                    p = prim_ids[j]
+                                    if mode == CLOSEST:
+                                        if closer(t, p, best_t, best_p):
+                                            best_t = t
+                                            best_p = p
+                                            bu = u
+                                            bv = v
+                                            cur_tmax = t
+                                            limit = widen(t, slack)
+                                    elif mode == ANY:
+                                        best_t = t
+                                        best_p = p
+                                        bu = u
+                                        bv = v
+                                        done = True
+                                        break
+                                    else:
+                                        nh = _insert(buf_p, buf_t, nh, p, t)
+                                        if nh > buf_p.shape[0]:
+                                            done = True
+                                            break
+                            if done:
+                                stop = True
+                                break
+                    elif r <= CHILD0 and lev + 1 < MAX_LEVELS:  # the cell holds a finer grid: walk it first
+                        si[lev, 0] = g
+                        si[lev, 1] = cx
+                        si[lev, 2] = cy
+                        si[lev, 3] = cz
+                        si[lev, 4] = cell
+                        si[lev, 5] = 1 if last else 0
+                        sf[lev, 0] = tmx
+                        sf[lev, 1] = tmy
+                        sf[lev, 2] = tmz
+                        sf[lev, 3] = tend
+                        sf[lev, 4] = tcur
+                        lev += 1
+                        g = CHILD0 - r
+                        ta = t_in
+                        tend = t_out
+                        fresh = True
+                        break
+                    if last:
+                        break
+                if stop:
+                    break
+                if fresh:
+                    continue
+                # this grid is done: resume the nearest enclosing walk that has cells left
+                resumed = False
+                while lev > 0:
+                    lev -= 1
+                    g = si[lev, 0]
+                    cx = si[lev, 1]
+                    cy = si[lev, 2]
+                    cz = si[lev, 3]
+                    cell = si[lev, 4]
+                    last = si[lev, 5] != 0
+                    tmx = sf[lev, 0]
+                    tmy = sf[lev, 1]
+                    tmz = sf[lev, 2]
+                    tend = sf[lev, 3]
+                    tcur = sf[lev, 4]
+                    if not last:
+                        resumed = True
+                        break
+                if not resumed:
+                    break
             if nh <= buf_p.shape[0]:
                 break
             # more distinct hits than the buffers hold: grow them and walk again
@@ -417,12 +428,12 @@ def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, ite
             buf_t = np.empty(2 * buf_t.shape[0])
             mbox[:] = -1
         if mode == CLOSEST:
-            out_t[i] = bt
-            out_prim[i] = bp
+            out_t[i] = best_t
+            out_prim[i] = best_p
             out_u[i] = bu
             out_v[i] = bv
         elif mode == ANY:
-            out_prim[i] = bp
+            out_prim[i] = best_p
         elif not filling:
             out_prim[i] = nh
         else:
@@ -439,7 +450,7 @@ def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, ite
 
 
 @parallel_kernel
-def closest(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params,
+def closest(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
             O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
     n = O.shape[0]
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
@@ -447,13 +458,14 @@ def closest(grid_box, grid_dims, cells, occupied, list_start, list_box, items, t
     no_i = np.zeros(0, np.int64)
     no_f = np.zeros(0)
     for c in prange(n_chunks):
-        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
+        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
+                     scale,
                      O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), np.int64(CLOSEST),
                      out_t, out_prim, out_u, out_v, counters, no_i, no_i, no_f)
 
 
 @parallel_kernel
-def any_hit(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params,
+def any_hit(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
             O, D, TMIN, TMAX, out_prim, counters):
     n = O.shape[0]
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
@@ -461,13 +473,14 @@ def any_hit(grid_box, grid_dims, cells, occupied, list_start, list_box, items, t
     no_i = np.zeros(0, np.int64)
     no_f = np.zeros(0)
     for c in prange(n_chunks):
-        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
+        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
+                     scale,
                      O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), np.int64(ANY),
                      no_f, out_prim, no_f, no_f, counters, no_i, no_i, no_f)
 
 
 @parallel_kernel
-def count(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params,
+def count(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
           O, D, TMIN, TMAX, out_count, counters):
     n = O.shape[0]
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
@@ -475,13 +488,14 @@ def count(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tri
     no_i = np.zeros(0, np.int64)
     no_f = np.zeros(0)
     for c in prange(n_chunks):
-        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
+        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
+                     scale,
                      O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), np.int64(ALL),
                      no_f, out_count, no_f, no_f, counters, no_i, no_i, no_f)
 
 
 @parallel_kernel
-def fill(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params,
+def fill(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
          O, D, TMIN, TMAX, offsets, out_prim, out_t):
     n = O.shape[0]
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
@@ -490,6 +504,7 @@ def fill(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris
     no_f = np.zeros(0)
     no_c = np.zeros((0, 3), np.int64)
     for c in prange(n_chunks):
-        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, scale,
+        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
+                     scale,
                      O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), np.int64(ALL),
                      no_f, no_i, no_f, no_f, no_c, offsets, out_prim, out_t)
