@@ -147,6 +147,44 @@ def ray_slack(ox, oy, oz, dx, dy, dz, scale):
 
 
 @inline_kernel
+def ray_begin(O, D, TMIN, TMAX, i, scale):
+    """Per-ray set-up shared by every traversal kernel.
+
+    Parameters
+    ----------
+    O, D : (n, 3) float64
+        Ray origins and directions (already sanitised by the caller).
+    TMIN, TMAX : (n,) float64
+    i : int
+        The ray.
+    scale : float
+        Largest absolute coordinate of the structure's bounds (see :func:`ray_slack`).
+
+    Returns
+    -------
+    tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack
+        The interval, origin, direction, reciprocal direction (``+-inf`` for zero components) and
+        the ray's absolute rounding slack.
+    """
+    ox = O[i, 0]
+    oy = O[i, 1]
+    oz = O[i, 2]
+    dx = D[i, 0]
+    dy = D[i, 1]
+    dz = D[i, 2]
+    return (TMIN[i], TMAX[i], ox, oy, oz, dx, dy, dz, 1.0 / dx, 1.0 / dy, 1.0 / dz,
+            ray_slack(ox, oy, oz, dx, dy, dz, scale))
+
+
+@inline_kernel
+def ray_watertight(O, D, i):
+    """Constants of the watertight test for ray ``i``: :func:`ray_setup`'s ``kx, ky, kz, sx, sy, sz``
+    and the origin permuted by them, ``okx, oky, okz`` (the arguments :func:`tri_hit` takes)."""
+    kx, ky, kz, sx, sy, sz = ray_setup(D[i, 0], D[i, 1], D[i, 2])
+    return kx, ky, kz, sx, sy, sz, O[i, kx], O[i, ky], O[i, kz]
+
+
+@inline_kernel
 def widen(t, slack):
     """``t`` enlarged by ``2*gamma(3)`` of its magnitude (Ize 2013) plus the ray's absolute ``slack``
     (see :func:`ray_slack`)."""

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import numpy as np
 from numba import prange
 
 from .._config import parallel_kernel
-from .._geometry import INF, closer, ray_setup, sort_hits, tri_hit
+from .._geometry import INF, closer, ray_watertight, sort_hits, tri_hit
 
 
 @parallel_kernel
@@ -22,10 +21,7 @@ def closest(tris, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
         tmin = TMIN[i]
         tmax = TMAX[i]
         if tmin <= tmax:
-            kx, ky, kz, sx, sy, sz = ray_setup(D[i, 0], D[i, 1], D[i, 2])
-            okx = O[i, kx]
-            oky = O[i, ky]
-            okz = O[i, kz]
+            kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
             for j in range(m):
                 t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
                 if t < INF and closer(t, j, best_t, best_p):
@@ -55,10 +51,7 @@ def any_hit(tris, O, D, TMIN, TMAX, out_prim, counters):
         found = -1
         tests = 0
         if tmin <= tmax:
-            kx, ky, kz, sx, sy, sz = ray_setup(D[i, 0], D[i, 1], D[i, 2])
-            okx = O[i, kx]
-            oky = O[i, ky]
-            okz = O[i, kz]
+            kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
             for j in range(m):
                 tests += 1
                 t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
@@ -80,10 +73,7 @@ def count(tris, O, D, TMIN, TMAX, out_count, counters):
         tmax = TMAX[i]
         c = 0
         if tmin <= tmax:
-            kx, ky, kz, sx, sy, sz = ray_setup(D[i, 0], D[i, 1], D[i, 2])
-            okx = O[i, kx]
-            oky = O[i, ky]
-            okz = O[i, kz]
+            kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
             for j in range(m):
                 t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
                 if t < INF:
@@ -104,10 +94,7 @@ def fill(tris, O, D, TMIN, TMAX, offsets, out_prim, out_t):
             continue
         tmin = TMIN[i]
         tmax = TMAX[i]
-        kx, ky, kz, sx, sy, sz = ray_setup(D[i, 0], D[i, 1], D[i, 2])
-        okx = O[i, kx]
-        oky = O[i, ky]
-        okz = O[i, kz]
+        kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
         for j in range(m):
             t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
             if t < INF and k < end:

@@ -23,7 +23,7 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, kernel, parallel_kernel
-from .._geometry import GAMMA3, INF, closer, ray_interval_box, ray_setup, ray_slack, sort_hits, tri_hit, widen
+from .._geometry import GAMMA3, INF, closer, ray_interval_box, ray_slack, ray_watertight, sort_hits, tri_hit, widen
 
 _EPS = 2.0**-53
 CLOSEST, ANY, COUNT, FILL = 0, 1, 2, 3
@@ -84,10 +84,7 @@ def _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, pr
         return best_t, best_p, bu, bv, hits, visits, tests, skips
     omag = max(abs(ox), max(abs(oy), abs(oz)))
     E = params[0] + 64.0 * _EPS * (3.0 * omag + 2.0 * scale)
-    kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
-    okx = O[i, kx]
-    oky = O[i, ky]
-    okz = O[i, kz]
+    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
     # triangles kept out of the tree: tested by every ray
     for q in range(loose.shape[0]):
         row = loose[q]

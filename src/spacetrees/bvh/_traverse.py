@@ -20,7 +20,7 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
-from .._geometry import INF, SLAB_SCALE, closer, ray_setup, ray_slack, slab, sort_hits, tri_hit, widen
+from .._geometry import INF, SLAB_SCALE, closer, ray_begin, ray_watertight, slab, sort_hits, tri_hit, widen
 
 #: Deepest tree the builder makes (``max_depth`` option bound).
 MAX_DEPTH = 100
@@ -105,28 +105,16 @@ def _visit_row(nodes, refs, row, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tlimi
 def _ray_start(root, O, D, TMIN, TMAX, i, scale, empty):
     """Per-ray set-up shared by every traversal: interval, reciprocal direction, near-plane offsets,
     rounding slack, the root box test (``ok``) and the watertight-test constants."""
-    tmin = TMIN[i]
-    tmax = TMAX[i]
-    ox = O[i, 0]
-    oy = O[i, 1]
-    oz = O[i, 2]
-    dx = D[i, 0]
-    dy = D[i, 1]
-    dz = D[i, 2]
-    ix = 1.0 / dx
-    iy = 1.0 / dy
-    iz = 1.0 / dz
+    tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
     # SoA row columns: x lows at 0, y lows at W, z lows at 2W, x highs at 3W, ...
     nx = 0 if ix >= 0.0 else 3 * WIDTH
     ny = WIDTH if iy >= 0.0 else 4 * WIDTH
     nz = 2 * WIDTH if iz >= 0.0 else 5 * WIDTH
-    slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
     ok = (tmin <= tmax) and not empty
     if ok:
         ok, tn = slab(root.reshape(1, 6), 0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-    kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
-    return (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack,
-            kx, ky, kz, sx, sy, sz, O[i, kx], O[i, ky], O[i, kz])
+    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
+    return (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz)
 
 
 #: Walk modes: what a leaf hit does.

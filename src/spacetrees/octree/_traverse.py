@@ -23,7 +23,7 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, kernel, parallel_kernel
-from .._geometry import INF, closer, ray_interval_box, ray_setup, ray_slack, tri_hit, widen
+from .._geometry import INF, closer, ray_begin, ray_interval_box, ray_watertight, tri_hit, widen
 from ..kdtree._shared import MAILBOX, mailbox_seen, plane_split, push_hit, t_err, unique_hits
 from ._build import child_center
 
@@ -121,28 +121,14 @@ def closest(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_
             visits = 0
             tests = 0
             skips = 0
-            tmin = TMIN[i]
-            tmax = TMAX[i]
-            ox = O[i, 0]
-            oy = O[i, 1]
-            oz = O[i, 2]
-            dx = D[i, 0]
-            dy = D[i, 1]
-            dz = D[i, 2]
-            ix = 1.0 / dx
-            iy = 1.0 / dy
-            iz = 1.0 / dz
+            tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
             ok = (tmin <= tmax) and not empty
-            slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
             tn = 0.0
             tf = 0.0
             if ok:
                 ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
             if ok:
-                kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
-                okx = O[i, kx]
-                oky = O[i, ky]
-                okz = O[i, kz]
+                kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
                 mbox[:] = -1
                 node = 0
                 level = 0
@@ -222,28 +208,14 @@ def any_hit(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, c
             visits = 0
             tests = 0
             skips = 0
-            tmin = TMIN[i]
-            tmax = TMAX[i]
-            ox = O[i, 0]
-            oy = O[i, 1]
-            oz = O[i, 2]
-            dx = D[i, 0]
-            dy = D[i, 1]
-            dz = D[i, 2]
-            ix = 1.0 / dx
-            iy = 1.0 / dy
-            iz = 1.0 / dz
+            tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
             ok = (tmin <= tmax) and not empty
-            slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
             tn = 0.0
             tf = 0.0
             if ok:
                 ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
             if ok:
-                kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
-                okx = O[i, kx]
-                oky = O[i, ky]
-                okz = O[i, kz]
+                kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
                 mbox[:] = -1
                 node = 0
                 level = 0
@@ -302,27 +274,13 @@ def _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale,
     tests = 0
     skips = 0
     nh = 0
-    tmin = TMIN[i]
-    tmax = TMAX[i]
+    tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
     if nodes.shape[0] == 0 or not (tmin <= tmax):
         return 0, buf_p, buf_t, 0, 0, 0
-    ox = O[i, 0]
-    oy = O[i, 1]
-    oz = O[i, 2]
-    dx = D[i, 0]
-    dy = D[i, 1]
-    dz = D[i, 2]
-    ix = 1.0 / dx
-    iy = 1.0 / dy
-    iz = 1.0 / dz
-    slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
     ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
     if not ok:
         return 0, buf_p, buf_t, 0, 0, 0
-    kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
-    okx = O[i, kx]
-    oky = O[i, ky]
-    okz = O[i, kz]
+    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
     mbox[:] = -1
     node = 0
     level = 0
