@@ -177,11 +177,15 @@ def ray_begin(O, D, TMIN, TMAX, i, scale):
 
 
 @inline_kernel
-def ray_watertight(O, D, i):
-    """Constants of the watertight test for ray ``i``: :func:`ray_setup`'s ``kx, ky, kz, sx, sy, sz``
-    and the origin permuted by them, ``okx, oky, okz`` (the arguments :func:`tri_hit` takes)."""
-    kx, ky, kz, sx, sy, sz = ray_setup(D[i, 0], D[i, 1], D[i, 2])
-    return kx, ky, kz, sx, sy, sz, O[i, kx], O[i, ky], O[i, kz]
+def ray_watertight(ox, oy, oz, dx, dy, dz):
+    """Constants of the watertight test for a ray: :func:`ray_setup`'s ``kx, ky, kz, sx, sy, sz`` and
+    the origin permuted by them, ``okx, oky, okz`` (the arguments :func:`tri_hit` takes), picked from
+    the values already in registers rather than reloaded from the ray arrays."""
+    kx, ky, kz, sx, sy, sz = ray_setup(dx, dy, dz)
+    okx = ox if kx == 0 else (oy if kx == 1 else oz)
+    oky = ox if ky == 0 else (oy if ky == 1 else oz)
+    okz = ox if kz == 0 else (oy if kz == 1 else oz)
+    return kx, ky, kz, sx, sy, sz, okx, oky, okz
 
 
 @inline_kernel

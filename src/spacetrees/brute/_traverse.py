@@ -21,7 +21,7 @@ def closest(tris, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
         tmin = TMIN[i]
         tmax = TMAX[i]
         if tmin <= tmax:
-            kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
+            kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2])
             for j in range(m):
                 t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
                 if t < INF and closer(t, j, best_t, best_p):
@@ -51,7 +51,7 @@ def any_hit(tris, O, D, TMIN, TMAX, out_prim, counters):
         found = -1
         tests = 0
         if tmin <= tmax:
-            kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
+            kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2])
             for j in range(m):
                 tests += 1
                 t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
@@ -73,7 +73,7 @@ def count(tris, O, D, TMIN, TMAX, out_count, counters):
         tmax = TMAX[i]
         c = 0
         if tmin <= tmax:
-            kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
+            kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2])
             for j in range(m):
                 t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
                 if t < INF:
@@ -94,7 +94,7 @@ def fill(tris, O, D, TMIN, TMAX, offsets, out_prim, out_t):
             continue
         tmin = TMIN[i]
         tmax = TMAX[i]
-        kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
+        kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2])
         for j in range(m):
             t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
             if t < INF and k < end:

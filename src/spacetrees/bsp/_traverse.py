@@ -84,7 +84,7 @@ def _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, pr
         return best_t, best_p, bu, bv, hits, visits, tests, skips
     omag = max(abs(ox), max(abs(oy), abs(oz)))
     E = params[0] + 64.0 * _EPS * (3.0 * omag + 2.0 * scale)
-    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
+    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
     # triangles kept out of the tree: tested by every ray
     for q in range(loose.shape[0]):
         row = loose[q]

@@ -113,7 +113,7 @@ def _ray_start(root, O, D, TMIN, TMAX, i, scale, empty):
     ok = (tmin <= tmax) and not empty
     if ok:
         ok, tn = slab(root.reshape(1, 6), 0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
+    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
     return (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz)
 
 

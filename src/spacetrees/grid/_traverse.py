@@ -45,7 +45,7 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
-from .._geometry import INF, SLAB_SCALE, closer, ray_setup, ray_slack, slab, sort_hits, tri_hit, widen
+from .._geometry import INF, SLAB_SCALE, closer, ray_begin, ray_watertight, slab, sort_hits, tri_hit, widen
 
 #: Grid levels a walk can descend through (root included); builders cap ``max_depth`` below it.
 MAX_LEVELS = 8
@@ -208,38 +208,11 @@ def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, ite
             tests = 0
             skips = 0
             nh = 0
-            ox = O[i, 0]
-            oy = O[i, 1]
-            oz = O[i, 2]
-            dx = D[i, 0]
-            dy = D[i, 1]
-            dz = D[i, 2]
-            ivx = 1.0 / dx
-            ivy = 1.0 / dy
-            ivz = 1.0 / dz
-            slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
+            _, _, ox, oy, oz, dx, dy, dz, ivx, ivy, ivz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
             t0, t1 = _clip(grid_box, ox, oy, oz, ivx, ivy, ivz, tmin, tmax, slack)
             if not t0 <= t1:
                 break
-            kx, ky, kz, shx, shy, shz = ray_setup(dx, dy, dz)
-            if kx == 0:
-                okx = ox
-            elif kx == 1:
-                okx = oy
-            else:
-                okx = oz
-            if ky == 0:
-                oky = ox
-            elif ky == 1:
-                oky = oy
-            else:
-                oky = oz
-            if kz == 0:
-                okz = ox
-            elif kz == 1:
-                okz = oy
-            else:
-                okz = oz
+            kx, ky, kz, shx, shy, shz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
             stamp = i * 2147483648  # mailbox keys are (ray, row): no reset between rays
             stx = _step(dx, ivx)
             sty = _step(dy, ivy)

@@ -132,7 +132,7 @@ def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_pri
             if ok:
                 ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
             if ok:
-                kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
+                kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
                 mbox[:] = -1
                 node = 0
                 sp = 0
@@ -209,7 +209,7 @@ def any_hit(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_prim, coun
             if ok:
                 ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
             if ok:
-                kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
+                kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
                 mbox[:] = -1
                 node = 0
                 sp = 0
@@ -263,7 +263,7 @@ def _walk_all(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, i, scale, st
     ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
     if not ok:
         return 0, buf_p, buf_t, 0, 0, 0
-    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
+    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
     mbox[:] = -1
     node = 0
     sp = 0

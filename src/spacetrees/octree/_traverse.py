@@ -128,7 +128,7 @@ def closest(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_
             if ok:
                 ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
             if ok:
-                kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
+                kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
                 mbox[:] = -1
                 node = 0
                 level = 0
@@ -215,7 +215,7 @@ def any_hit(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, c
             if ok:
                 ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
             if ok:
-                kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
+                kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
                 mbox[:] = -1
                 node = 0
                 level = 0
@@ -280,7 +280,7 @@ def _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale,
     ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
     if not ok:
         return 0, buf_p, buf_t, 0, 0, 0
-    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(O, D, i)
+    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
     mbox[:] = -1
     node = 0
     level = 0
