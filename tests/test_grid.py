@@ -213,6 +213,30 @@ def test_nested_grid_nests_and_agrees_on_stadium():
            dtype="float32", what="camera rays on the stadium")
 
 
+
+def test_nested_root_is_sized_from_the_scattered_triangles():
+    """The nested grid's root counts only triangles outside dense clusters: on the teapot in a stadium
+    it is far coarser than the uniform grid (the teapot gets its own grids, capped at max_sub_cells);
+    on an evenly spread scene nothing is a cluster."""
+    from spacetrees._common import triangle_arrays
+    from spacetrees.grid import spread_triangles
+
+    stadium = st.demo_scene("stadium")  # the full-size one: ~200k triangles, 98% in the teapot
+    tris, _ = triangle_arrays(stadium, np.float64)
+    lo, hi = tris.reshape(-1, 3).min(axis=0), tris.reshape(-1, 3).max(axis=0)
+    assert spread_triangles(tris, lo, hi) < 0.2 * len(tris)
+    uniform = st.demo_scene("uniform", objects=512)
+    utris, _ = triangle_arrays(uniform, np.float64)
+    ulo, uhi = utris.reshape(-1, 3).min(axis=0), utris.reshape(-1, 3).max(axis=0)
+    assert spread_triangles(utris, ulo, uhi) > 0.9 * len(utris)
+    nested = st.build(stadium, "nested_grid", max_sub_cells=64)
+    flat = st.build(stadium, "grid")
+    assert np.prod(nested.info()["resolution"]) * 20 < np.prod(flat.info()["resolution"])
+    dims = nested.layout.grid_dims[1:, :3]
+    assert len(dims) and np.all(np.prod(dims.astype(np.int64), axis=1) <= 64)
+    with pytest.raises(ValueError, match="max_sub_cells"):
+        st.build(stadium, "nested_grid", max_sub_cells=0)
+
 def test_cell_bounds_hold_their_triangles_and_rows_are_in_cell_order():
     scene = _soup(n=80, seed=21, size=0.2)
     for name, opts in (("grid", {"resolution": (5, 4, 3)}), ("nested_grid", {"resolution": (3, 3, 2), "threshold": 3})):
