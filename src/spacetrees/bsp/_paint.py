@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._config import kernel
+from .._config import inline_kernel, kernel
 
 # counters
 C_NODES, C_NODES_CULLED, C_NODES_OCCLUDED, C_POLYS, C_BACKFACE, C_OUTSIDE, C_DRAWN, C_HIDDEN, C_PIXELS, C_FULL = range(10)
@@ -77,36 +77,32 @@ def _prepare(verts, start, n, cam, w, h, qx, qy, qz, sxs, sys_):
             sys_[i] = qy[i]
             qz[n + i] = qz[i]
         m = n
-        for i in range(m):
-            z = qz[n + i]
-            sxs[i] = (sxs[i] / (z * cam[12]) + 1.0) * 0.5 * w
-            sys_[i] = (1.0 - sys_[i] / (z * cam[13])) * 0.5 * h
-        return m
-    if n_in == 0:
+    elif n_in == 0:
         return 0
-    # Sutherland-Hodgman against z >= znear; results in sxs, sys_ (camera x, y) and qz[n + ...] (z)
-    for i in range(n):
-        j = (i + 1) % n
-        zi = qz[i]
-        zj = qz[j]
-        if zi >= znear:
-            sxs[m] = qx[i]
-            sys_[m] = qy[i]
-            qz[n + m] = zi
-            m += 1
-        if (zi >= znear) != (zj >= znear):
-            # canonical endpoint order
-            if zi < zj or (zi == zj and _lex_less2(qx[i], qy[i], qx[j], qy[j])):
-                a = i
-                b = j
-            else:
-                a = j
-                b = i
-            t = (znear - qz[a]) / (qz[b] - qz[a])
-            sxs[m] = qx[a] + t * (qx[b] - qx[a])
-            sys_[m] = qy[a] + t * (qy[b] - qy[a])
-            qz[n + m] = znear
-            m += 1
+    else:
+        # Sutherland-Hodgman against z >= znear; results in sxs, sys_ (camera x, y) and qz[n + ...] (z)
+        for i in range(n):
+            j = (i + 1) % n
+            zi = qz[i]
+            zj = qz[j]
+            if zi >= znear:
+                sxs[m] = qx[i]
+                sys_[m] = qy[i]
+                qz[n + m] = zi
+                m += 1
+            if (zi >= znear) != (zj >= znear):
+                # canonical endpoint order
+                if zi < zj or (zi == zj and _lex_less2(qx[i], qy[i], qx[j], qy[j])):
+                    a = i
+                    b = j
+                else:
+                    a = j
+                    b = i
+                t = (znear - qz[a]) / (qz[b] - qz[a])
+                sxs[m] = qx[a] + t * (qx[b] - qx[a])
+                sys_[m] = qy[a] + t * (qy[b] - qy[a])
+                qz[n + m] = znear
+                m += 1
     for i in range(m):
         z = qz[n + i]
         sxs[i] = (sxs[i] / (z * cam[12]) + 1.0) * 0.5 * w
@@ -299,6 +295,27 @@ def _eye_side(planes, node, cam):
     return planes[node, 0] * cam[0] + planes[node, 1] * cam[1] + planes[node, 2] * cam[2] + planes[node, 3]
 
 
+@inline_kernel
+def _push_node(planes, children, node, cam, front_to_back, stack, sp):
+    """Push the in-order visit of ``node`` (Fuchs, Kedem and Naylor): its children and, between them,
+    the entry ``-node - 1`` for its own fragments, so that the farther child (from the eye
+    ``cam[:3]``) pops first, or the nearer one when ``front_to_back``; returns the new stack size."""
+    s = _eye_side(planes, node, cam)
+    near = children[node, 0] if s >= 0.0 else children[node, 1]
+    far = children[node, 1] if s >= 0.0 else children[node, 0]
+    first = far if front_to_back else near
+    last = near if front_to_back else far
+    if first >= 0:
+        stack[sp] = first
+        sp += 1
+    stack[sp] = -node - 1
+    sp += 1
+    if last >= 0:
+        stack[sp] = last
+        sp += 1
+    return sp
+
+
 @kernel
 def draw_order(planes, children, node_polys, eye, front_to_back, cull, depth):
     """Fragment indices in back-to-front (or front-to-back) order for a viewpoint.
@@ -356,27 +373,7 @@ def draw_order(planes, children, node_polys, eye, front_to_back, cull, depth):
                 n_out += 1
             continue
         node = e
-        s = _eye_side(planes, node, cam)
-        near = children[node, 0] if s >= 0.0 else children[node, 1]
-        far = children[node, 1] if s >= 0.0 else children[node, 0]
-        if front_to_back:
-            if far >= 0:
-                stack[sp] = far
-                sp += 1
-            stack[sp] = -node - 1
-            sp += 1
-            if near >= 0:
-                stack[sp] = near
-                sp += 1
-        else:
-            if near >= 0:
-                stack[sp] = near
-                sp += 1
-            stack[sp] = -node - 1
-            sp += 1
-            if far >= 0:
-                stack[sp] = far
-                sp += 1
+        sp = _push_node(planes, children, node, cam, front_to_back, stack, sp)
     return out[:n_out]
 
 
@@ -532,27 +529,7 @@ def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_colo
         if kind == SPANS and _box_occluded(sub_box, node, cam, w, h, nxt):
             counters[C_NODES_OCCLUDED] += 1
             continue
-        s = _eye_side(planes, node, cam)
-        near = children[node, 0] if s >= 0.0 else children[node, 1]
-        far = children[node, 1] if s >= 0.0 else children[node, 0]
-        if front_to_back:
-            if far >= 0:
-                stack[sp] = far
-                sp += 1
-            stack[sp] = -node - 1
-            sp += 1
-            if near >= 0:
-                stack[sp] = near
-                sp += 1
-        else:
-            if near >= 0:
-                stack[sp] = near
-                sp += 1
-            stack[sp] = -node - 1
-            sp += 1
-            if far >= 0:
-                stack[sp] = far
-                sp += 1
+        sp = _push_node(planes, children, node, cam, front_to_back, stack, sp)
 
 
 @kernel

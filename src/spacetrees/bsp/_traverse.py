@@ -22,8 +22,9 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .._config import RAY_CHUNK, kernel, parallel_kernel
-from .._geometry import GAMMA3, INF, closer, ray_interval_box, ray_slack, ray_watertight, sort_hits, tri_hit, widen
+from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
+from .._geometry import (GAMMA3, INF, closer, ray_begin, ray_interval_box, ray_watertight, sort_hits, tri_hit,
+                         widen)
 
 _EPS = 2.0**-53
 CLOSEST, ANY, COUNT, FILL = 0, 1, 2, 3
@@ -46,10 +47,29 @@ def _upper(t, slack):
 
 
 @kernel
-def _n_chunks(n):
-    # few, large chunks: the mailbox (one stamp per polygon) is allocated once per chunk
+def _chunks(n):
+    """``(chunks, rays per chunk)`` for ``n`` rays: few, large chunks, since each allocates a mailbox
+    of one stamp per polygon."""
     by_size = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    return max(1, min(by_size, MAX_CHUNKS))
+    nc = max(1, min(by_size, MAX_CHUNKS))
+    return nc, (n + nc - 1) // nc
+
+
+@inline_kernel
+def _take(t, u, v, p, mode, best_t, best_p, bu, bv, tmax, hits, out_prim, out_t, offset):
+    """Record a hit ``(t, u, v)`` on scene prim ``p`` for ``mode``; returns the updated
+    ``(best_t, best_p, bu, bv, tmax, hits, stop)`` (``stop``: an any-hit query is answered)."""
+    if mode == CLOSEST:
+        if closer(t, p, best_t, best_p):
+            return t, p, u, v, t, hits, False
+    elif mode == ANY:
+        return t, p, bu, bv, tmax, hits, True
+    else:
+        if mode == FILL:
+            out_prim[offset + hits] = p
+            out_t[offset + hits] = t
+        hits += 1
+    return best_t, best_p, bu, bv, tmax, hits, False
 
 
 @kernel
@@ -64,22 +84,14 @@ def _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, pr
     visits = 0
     tests = 0
     skips = 0
-    tmin = TMIN[i]
-    tmax = TMAX[i]
+    scale = params[1]
+    tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
     if bounds.shape[0] == 0 or not (tmin <= tmax):
         return best_t, best_p, bu, bv, hits, visits, tests, skips
-    ox = O[i, 0]
-    oy = O[i, 1]
-    oz = O[i, 2]
-    dx = D[i, 0]
-    dy = D[i, 1]
-    dz = D[i, 2]
-    scale = params[1]
-    slack = ray_slack(ox, oy, oz, dx, dy, dz, scale)
     lo = (np.float64(bounds[0, 0]), np.float64(bounds[0, 1]), np.float64(bounds[0, 2]))
     hi = (np.float64(bounds[0, 3]), np.float64(bounds[0, 4]), np.float64(bounds[0, 5]))
     visits += 1
-    ok, t0, t1 = ray_interval_box(lo, hi, ox, oy, oz, 1.0 / dx, 1.0 / dy, 1.0 / dz, tmin, tmax, slack)
+    ok, t0, t1 = ray_interval_box(lo, hi, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
     if not ok:
         return best_t, best_p, bu, bv, hits, visits, tests, skips
     omag = max(abs(ox), max(abs(oy), abs(oz)))
@@ -91,21 +103,10 @@ def _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, pr
         tests += 1
         t, u, v = tri_hit(tris, row, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
         if t < INF:
-            p = prim_ids[row]
-            if mode == CLOSEST:
-                if closer(t, p, best_t, best_p):
-                    best_t = t
-                    best_p = p
-                    bu = u
-                    bv = v
-                    tmax = t
-            elif mode == ANY:
-                return t, p, bu, bv, hits, visits, tests, skips
-            else:
-                if mode == FILL:
-                    out_prim[offset + hits] = p
-                    out_t[offset + hits] = t
-                hits += 1
+            best_t, best_p, bu, bv, tmax, hits, stop = _take(t, u, v, prim_ids[row], mode, best_t, best_p, bu, bv,
+                                                             tmax, hits, out_prim, out_t, offset)
+            if stop:
+                return best_t, best_p, bu, bv, hits, visits, tests, skips
     if planes.shape[0] == 0:
         return best_t, best_p, bu, bv, hits, visits, tests, skips
     node = 0
@@ -165,23 +166,10 @@ def _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, pr
                     tests += 1
                     t, u, v = tri_hit(tris, row, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
                     if t < INF:
-                        p = prim_ids[row]
-                        if mode == CLOSEST:
-                            if closer(t, p, best_t, best_p):
-                                best_t = t
-                                best_p = p
-                                bu = u
-                                bv = v
-                                tmax = t
-                        elif mode == ANY:
-                            best_t = t
-                            best_p = p
+                        best_t, best_p, bu, bv, tmax, hits, stop = _take(t, u, v, prim_ids[row], mode, best_t, best_p,
+                                                                         bu, bv, tmax, hits, out_prim, out_t, offset)
+                        if stop:
                             return best_t, best_p, bu, bv, hits, visits, tests, skips
-                        else:
-                            if mode == FILL:
-                                out_prim[offset + hits] = p
-                                out_t[offset + hits] = t
-                            hits += 1
             limit = widen(best_t, slack) if mode == CLOSEST else INF
         ch_f = children[node, 0]
         ch_b = children[node, 1]
@@ -228,101 +216,92 @@ def _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, pr
     return best_t, best_p, bu, bv, hits, visits, tests, skips
 
 
-@parallel_kernel
-def closest(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-            O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
+@kernel
+def _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, c, per, mode, out_t, out_prim, out_u, out_v, out_count, counters, offsets):
+    """Rays ``c*per .. (c+1)*per - 1`` of one parallel chunk, with the chunk's traversal stack and
+    polygon mailbox, writing what ``mode`` asks for: ``out_t, out_prim, out_u, out_v`` (``CLOSEST``),
+    ``out_prim`` (``ANY``), ``out_count`` (``COUNT``), or every hit of ray ``i`` into
+    ``out_prim, out_t[offsets[i]:offsets[i+1]]``, sorted (``FILL``); ``counters`` when non-empty."""
     n = O.shape[0]
     want = counters.shape[0] > 0
     size = int(params[2]) + 2
-    nc = _n_chunks(n)
-    per = (n + nc - 1) // nc
-    dummy_p = np.empty(0, np.int64)
-    dummy_t = np.empty(0)
-    for c in prange(nc):
-        stack_n = np.empty(size, np.int64)
-        stack_a = np.empty(size)
-        stack_b = np.empty(size)
-        mail = np.full(poly_toff.shape[0] - 1, -1, np.int64)
-        for i in range(c * per, min(n, (c + 1) * per)):
-            t, p, u, v, h, vis, tst, skp = _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris,
-                                                 tris, prim_ids, bounds, loose, params, O, D, TMIN, TMAX, i, CLOSEST,
-                                                 stack_n, stack_a, stack_b, mail, dummy_p, dummy_t, 0)
+    stack_n = np.empty(size, np.int64)
+    stack_a = np.empty(size)
+    stack_b = np.empty(size)
+    mail = np.full(poly_toff.shape[0] - 1, -1, np.int64)
+    fill_p = out_prim if mode == FILL else np.empty(0, np.int64)
+    fill_t = out_t if mode == FILL else np.empty(0)
+    for i in range(c * per, min(n, (c + 1) * per)):
+        off = 0
+        if mode == FILL:
+            off = offsets[i]
+            if not offsets[i + 1] > off:
+                continue
+        t, p, u, v, h, vis, tst, skp = _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris,
+                                             prim_ids, bounds, loose, params, O, D, TMIN, TMAX, i, mode, stack_n,
+                                             stack_a, stack_b, mail, fill_p, fill_t, off)
+        if mode == FILL:
+            sort_hits(out_t, out_prim, off, offsets[i + 1])
+            continue
+        if mode == CLOSEST:
             out_t[i] = t
             out_prim[i] = p
             out_u[i] = u
             out_v[i] = v
-            if want:
-                counters[i, 0] = vis
-                counters[i, 1] = tst
-                counters[i, 2] = skp
+        elif mode == ANY:
+            out_prim[i] = p
+        else:
+            out_count[i] = h
+        if want:
+            counters[i, 0] = vis
+            counters[i, 1] = tst
+            counters[i, 2] = skp
+
+
+# The four kernels of the Accelerator interface: a parallel loop over chunks of rays (few, large
+# chunks: each allocates a mailbox of one stamp per polygon), each chunk run by :func:`_chunk`.
+
+
+@parallel_kernel
+def closest(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+            O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
+    nc, per = _chunks(O.shape[0])
+    none = np.empty(0, np.int64)
+    for c in prange(nc):
+        _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+               O, D, TMIN, TMAX, c, per, CLOSEST, out_t, out_prim, out_u, out_v, none, counters, none)
 
 
 @parallel_kernel
 def any_hit(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
             O, D, TMIN, TMAX, out_prim, counters):
-    n = O.shape[0]
-    want = counters.shape[0] > 0
-    size = int(params[2]) + 2
-    nc = _n_chunks(n)
-    per = (n + nc - 1) // nc
-    dummy_p = np.empty(0, np.int64)
-    dummy_t = np.empty(0)
+    nc, per = _chunks(O.shape[0])
+    none = np.empty(0, np.int64)
+    none_t = np.empty(0)
     for c in prange(nc):
-        stack_n = np.empty(size, np.int64)
-        stack_a = np.empty(size)
-        stack_b = np.empty(size)
-        mail = np.full(poly_toff.shape[0] - 1, -1, np.int64)
-        for i in range(c * per, min(n, (c + 1) * per)):
-            t, p, u, v, h, vis, tst, skp = _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris,
-                                                 tris, prim_ids, bounds, loose, params, O, D, TMIN, TMAX, i, ANY,
-                                                 stack_n, stack_a, stack_b, mail, dummy_p, dummy_t, 0)
-            out_prim[i] = p
-            if want:
-                counters[i, 0] = vis
-                counters[i, 1] = tst
-                counters[i, 2] = skp
+        _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+               O, D, TMIN, TMAX, c, per, ANY, none_t, out_prim, none_t, none_t, none, counters, none)
 
 
 @parallel_kernel
 def count(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
           O, D, TMIN, TMAX, out_count, counters):
-    n = O.shape[0]
-    want = counters.shape[0] > 0
-    size = int(params[2]) + 2
-    nc = _n_chunks(n)
-    per = (n + nc - 1) // nc
-    dummy_p = np.empty(0, np.int64)
-    dummy_t = np.empty(0)
+    nc, per = _chunks(O.shape[0])
+    none = np.empty(0, np.int64)
+    none_t = np.empty(0)
     for c in prange(nc):
-        stack_n = np.empty(size, np.int64)
-        stack_a = np.empty(size)
-        stack_b = np.empty(size)
-        mail = np.full(poly_toff.shape[0] - 1, -1, np.int64)
-        for i in range(c * per, min(n, (c + 1) * per)):
-            t, p, u, v, h, vis, tst, skp = _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris,
-                                                 tris, prim_ids, bounds, loose, params, O, D, TMIN, TMAX, i, COUNT,
-                                                 stack_n, stack_a, stack_b, mail, dummy_p, dummy_t, 0)
-            out_count[i] = h
-            if want:
-                counters[i, 0] = vis
-                counters[i, 1] = tst
-                counters[i, 2] = skp
+        _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+               O, D, TMIN, TMAX, c, per, COUNT, none_t, none, none_t, none_t, out_count, counters, none)
 
 
 @parallel_kernel
 def fill(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
          O, D, TMIN, TMAX, offsets, out_prim, out_t):
-    n = O.shape[0]
-    size = int(params[2]) + 2
-    nc = _n_chunks(n)
-    per = (n + nc - 1) // nc
+    nc, per = _chunks(O.shape[0])
+    none = np.empty(0, np.int64)
+    none_t = np.empty(0)
+    no_counters = np.empty((0, 3), np.int64)
     for c in prange(nc):
-        stack_n = np.empty(size, np.int64)
-        stack_a = np.empty(size)
-        stack_b = np.empty(size)
-        mail = np.full(poly_toff.shape[0] - 1, -1, np.int64)
-        for i in range(c * per, min(n, (c + 1) * per)):
-            if offsets[i + 1] > offsets[i]:
-                _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose,
-                      params, O, D, TMIN, TMAX, i, FILL, stack_n, stack_a, stack_b, mail, out_prim, out_t, offsets[i])
-                sort_hits(out_t, out_prim, offsets[i], offsets[i + 1])
+        _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+               O, D, TMIN, TMAX, c, per, FILL, out_t, out_prim, none_t, none_t, none, no_counters, offsets)
