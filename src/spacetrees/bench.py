@@ -207,14 +207,23 @@ def _median(xs):
     return float(np.median(xs)) if len(xs) else None
 
 
-def _timed(fn, repeats):
-    """Run ``fn`` ``repeats`` times; return the first result and the list of seconds."""
+def _timed(fn, repeats, warmup=1):
+    """Run ``fn`` ``warmup`` times untimed, then ``repeats`` times; return the first result and the
+    list of seconds of the timed runs.
+
+    The untimed full-size run lets the allocator settle: glibc serves the first large output arrays
+    of a process from fresh ``mmap`` pages (page faults on every first touch) and only raises its
+    mmap threshold after freeing them, so the first one or two calls of any peer are slower than
+    its steady state. Every peer is timed the same way.
+    """
     first, seconds = None, []
+    for _ in range(warmup):
+        first = fn()
     for k in range(repeats):
         t0 = time.perf_counter()
         out = fn()
         seconds.append(time.perf_counter() - t0)
-        if k == 0:
+        if first is None:
             first = out
         del out
     return first, seconds

@@ -181,7 +181,11 @@ def _embree_worker(folder, jobs, part, parts, repeats, barrier, queue):
             if query == "OCCLUDED":
                 T = np.load(os.path.join(folder, f"{name}_T.npy"), mmap_mode="r")
                 tmax = np.ascontiguousarray(T[b[part]:b[part + 1]])
-            scene.run(O[:256], D[:256], output=1)  # warm the caches of this process
+            # one untimed full-size run, as for every peer (caches, and the allocator's mmap threshold)
+            if query == "OCCLUDED":
+                scene.run(O, D, dists=tmax.copy(), query="OCCLUDED")
+            else:
+                scene.run(O, D, output=1)
             for _ in range(repeats):
                 barrier.wait(timeout=600)
                 start = clock()
