@@ -22,7 +22,9 @@ def add_commands(sub):
                        help="painter's order, or front to back with span filling")
         p.add_argument("--heuristic", default="fewest_splits",
                        choices=("first", "random", "fewest_splits", "balanced", "mix"))
-        p.add_argument("--candidates", type=int, default=16, help="split candidates tried per node")
+        p.add_argument("--candidates", type=int, default=16, help="uniformly drawn split candidates tried per node")
+        p.add_argument("--area-candidates", type=int, default=32,
+                       help="further candidates drawn with probability proportional to polygon area")
         p.add_argument("--no-cull", action="store_true", help="draw back faces too")
         p.add_argument("--frustum", action="store_true", help="skip subtrees outside the view frustum")
         p.add_argument("--portals", action="store_true", help="cull through the scene's portals (building)")
@@ -48,7 +50,8 @@ def _build(args):
 
     scene = _scene_arg(args.scene)
     t0 = time.perf_counter()
-    tree = BSPTree(scene, heuristic=args.heuristic, candidates=args.candidates, dtype="float64")
+    tree = BSPTree(scene, heuristic=args.heuristic, candidates=args.candidates,
+                   area_candidates=args.area_candidates, dtype="float64")
     build = time.perf_counter() - t0
     info = tree.info()
     print(f"{args.scene}: {scene.n_triangles} triangles -> {info['fragments']} fragments "
