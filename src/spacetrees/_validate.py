@@ -101,8 +101,10 @@ def prepare_rays(origins, directions, tmin, tmax):
     Returns
     -------
     O, D : (n, 3) float64
-        Contiguous rays. Rays with a NaN/inf component or a zero direction are *invalid*: they are
-        given ``tmax = -inf`` so that every kernel reports a miss for them.
+        Contiguous rays: the caller's own arrays when they are already float64 with one row per ray
+        and every ray is valid (kernels only read them), else fresh copies. Rays with a NaN/inf
+        component or a zero direction are *invalid*: they are given ``tmin = inf, tmax = -inf`` (and a
+        harmless origin and direction in the copies) so that every kernel reports a miss for them.
     TMIN, TMAX : (n,) float64
     shape : tuple
         The broadcast ray shape (``...``) for reshaping results.
@@ -121,13 +123,52 @@ def prepare_rays(origins, directions, tmin, tmax):
     d2 = _rows(d, shape, n, (3,))
     lo = _rows(_interval(tmin, "tmin", shape), shape, n, ())
     hi = _rows(_interval(tmax, "tmax", shape), shape, n, ())
-    O = np.empty((n, 3))
-    D = np.empty((n, 3))
     TMIN = np.empty(n)
     TMAX = np.empty(n)
+    own = o2.dtype == np.float64 and d2.dtype == np.float64 and len(o2) == n and len(d2) == n
+    if own and (n == 0 or _intervals(o2, d2, lo, hi, TMIN, TMAX) == 0):
+        # float64 rays, one per row, all valid: the kernels read the caller's arrays (never write
+        # them), which saves 48 bytes of fresh memory per ray (and its page faults) on every query
+        return o2, d2, TMIN, TMAX, shape
+    O = np.empty((n, 3))
+    D = np.empty((n, 3))
     if n:
         _prepare(o2, d2, lo, hi, O, D, TMIN, TMAX)
     return O, D, TMIN, TMAX, shape
+
+
+@parallel_kernel
+def _intervals(o, d, lo, hi, TMIN, TMAX):
+    """Fill ``TMIN, TMAX`` for rays ``o, d`` (``n`` rows each; ``lo, hi`` 1 or ``n`` rows), giving
+    invalid rays an empty interval; return how many rays are invalid."""
+    n = o.shape[0]
+    one_lo = lo.shape[0] == 1
+    one_hi = hi.shape[0] == 1
+    bad = 0
+    size = RAY_CHUNK * 16
+    for c in prange((n + size - 1) // size):
+        bad_c = 0
+        for i in range(c * size, min(n, (c + 1) * size)):
+            a = np.float64(lo[0 if one_lo else i])
+            b = np.float64(hi[0 if one_hi else i])
+            ok = a == a and b == b
+            nonzero = False
+            for q in range(3):
+                x = o[i, q]
+                y = d[i, q]
+                if not (abs(x) < np.inf and abs(y) < np.inf):
+                    ok = False
+                if y != 0.0:
+                    nonzero = True
+            if ok and nonzero:
+                TMIN[i] = a
+                TMAX[i] = b
+            else:
+                TMIN[i] = np.inf
+                TMAX[i] = -np.inf
+                bad_c += 1
+        bad += bad_c
+    return bad
 
 
 def _rows(a, shape, n, tail):
