@@ -103,10 +103,10 @@ def test_prepare_rays_broadcasting_and_dtypes():
     o = rng.normal(size=(6, 3))
     d = rng.normal(size=(6, 3))
     O, D, TMIN, _, _ = prepare_rays(o, d, 0.0, 1.0)
-    assert O is o and D is d and np.all(TMIN == 0)
+    assert np.shares_memory(O, o) and np.shares_memory(D, d) and np.all(TMIN == 0)
     d[2] = 0.0
     O, D, TMIN, TMAX, _ = prepare_rays(o, d, 0.0, 1.0)
-    assert O is not o and D is not d and TMIN[2] == np.inf and TMAX[2] == -np.inf and np.all(np.isfinite(D))
+    assert not np.shares_memory(O, o) and not np.shares_memory(D, d) and TMIN[2] == np.inf and TMAX[2] == -np.inf and np.all(np.isfinite(D))
     assert np.array_equal(O[3:], o[3:]) and np.all(d[2] == 0.0)  # the caller's arrays are untouched
 
 def test_load_files_and_errors(tmp_path):
