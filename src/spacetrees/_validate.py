@@ -6,7 +6,7 @@ import numpy as np
 
 from numba import prange
 
-from ._config import RAY_CHUNK, kernel, parallel_kernel
+from ._config import RAY_CHUNK, inline_kernel, parallel_kernel
 
 DTYPES = ("float32", "float64")
 
@@ -137,6 +137,22 @@ def prepare_rays(origins, directions, tmin, tmax):
     return O, D, TMIN, TMAX, shape
 
 
+@inline_kernel
+def _ray_ok(o, d, io, jd, a, b):
+    """True when ray ``(o[io], d[jd])`` with interval ``[a, b]`` is valid: finite components, a
+    non-zero direction and no NaN bound."""
+    ok = a == a and b == b
+    nonzero = False
+    for q in range(3):
+        x = np.float64(o[io, q])
+        y = np.float64(d[jd, q])
+        if not (abs(x) < np.inf and abs(y) < np.inf):
+            ok = False
+        if y != 0.0:
+            nonzero = True
+    return ok and nonzero
+
+
 @parallel_kernel
 def _intervals(o, d, lo, hi, TMIN, TMAX):
     """Fill ``TMIN, TMAX`` for rays ``o, d`` (``n`` rows each; ``lo, hi`` 1 or ``n`` rows), giving
@@ -151,16 +167,7 @@ def _intervals(o, d, lo, hi, TMIN, TMAX):
         for i in range(c * size, min(n, (c + 1) * size)):
             a = np.float64(lo[0 if one_lo else i])
             b = np.float64(hi[0 if one_hi else i])
-            ok = a == a and b == b
-            nonzero = False
-            for q in range(3):
-                x = o[i, q]
-                y = d[i, q]
-                if not (abs(x) < np.inf and abs(y) < np.inf):
-                    ok = False
-                if y != 0.0:
-                    nonzero = True
-            if ok and nonzero:
+            if _ray_ok(o, d, i, i, a, b):
                 TMIN[i] = a
                 TMAX[i] = b
             else:
@@ -198,18 +205,10 @@ def _prepare(o, d, lo, hi, O, D, TMIN, TMAX):
             jd = 0 if one_d else i
             a = np.float64(lo[0 if one_lo else i])
             b = np.float64(hi[0 if one_hi else i])
-            ok = a == a and b == b
-            nonzero = False
             for q in range(3):
-                x = np.float64(o[io, q])
-                y = np.float64(d[jd, q])
-                O[i, q] = x
-                D[i, q] = y
-                if not (abs(x) < np.inf and abs(y) < np.inf):
-                    ok = False
-                if y != 0.0:
-                    nonzero = True
-            if ok and nonzero:
+                O[i, q] = np.float64(o[io, q])
+                D[i, q] = np.float64(d[jd, q])
+            if _ray_ok(o, d, io, jd, a, b):
                 TMIN[i] = a
                 TMAX[i] = b
             else:
