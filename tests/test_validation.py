@@ -108,6 +108,12 @@ def test_prepare_rays_broadcasting_and_dtypes():
     O, D, TMIN, TMAX, _ = prepare_rays(o, d, 0.0, 1.0)
     assert not np.shares_memory(O, o) and not np.shares_memory(D, d) and TMIN[2] == np.inf and TMAX[2] == -np.inf and np.all(np.isfinite(D))
     assert np.array_equal(O[3:], o[3:]) and np.all(d[2] == 0.0)  # the caller's arrays are untouched
+    # the kernels only ever see writeable arrays (Numba would compile every kernel again for read-only
+    # ones): broadcast views and read-only inputs are copied
+    ro = rng.normal(size=(6, 3))
+    ro.setflags(write=False)
+    for args in ((ro, d, 0.0, 1.0), (o, d, 0.0, np.broadcast_to(1.0, (6,))), (np.broadcast_to(o[0], (6, 3)), d, 0, 1)):
+        assert all(x.flags.writeable and x.flags.c_contiguous for x in prepare_rays(*args)[:4])
 
 def test_load_files_and_errors(tmp_path):
     import trimesh

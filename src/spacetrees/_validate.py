@@ -179,14 +179,21 @@ def _intervals(o, d, lo, hi, TMIN, TMAX):
 
 
 def _rows(a, shape, n, tail):
-    """``a`` (broadcastable to ``shape + tail``) as a C-contiguous array of 1 or ``n`` rows of ``tail``.
+    """``a`` (broadcastable to ``shape + tail``) as a C-contiguous, writeable array of 1 or ``n`` rows
+    of ``tail``.
 
     A value shared by every ray (one origin, a scalar interval) stays a single row, so the ray set-up
-    kernel reads it without it being copied ``n`` times.
+    kernel reads it without it being copied ``n`` times. The result is always writeable (a read-only
+    input is copied): Numba compiles a separate version of every kernel for read-only arrays.
     """
     if a.size == int(np.prod(tail, dtype=np.int64)):  # one value for every ray
-        return np.ascontiguousarray(a.reshape((1,) + tail))
-    return np.ascontiguousarray(np.broadcast_to(a, shape + tail).reshape((n,) + tail))
+        out = a.reshape((1,) + tail)
+    elif a.shape == tuple(shape) + tuple(tail):
+        out = a.reshape((n,) + tail)
+    else:
+        out = np.broadcast_to(a, tuple(shape) + tuple(tail)).reshape((n,) + tail)
+    out = np.ascontiguousarray(out)
+    return out if out.flags.writeable else out.copy()
 
 
 @parallel_kernel
