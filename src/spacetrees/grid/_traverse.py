@@ -45,7 +45,7 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
-from .._geometry import INF, SLAB_SCALE, closer, ray_begin, ray_watertight, slab, sort_hits, tri_hit, widen
+from .._geometry import INF, closer, ray_begin, ray_interval_box, ray_watertight, slab, sort_hits, tri_hit, widen
 
 #: Grid levels a walk can descend through (root included); builders cap ``max_depth`` below it.
 MAX_LEVELS = 8
@@ -66,34 +66,6 @@ def _scale(grid_box):
     for q in range(6):
         s = max(s, abs(grid_box[0, q]))
     return s
-
-
-@inline_kernel
-def _clip(grid_box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
-    """Conservative ``[t0, t1]`` of the ray inside the root grid's box (as :func:`ray_interval_box`)."""
-    t0 = tmin
-    t1 = widen(tmax, slack)
-    for axis in range(3):
-        if axis == 0:
-            o, inv = ox, ix
-        elif axis == 1:
-            o, inv = oy, iy
-        else:
-            o, inv = oz, iz
-        lo = grid_box[0, axis]
-        hi = grid_box[0, axis + 3]
-        if inv >= 0.0:
-            a = (lo - o) * inv
-            b = (hi - o) * inv
-        else:
-            a = (hi - o) * inv
-            b = (lo - o) * inv
-        b = b * SLAB_SCALE + slack
-        if a > t0:
-            t0 = a
-        if b < t1:
-            t1 = b
-    return t0, t1
 
 
 @inline_kernel
@@ -209,7 +181,9 @@ def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, ite
             skips = 0
             nh = 0
             _, _, ox, oy, oz, dx, dy, dz, ivx, ivy, ivz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
-            t0, t1 = _clip(grid_box, ox, oy, oz, ivx, ivy, ivz, tmin, tmax, slack)
+            _, t0, t1 = ray_interval_box((grid_box[0, 0], grid_box[0, 1], grid_box[0, 2]),
+                                         (grid_box[0, 3], grid_box[0, 4], grid_box[0, 5]),
+                                         ox, oy, oz, ivx, ivy, ivz, tmin, tmax, slack)
             if not t0 <= t1:
                 break
             kx, ky, kz, shx, shy, shz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
