@@ -132,20 +132,24 @@ def prepare_rays(origins, directions, tmin, tmax):
         return o2, d2, TMIN, TMAX, shape
     O = np.empty((n, 3))
     D = np.empty((n, 3))
-    if n:
-        _prepare(o2, d2, lo, hi, O, D, TMIN, TMAX)
+    O[:] = o2  # one row broadcasts
+    D[:] = d2
+    if n and _intervals(O, D, lo, hi, TMIN, TMAX):
+        bad = ~(TMIN <= TMAX)  # invalid rays also get a harmless origin and direction
+        O[bad] = 0.0
+        D[bad] = (1.0, 0.0, 0.0)
     return O, D, TMIN, TMAX, shape
 
 
 @inline_kernel
-def _ray_ok(o, d, io, jd, a, b):
-    """True when ray ``(o[io], d[jd])`` with interval ``[a, b]`` is valid: finite components, a
+def _ray_ok(o, d, i, a, b):
+    """True when ray ``(o[i], d[i])`` with interval ``[a, b]`` is valid: finite components, a
     non-zero direction and no NaN bound."""
     ok = a == a and b == b
     nonzero = False
     for q in range(3):
-        x = np.float64(o[io, q])
-        y = np.float64(d[jd, q])
+        x = o[i, q]
+        y = d[i, q]
         if not (abs(x) < np.inf and abs(y) < np.inf):
             ok = False
         if y != 0.0:
@@ -167,7 +171,7 @@ def _intervals(o, d, lo, hi, TMIN, TMAX):
         for i in range(c * size, min(n, (c + 1) * size)):
             a = np.float64(lo[0 if one_lo else i])
             b = np.float64(hi[0 if one_hi else i])
-            if _ray_ok(o, d, i, i, a, b):
+            if _ray_ok(o, d, i, a, b):
                 TMIN[i] = a
                 TMAX[i] = b
             else:
@@ -194,39 +198,6 @@ def _rows(a, shape, n, tail):
         out = np.broadcast_to(a, tuple(shape) + tuple(tail)).reshape((n,) + tail)
     out = np.ascontiguousarray(out)
     return out if out.flags.writeable else out.copy()
-
-
-@parallel_kernel
-def _prepare(o, d, lo, hi, O, D, TMIN, TMAX):
-    """Copy rays to float64 ``O, D, TMIN, TMAX`` (inputs have 1 or ``n`` rows) and give invalid rays
-    (NaN/inf component, zero direction, NaN interval) an empty interval."""
-    n = O.shape[0]
-    one_o = o.shape[0] == 1
-    one_d = d.shape[0] == 1
-    one_lo = lo.shape[0] == 1
-    one_hi = hi.shape[0] == 1
-    n_chunks = (n + RAY_CHUNK * 16 - 1) // (RAY_CHUNK * 16)
-    for c in prange(n_chunks):
-        for i in range(c * RAY_CHUNK * 16, min(n, (c + 1) * RAY_CHUNK * 16)):
-            io = 0 if one_o else i
-            jd = 0 if one_d else i
-            a = np.float64(lo[0 if one_lo else i])
-            b = np.float64(hi[0 if one_hi else i])
-            for q in range(3):
-                O[i, q] = np.float64(o[io, q])
-                D[i, q] = np.float64(d[jd, q])
-            if _ray_ok(o, d, io, jd, a, b):
-                TMIN[i] = a
-                TMAX[i] = b
-            else:
-                O[i, 0] = 0.0
-                O[i, 1] = 0.0
-                O[i, 2] = 0.0
-                D[i, 0] = 1.0
-                D[i, 1] = 0.0
-                D[i, 2] = 0.0
-                TMIN[i] = np.inf
-                TMAX[i] = -np.inf
 
 
 def _ray_array(value, name):
