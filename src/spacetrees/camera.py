@@ -7,6 +7,30 @@ import numpy as np
 from ._validate import as_float_array, check_float, check_int
 
 
+def from_z_up(vectors, up):
+    """Turn vectors given in a z-up frame into the frame whose up axis is ``up`` (unit).
+
+    The rotation (Rodrigues) takes z onto ``up`` about their common normal: z-up to y-up maps
+    ``(x, y, z)`` to ``(x, z, -y)``.
+
+    Parameters
+    ----------
+    vectors : (..., 3) float
+    up : (3,) float
+    """
+    v = np.asarray(vectors, float)
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    z = np.array([0.0, 0.0, 1.0])
+    if np.allclose(up, z):
+        return v
+    if np.allclose(up, -z):
+        return v * np.array([1.0, -1.0, -1.0])
+    axis = np.cross(z, up)
+    sin, cos = np.linalg.norm(axis), float(z @ up)
+    k = axis / sin
+    return v * cos + np.cross(k, v) * sin + k * (v @ k)[..., None] * (1 - cos)
+
+
 class Camera:
     """Pinhole camera.
 
@@ -103,16 +127,7 @@ class Camera:
         radius = max(float(np.linalg.norm(hi - lo)) / 2, 1e-9)
         direction = np.asarray(direction, float)
         direction = direction / np.linalg.norm(direction)
-        # rotate the z-up direction so that its z component lies along `up`
-        z = np.array([0.0, 0.0, 1.0])
-        if not np.allclose(up, z):
-            if np.allclose(up, -z):
-                direction = direction * np.array([1.0, -1.0, -1.0])
-            else:
-                axis = np.cross(z, up)
-                sin, cos = np.linalg.norm(axis), float(z @ up)
-                k = axis / sin
-                direction = direction * cos + np.cross(k, direction) * sin + k * (k @ direction) * (1 - cos)
+        direction = from_z_up(direction, up)
         dist = radius / np.sin(np.radians(fov) / 2) * 1.05
         return cls(centre + direction * dist, centre, up, fov, width, height)
 

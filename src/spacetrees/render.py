@@ -20,7 +20,7 @@ from numba import prange
 
 from ._config import parallel_kernel
 from ._geometry import INF, ray_setup, tri_hit
-from .camera import Camera
+from .camera import Camera, from_z_up
 
 _PALETTE = np.array([
     [0.85, 0.85, 0.82], [0.80, 0.30, 0.25], [0.30, 0.55, 0.85], [0.35, 0.70, 0.40], [0.90, 0.75, 0.30],
@@ -50,11 +50,8 @@ def default_lights(scene):
     if view is not None:  # light the part of the scene the default camera looks at
         c = np.asarray(view["target"], float)
         r = float(np.linalg.norm(np.asarray(view["eye"], float) - c)) * 0.8
-    offsets = np.array([[0.6, -0.9, 1.4], [-1.2, -0.2, 0.8]])  # z-up
-    up = getattr(scene, "up", None)
-    if up is not None and np.allclose(up, (0.0, 1.0, 0.0)):  # y-up meshes: (x, y, z) -> (x, z, -y)
-        offsets = offsets[:, [0, 2, 1]] * np.array([1.0, 1.0, -1.0])
-    pos = c + offsets * r
+    offsets = np.array([[0.6, -0.9, 1.4], [-1.2, -0.2, 0.8]])  # z-up; turned to the scene's up axis
+    pos = c + from_z_up(offsets, getattr(scene, "up", None) or (0.0, 0.0, 1.0)) * r
     return pos, np.array([0.75, 0.3])
 
 
