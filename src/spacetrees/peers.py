@@ -181,18 +181,17 @@ def _embree_worker(folder, jobs, part, parts, repeats, barrier, queue):
             if query == "OCCLUDED":
                 T = np.load(os.path.join(folder, f"{name}_T.npy"), mmap_mode="r")
                 tmax = np.ascontiguousarray(T[b[part]:b[part + 1]])
-            # one untimed full-size run, as for every peer (caches, and the allocator's mmap threshold)
-            if query == "OCCLUDED":
-                scene.run(O, D, dists=tmax.copy(), query="OCCLUDED")
-            else:
-                scene.run(O, D, output=1)
-            for _ in range(repeats):
-                barrier.wait(timeout=600)
-                start = clock()
+            def once():
                 if query == "OCCLUDED":
                     scene.run(O, D, dists=tmax.copy(), query="OCCLUDED")
                 else:
                     scene.run(O, D, output=1)
+
+            once()  # one untimed full-size run, as for every peer (caches, the allocator's mmap threshold)
+            for _ in range(repeats):
+                barrier.wait(timeout=600)
+                start = clock()
+                once()
                 records.append((name, start, clock()))
         queue.put((part, records, None))
     except Exception as exc:  # reported to the parent, never raised in the child

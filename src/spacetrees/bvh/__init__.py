@@ -22,7 +22,8 @@ class BVHLayout(NamedTuple):
     nodes : (r, 8 W) float32 or float64
         One row per interior node. Columns ``k W + s`` hold plane ``k`` (``lox, loy, loz, hix, hiy,
         hiz``) of the box of child slot ``s`` (structure of arrays; exact in the storage precision:
-        extremes of the stored vertices; an unused slot holds an inverted box); columns ``6 W + 2 s`` and ``6 W + 2 s + 1`` hold the slot's ``(index, count)`` as integers
+        extremes of the stored vertices; an unused slot holds an inverted box); columns ``6 W + 2 s``
+        and ``6 W + 2 s + 1`` hold the slot's ``(index, count)`` as integers
         of the same item size (read through ``nodes.view(int32 or int64)``): ``count > 0`` is a leaf of
         ``tris[index:index+count]``, ``count == 0`` is the row ``index``. Row 0 is the root.
     tris : (m', 9) float32 or float64
