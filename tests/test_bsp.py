@@ -570,3 +570,30 @@ def test_merged_id_image_gives_every_original_triangle():
     assert_same_visible(scene, cam, accel.intersect(o, d).prim.reshape(p.ids.shape), p.ids, max_fraction=0.0)
     with pytest.raises(ValueError, match="merge_coplanar"):
         BSPTree(scene, merge_coplanar="yes")
+
+
+def test_lookahead_never_adds_fragments_and_paints_right():
+    # every fragment a candidate everywhere (candidates >= any subset): the rollout starts from the
+    # plain choice's subtree, so it can only remove fragments
+    scene = _soup(40, 7, size=0.5)
+    plain = BSPTree(scene, heuristic="fewest_splits", candidates=400, lookahead=0, dtype="float64")
+    look = BSPTree(scene, heuristic="fewest_splits", candidates=400, lookahead=48, dtype="float64")
+    some = BSPTree(scene, heuristic="fewest_splits", candidates=400, lookahead=48, lookahead_candidates=2,
+                   dtype="float64")
+    fp, fl, fs = plain.info()["fragments"], look.info()["fragments"], some.info()["fragments"]
+    assert fl <= fp and fs <= fp
+    assert look.info()["options"]["lookahead"] == 48
+    for cam in _random_cameras(scene, 2, seed=3, inside=False):
+        _, zids, _ = zbuffer_render(scene, cam, cull=False, dtype=np.float32)
+        for tree in (look, some):
+            info = tree.info()
+            assert info["fragments"] == info["polygons_in"] + info["splits"] - info["dropped"]
+            assert_same_visible(scene, cam, paint(tree, cam, cull=False, full=True).ids, zids)
+    # the default (sampled candidates above 48 fragments) on a larger scene: a valid, seeded tree
+    big = _soup(150, 2, size=0.4)
+    a = BSPTree(big, heuristic="fewest_splits")
+    b = BSPTree(big, heuristic="fewest_splits")
+    assert np.array_equal(a.layout.planes, b.layout.planes)
+    assert sorted(a.back_to_front(np.array([0.1, -3.0, 2.0])).tolist()) == list(range(a.n_fragments))
+    with pytest.raises(ValueError, match="lookahead"):
+        BSPTree(big, lookahead=-1)

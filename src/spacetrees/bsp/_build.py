@@ -6,7 +6,9 @@ Structures", SIGGRAPH 1980: every node splits space with the plane of one of the
 (``Ax + By + Cz + D > 0``) or back child, splitting those that straddle the plane in two
 (Sutherland-Hodgman clipping of a convex polygon). The split choice heuristics (fewest splits,
 balance, a weighted mix, sampled candidates for large inputs) follow Fuchs et al. and Thibault and
-Naylor, "Set Operations on Polyhedra Using Binary Space Partitioning Trees", SIGGRAPH 1987.
+Naylor, "Set Operations on Polyhedra Using Binary Space Partitioning Trees", SIGGRAPH 1987; in small
+subsets the fewest-splits choice looks ahead by rollouts (Bertsekas, Tsitsiklis and Wu, "Rollout
+Algorithms for Combinatorial Optimization", Journal of Heuristics 1997).
 
 Polygons live in a flat pool (``verts`` rows, with per-fragment ``start``/``count``); the build is an
 explicit work stack (no recursion). Termination: a fragment always lies (within rounding, far below
@@ -310,7 +312,268 @@ def _choose(ids, heuristic, k_cand, k_area, ws, wb, eps, n_eval, fv, fstart, fco
 
 
 @kernel
-def build_tree(in_verts, in_off, src_plane, src_area, heuristic, k_cand, k_area, ws, wb, eps, area_min, seed, max_fragments, n_eval):
+def _greedy_pick(sub, fv, fstart, fcount, fsrc, src_plane, eps):
+    """Index (into ``sub``) of the fewest-splits choice among every fragment of ``sub`` (ties: the
+    most fragments in the plane, then balance; then the first), as :func:`_choose` on a small subset."""
+    n = sub.shape[0]
+    best = 0
+    best_splits = n + 1
+    best_cop = -1
+    best_bal = n + 1
+    for ci in range(n):
+        p = fsrc[sub[ci]]
+        dup = False
+        for cj in range(ci):
+            if fsrc[sub[cj]] == p:
+                dup = True
+                break
+        if dup:
+            continue
+        a = src_plane[p, 0]
+        b = src_plane[p, 1]
+        c = src_plane[p, 2]
+        d = src_plane[p, 3]
+        front = 0
+        back = 0
+        splits = 0
+        cop = 0
+        for q in range(n):
+            r = _classify(fv, fstart, fcount, sub[q], a, b, c, d, eps, src_plane, fsrc)
+            if r == _FRONT:
+                front += 1
+            elif r == _BACK:
+                back += 1
+            elif r == _SPLIT:
+                splits += 1
+                front += 1
+                back += 1
+                if splits > best_splits:
+                    break
+            else:
+                cop += 1
+        bal = abs(front - back)
+        if splits < best_splits or (splits == best_splits and (
+                cop > best_cop or (cop == best_cop and bal < best_bal))):
+            best_splits = splits
+            best_cop = cop
+            best_bal = bal
+            best = ci
+    return best
+
+
+@kernel
+def _rollout(ids, first_src, fv, fstart, fcount, fsrc, farea, src_plane, eps, area_min, budget, levels, k_cand, k_area,
+             n_eval, exact):
+    """Fragments added (pieces kept minus pieces cut) when the subset ``ids`` is partitioned with
+    the plane of source polygon ``first_src`` at its root and by the plain fewest-splits choice
+    below, down to ``levels`` levels (the root being level 1).
+
+    The plain choice tries every fragment (:func:`_greedy_pick`) when ``exact`` or in subsets of at
+    most ``k_cand + k_area``, else samples as :func:`_choose`. The fragments are copied into a scratch
+    pool; nothing of the real pool changes. The count stops early once it reaches ``budget`` (the
+    value returned is then at least ``budget``).
+    """
+    m = ids.shape[0]
+    nvt = 0
+    for q in range(m):
+        nvt += fcount[ids[q]]
+    cap_f = 4 * m + 16
+    cap_v = 4 * nvt + 64
+    lv = np.empty((cap_v, 3))
+    ls = np.empty(cap_f, np.int64)
+    lc = np.empty(cap_f, np.int64)
+    lsrc = np.empty(cap_f, np.int64)
+    lar = np.empty(cap_f)
+    nv = 0
+    for q in range(m):
+        f = ids[q]
+        s0 = fstart[f]
+        for i in range(fcount[f]):
+            lv[nv + i, 0] = fv[s0 + i, 0]
+            lv[nv + i, 1] = fv[s0 + i, 1]
+            lv[nv + i, 2] = fv[s0 + i, 2]
+        ls[q] = nv
+        lc[q] = fcount[f]
+        lsrc[q] = fsrc[f]
+        lar[q] = farea[f]
+        nv += fcount[f]
+    nf = m
+    added = 0
+    stack = [np.arange(m)]
+    stack_lev = [1]
+    first = True
+    while len(stack) > 0:
+        sub = stack.pop()
+        lev = stack_lev.pop()
+        n = sub.shape[0]
+        if n <= 1 or lev > levels:
+            first = False
+            continue
+        if first:
+            p = first_src
+            first = False
+        elif exact or n <= k_cand + k_area:
+            p = lsrc[sub[_greedy_pick(sub, lv, ls, lc, lsrc, src_plane, eps)]]
+        else:
+            p = lsrc[sub[_choose(sub, FEWEST_SPLITS, k_cand, k_area, 1.0, 0.0, eps, n_eval, lv, ls, lc, lsrc, lar,
+                                 src_plane)]]
+        a = src_plane[p, 0]
+        b = src_plane[p, 1]
+        c = src_plane[p, 2]
+        d = src_plane[p, 3]
+        front = np.empty(2 * n, np.int64)
+        back = np.empty(2 * n, np.int64)
+        n_front = 0
+        n_back = 0
+        for q in range(n):
+            f = sub[q]
+            if lsrc[f] == p:
+                continue
+            r = _classify(lv, ls, lc, f, a, b, c, d, eps, src_plane, lsrc)
+            if r == _FRONT:
+                front[n_front] = f
+                n_front += 1
+            elif r == _BACK:
+                back[n_back] = f
+                n_back += 1
+            elif r == _SPLIT:
+                nvf = lc[f]
+                fbuf = np.empty((nvf + 2, 3))
+                bbuf = np.empty((nvf + 2, 3))
+                n1, n2 = _split(lv, ls, lc, f, a, b, c, d, eps, fbuf, bbuf)
+                added -= 1
+                for piece in range(2):
+                    buf = fbuf if piece == 0 else bbuf
+                    cnt = n1 if piece == 0 else n2
+                    piece_area = _piece_area(buf, cnt) if cnt >= 3 else 0.0
+                    if not piece_area > area_min:
+                        continue
+                    added += 1
+                    if nf == ls.shape[0]:
+                        ls = _grow1(ls, 2 * nf)
+                        lc = _grow1(lc, 2 * nf)
+                        lsrc = _grow1(lsrc, 2 * nf)
+                        lar = _grow1(lar, 2 * nf)
+                    if nv + cnt > lv.shape[0]:
+                        lv = _grow2(lv, 2 * (nv + cnt))
+                    for q2 in range(cnt):
+                        lv[nv + q2, 0] = buf[q2, 0]
+                        lv[nv + q2, 1] = buf[q2, 1]
+                        lv[nv + q2, 2] = buf[q2, 2]
+                    ls[nf] = nv
+                    lc[nf] = cnt
+                    lsrc[nf] = lsrc[f]
+                    lar[nf] = piece_area
+                    nv += cnt
+                    if piece == 0:
+                        front[n_front] = nf
+                        n_front += 1
+                    else:
+                        back[n_back] = nf
+                        n_back += 1
+                    nf += 1
+        if added >= budget:
+            return added
+        stack.append(back[:n_back].copy())
+        stack_lev.append(lev + 1)
+        stack.append(front[:n_front].copy())
+        stack_lev.append(lev + 1)
+    return added
+
+
+@kernel
+def _choose_rollout(ids, fv, fstart, fcount, fsrc, farea, src_plane, eps, area_min, la_k, levels, k_cand, k_area, n_eval):
+    """Fewest-splits choice with lookahead (a *rollout*, Bertsekas, Tsitsiklis and Wu,
+    "Rollout Algorithms for Combinatorial Optimization", J. Heuristics 1997).
+
+    The candidates (as in :func:`_choose`) are ranked by the plain fewest-splits order; the first
+    ``la_k`` distinct planes are each scored by the fragments their subtree creates when built by
+    the plain choice below them, down to ``levels`` levels (:func:`_rollout`); ties keep the plain
+    order. A candidate whose own splits already reach the best total is not rolled out.
+
+    In a subset of at most ``k_cand + k_area`` fragments (every fragment a candidate, rollouts
+    trying every fragment too, no random numbers drawn) the plain choice is rolled out first, so the
+    chosen total is at most the plain greedy subtree's: applied at every such node, the tree never
+    gets more fragments than the plain choice builds (barring pieces dropped as slivers).
+    """
+    m = ids.shape[0]
+    if m <= k_cand + k_area:
+        cands = np.arange(m)
+    else:
+        cands = np.empty(k_cand + k_area, np.int64)
+        if k_area > 0:
+            cum = np.empty(m)
+            acc = 0.0
+            for q in range(m):
+                acc += farea[ids[q]]
+                cum[q] = acc
+            for j in range(k_area):
+                q = np.searchsorted(cum, np.random.random() * acc, side="right")
+                cands[j] = min(q, m - 1)
+        for j in range(k_cand):
+            cands[k_area + j] = np.random.randint(0, m)
+    n_e = m if m <= n_eval else n_eval
+    evals = np.empty(n_e, np.int64)
+    if n_e == m:
+        for q in range(m):
+            evals[q] = q
+    else:
+        for q in range(n_e):
+            evals[q] = np.random.randint(0, m)
+    nc = cands.shape[0]
+    key = np.full(nc, np.inf)
+    spl = np.zeros(nc, np.int64)
+    for ci in range(nc):
+        p = fsrc[ids[cands[ci]]]
+        dup = False
+        for cj in range(ci):
+            if fsrc[ids[cands[cj]]] == p:
+                dup = True
+                break
+        if dup:
+            continue
+        a = src_plane[p, 0]
+        b = src_plane[p, 1]
+        c = src_plane[p, 2]
+        d = src_plane[p, 3]
+        front = 0
+        back = 0
+        splits = 0
+        cop = 0
+        for q in range(n_e):
+            r = _classify(fv, fstart, fcount, ids[evals[q]], a, b, c, d, eps, src_plane, fsrc)
+            if r == _FRONT:
+                front += 1
+            elif r == _BACK:
+                back += 1
+            elif r == _SPLIT:
+                splits += 1
+                front += 1
+                back += 1
+            else:
+                cop += 1
+        spl[ci] = splits if n_e == m else 0
+        key[ci] = (splits * (n_e + 1.0) + (n_e - cop)) * (n_e + 1.0) + abs(front - back)
+    rank = np.argsort(key, kind="mergesort")
+    best = cands[rank[0]]
+    best_total = np.iinfo(np.int64).max
+    for j in range(min(nc, la_k)):
+        ci = rank[j]
+        if key[ci] == np.inf:
+            break
+        if spl[ci] >= best_total:
+            break
+        total = _rollout(ids, fsrc[ids[cands[ci]]], fv, fstart, fcount, fsrc, farea, src_plane, eps, area_min,
+                         best_total, levels, k_cand, k_area, n_eval, m <= k_cand + k_area)
+        if total < best_total:
+            best_total = total
+            best = cands[ci]
+    return best
+
+
+@kernel
+def build_tree(in_verts, in_off, src_plane, src_area, heuristic, k_cand, k_area, ws, wb, eps, area_min, seed, max_fragments, n_eval,
+               lookahead, la_k):
     """Build the BSP tree over convex input polygons.
 
     Parameters
@@ -340,6 +603,11 @@ def build_tree(in_verts, in_off, src_plane, src_area, heuristic, k_cand, k_area,
         Fragment budget; the build stops (``status = 1``) when it would be exceeded.
     n_eval : int
         Size of the random sample of the subset used to score a candidate in large subsets.
+    lookahead : int
+        ``FEWEST_SPLITS`` only: subsets of at most this many fragments choose by
+        :func:`_choose_rollout` (0: never).
+    la_k : int
+        Candidates rolled out per subset (the best plain ones).
 
     Returns
     -------
@@ -412,8 +680,12 @@ def build_tree(in_verts, in_off, src_plane, src_area, heuristic, k_cand, k_area,
         m = ids.shape[0]
         if m == 0:
             continue
-        cidx = _choose(ids, heuristic, k_cand, k_area, ws, wb, eps, n_eval, fv, fstart, fcount, fsrc, farea,
-                       src_plane)
+        if heuristic == FEWEST_SPLITS and 1 < m <= lookahead:
+            cidx = _choose_rollout(ids, fv, fstart, fcount, fsrc, farea, src_plane, eps, area_min, la_k, 1 << 30,
+                                   k_cand, k_area, n_eval)
+        else:
+            cidx = _choose(ids, heuristic, k_cand, k_area, ws, wb, eps, n_eval, fv, fstart, fcount, fsrc, farea,
+                           src_plane)
         p = fsrc[ids[cidx]]
         a = src_plane[p, 0]
         b = src_plane[p, 1]

@@ -25,6 +25,9 @@ def add_commands(sub):
         p.add_argument("--candidates", type=int, default=16, help="uniformly drawn split candidates tried per node")
         p.add_argument("--area-candidates", type=int, default=32,
                        help="further candidates drawn with probability proportional to polygon area")
+        p.add_argument("--lookahead", type=int, default=48,
+                       help="fewest_splits: subsets of at most this many fragments score each candidate by the "
+                            "fragments of the greedy subtree it leads to (0: off)")
         p.add_argument("--no-cull", action="store_true", help="draw back faces too")
         p.add_argument("--frustum", action="store_true", help="skip subtrees outside the view frustum")
         p.add_argument("--portals", action="store_true", help="cull through the scene's portals (building)")
@@ -51,7 +54,7 @@ def _build(args):
     scene = _scene_arg(args.scene)
     t0 = time.perf_counter()
     tree = BSPTree(scene, heuristic=args.heuristic, candidates=args.candidates,
-                   area_candidates=args.area_candidates, dtype="float64")
+                   area_candidates=args.area_candidates, lookahead=args.lookahead, dtype="float64")
     build = time.perf_counter() - t0
     info = tree.info()
     print(f"{args.scene}: {scene.n_triangles} triangles -> {info['fragments']} fragments "

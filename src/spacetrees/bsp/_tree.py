@@ -113,6 +113,18 @@ class BSPTree(Accelerator):
         uniform + 32, 55,604 with 4 + 64: a plateau); 16 or 64 uniform candidates alone give 57-58k.
     eval_sample : int
         In subsets larger than this, a candidate is scored on a random sample of this many polygons.
+    lookahead : int
+        ``"fewest_splits"`` only: in subsets of at most this many fragments, the fewest-splits
+        choice looks ahead (a rollout, Bertsekas, Tsitsiklis and Wu 1997): each candidate plane is
+        scored by the fragments of the whole subtree it leads to when that subtree is built by the
+        plain fewest-splits choice, instead of by its own splits only; 0 turns it off. Where every
+        fragment is a candidate (subsets of at most ``candidates + area_candidates``) the subtree
+        never gets more fragments than the plain choice would give it. The default 48 was measured
+        on the kitchen (34,751 merged polygons): 55,263 fragments without, 54,008 with 32, 53,643
+        with 48 (build 4.6 -> 6.7 s); a sampled lookahead in larger subsets (128 fragments, 32
+        candidates rolled out: 53,139, 36 s) costs far more for little.
+    lookahead_candidates : int
+        Candidates rolled out per subset, best plain fewest-splits ones first (0: all of them).
     split_weight, balance_weight : float
         Weights of the ``"mix"`` heuristic.
     eps : float
@@ -132,7 +144,7 @@ class BSPTree(Accelerator):
     NAME = "bsp"
     OPTIONS = {
         "merge_coplanar": True, "heuristic": "mix", "candidates": 16, "area_candidates": 32,
-        "eval_sample": 2000, "split_weight": 1.0,
+        "eval_sample": 2000, "lookahead": 48, "lookahead_candidates": 0, "split_weight": 1.0,
         "balance_weight": 0.1, "eps": 1e-7, "seed": 0, "max_fragments": 0, "dtype": "float32",
     }
     Layout = BSPLayout
@@ -155,6 +167,8 @@ class BSPTree(Accelerator):
         seed = check_int("seed", o["seed"], 0, 2**32 - 1)
         budget = check_int("max_fragments", o["max_fragments"], 0)
         k_area = check_int("area_candidates", o["area_candidates"], 0, 1 << 20)
+        lookahead = check_int("lookahead", o["lookahead"], 0, 1 << 20)
+        la_k = check_int("lookahead_candidates", o["lookahead_candidates"], 0, 1 << 20)
         if cand + k_area < 1:
             raise ValueError("options 'candidates' and 'area_candidates' must not both be 0")
         merge = o["merge_coplanar"]
@@ -182,7 +196,7 @@ class BSPTree(Accelerator):
             eps_abs = eps * diag if diag > 0 else eps
             verts, offsets, poly_toff, poly_tris = merge_polygons(verts, self.scene.geom[ids], eps_abs)
         self.layout = _build_layout(verts, offsets, poly_toff, poly_tris, tris, ids, bounds, heuristic, cand, n_eval,
-                                    ws, wb, eps, diag, scale, seed, budget, k_area)
+                                    ws, wb, eps, diag, scale, seed, budget, k_area, lookahead, la_k)
 
     def _kernel_args(self):
         L = self.layout
@@ -395,7 +409,7 @@ def merge_polygons(verts, group, eps_abs):
 
 
 def _build_layout(verts, offsets, poly_toff, poly_tris, tris, ids, bounds, heuristic, cand, n_eval, ws, wb, eps, diag,
-                  scale, seed, budget, k_area=0):
+                  scale, seed, budget, k_area=0, lookahead=0, la_k=0):
     eps_abs = eps * diag if diag > 0 else eps
     area_min = 1e-6 * eps_abs * eps_abs
     planes_in = np.zeros((len(offsets) - 1, 4))
@@ -410,7 +424,7 @@ def _build_layout(verts, offsets, poly_toff, poly_tris, tris, ids, bounds, heuri
         planes_in[bad] = 0.0
     (planes, children, node_polys, _depth, order, fv, fstart, fcount, fsrc, stats) = _build.build_tree(
         verts, offsets, planes_in, areas, _build.HEURISTICS[heuristic], cand, k_area, ws, wb, eps_abs, area_min,
-        seed, budget, n_eval)
+        seed, budget, n_eval, lookahead, la_k if la_k > 0 else 1 << 62)
     if stats[3] != 0:
         raise ValueError(
             f"BSP build exceeded max_fragments={budget} fragments with heuristic {heuristic!r}; "
