@@ -23,14 +23,18 @@ class KDLayout(NamedTuple):
     box : (6,) float64
         Root box ``lo, hi`` (bounds of the stored triangles).
     nodes : (k, 2) int32
-        One 8-byte record per node (pbrt's compact node), in depth-first preorder. Interior node
-        ``k``: ``(split, 16 * right + 8 * e_R + 4 * e_L + axis)`` where column 0 holds the bits of the float32 plane
-        position (read through ``nodes.view(np.float32)``; the builder splits at float32 planes):
-        the plane ``x[axis] = split``, low-side child ``k + 1`` and high-side child ``right > k + 1``.
-        Leaf: ``(first, -1 - count)``, holding ``tris[first:first+count]``. Node 0 is the root; no
-        nodes for an empty scene. Layout version 2: interior code ``16 * right + 8 * e_R + 4 * e_L + axis``,
-        where ``e_L`` / ``e_R`` are 1 when the low / high child is an empty leaf, so that the walk passes
-        empty leaves without visiting them (no push, pop or leaf step for empty space).
+        One 8-byte record per node (pbrt's compact node). Interior node ``k``:
+        ``(split, 16 * child + 8 * e_H + 4 * e_L + axis)``, where column 0 holds the bits of the
+        float32 plane position (read through ``nodes.view(np.float32)``; the builder splits at float32
+        planes): the plane ``x[axis] = split``, low-side child ``child`` and high-side child
+        ``child + 1`` (siblings side by side, ``child > k``); ``e_L`` / ``e_H`` are 1 when the low /
+        high child is an empty leaf, so that the walk passes empty leaves without visiting them (no
+        push, pop or leaf step for empty space). Leaf: ``(first, -1 - count)``, holding
+        ``tris[first:first+count]``. Node 0 is the root and record 1 is padding (an empty leaf nothing
+        points to), so sibling pairs start at even records and never straddle a cache line; the pairs
+        are laid out in treelets of :data:`TREELET_LEVELS` levels (:func:`_build.treelet_order`). No
+        nodes for an empty scene. Layout version 3 (version 2 had the low child at ``k + 1`` in
+        depth-first preorder and the high child's index in the code).
     tris : (r, 9) float32 or float64
         One row per (leaf, triangle) reference, in leaf order: a triangle in several leaves is
         stored once per leaf, so that a leaf's triangles are contiguous in memory (measured faster
@@ -73,7 +77,7 @@ class KDTree(Accelerator):
     """
 
     NAME = "kdtree"
-    LAYOUT_VERSION = 2
+    LAYOUT_VERSION = 3
     OPTIONS = {
         "method": "sah", "max_depth": None, "max_leaf_size": 8, "traversal_cost": 1.0,
         "intersection_cost": 0.5, "empty_bonus": 0.8, "dtype": "float32",
@@ -144,8 +148,8 @@ class KDTree(Accelerator):
                 inner = a >= 0
                 leaf = ~inner
                 cnt = -1 - a[leaf]
-                ok = bool(np.all(b[inner] > np.flatnonzero(inner) + 1))
-                ok = ok and bool(np.all(b[inner] < k) and np.all(a <= 2))
+                ok = bool(np.all(b[inner] > np.flatnonzero(inner)))
+                ok = ok and bool(np.all(b[inner] + 1 < k) and np.all(a <= 2))
                 ok = ok and bool(np.all(b[leaf] >= 0) and np.all(b[leaf] + cnt <= len(L.tris)))
                 if ok:
                     ok = bool(np.array_equal((code[inner].astype(np.int64) >> 2) & 3, _empty_flags(code, inner)))
@@ -165,7 +169,7 @@ class KDTree(Accelerator):
         m = max(1, self.scene.n_triangles)
         return {
             "depth": self.depth,
-            "max_depth": self.options["max_depth"] if self.options["max_depth"] is not None else default_depth(len(L.tris)),
+            "max_depth": self.options["max_depth"] if self.options["max_depth"] is not None else default_depth(len(np.unique(L.prim_ids))),
             "nodes": int(len(L.nodes)),
             "leaves": int(leaves.sum()),
             "empty_leaves": int((sizes == 0).sum()),
@@ -176,19 +180,24 @@ class KDTree(Accelerator):
         }
 
 
+#: Levels of sibling pairs per cache-line treelet of the node layout (:func:`_build.treelet_order`).
+TREELET_LEVELS = 3
+
+
 def pack_nodes(split, meta):
-    """(k, 2) int32 node records, in depth-first preorder, from the builder's ``split`` (k,) (float32
-    values) and ``meta`` (k, 2) int32 (interior: ``(axis, left)`` with the right child at ``left + 1``)."""
-    k = len(meta)
-    if 16 * k >= 2**31:
-        raise ValueError(f"kdtree: {k} nodes do not fit the 32-bit node records")
-    new = _build.preorder(meta)
+    """(k, 2) int32 node records in cache-line treelets (:func:`_build.treelet_order`), from the builder's
+    ``split`` (k,) (float32 values) and ``meta`` (k, 2) int32 (interior: ``(axis, child)`` with the
+    children at ``child`` and ``child + 1``; leaf ``(-1 - count, first)``)."""
+    new, size = _build.treelet_order(meta.astype(np.int64), TREELET_LEVELS)
+    if 16 * size >= 2**31:
+        raise ValueError(f"kdtree: {size} nodes do not fit the 32-bit node records")
     a = meta[:, 0].astype(np.int64)
     b = meta[:, 1].astype(np.int64)
     inner = a >= 0
-    right = new[np.where(inner, b + 1, 0)]
-    nodes = np.empty((k, 2), np.int32)
-    nodes[new, 1] = np.where(inner, 16 * right + a, a)
+    child = new[np.where(inner, b, 0)]
+    nodes = np.zeros((size, 2), np.int32)
+    nodes[1, 1] = -1  # padding record: an empty leaf no node points to
+    nodes[new, 1] = np.where(inner, 16 * child + a, a)
     nodes[new, 0] = np.where(inner, 0, b)
     code = nodes[:, 1]
     is_inner = code >= 0
@@ -200,7 +209,7 @@ def pack_nodes(split, meta):
 
 def unpack_nodes(nodes):
     """Split positions (k,) float64 and ``meta`` (k, 2) int64 of packed node records: interior
-    ``(axis, right)`` (the left child is the next node), leaf ``(-1 - count, first)``."""
+    ``(axis, child)`` (children ``child`` and ``child + 1``), leaf ``(-1 - count, first)``."""
     code = nodes[:, 1].astype(np.int64)
     inner = code >= 0
     meta = np.empty((len(nodes), 2), np.int64)
@@ -212,9 +221,9 @@ def unpack_nodes(nodes):
 
 def _empty_flags(code, inner):
     """``e_L + 2 e_R`` of every interior node (``code`` (k,) of packed records, ``inner`` its mask):
-    whether the low child (the next node) and the high child are empty leaves (code ``-1``)."""
+    whether the low child and the high child (the pair at ``code >> 4``) are empty leaves (code ``-1``)."""
     idx = np.flatnonzero(inner)
     c = code.astype(np.int64)
-    right = np.clip(c[idx] >> 4, 0, len(c) - 1)
-    low = np.clip(idx + 1, 0, len(c) - 1)
-    return (c[low] == -1).astype(np.int64) + 2 * (c[right] == -1).astype(np.int64)
+    low = np.clip(c[idx] >> 4, 0, len(c) - 1)
+    high = np.clip(low + 1, 0, len(c) - 1)
+    return (c[low] == -1).astype(np.int64) + 2 * (c[high] == -1).astype(np.int64)

@@ -508,32 +508,67 @@ def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, c
 
 
 @kernel
-def preorder(meta):
-    """New index of every node of the builder's tree (children ``meta[k, 1]`` and ``+ 1``) in depth-first
-    preorder, left child first: the left child of a node comes right after it (pbrt's layout), so the
-    descent along near children mostly walks forward through memory."""
+def treelet_order(meta, levels):
+    """New index of every node of the builder's tree (children pair ``meta[k, 1]``, ``meta[k, 1] + 1``),
+    siblings kept side by side, in cache-line treelets.
+
+    The root goes to index 0 and a padding record to index 1, so every sibling pair starts at an even
+    index (16-byte aligned: a pair never straddles a cache line). Below a treelet root, the sibling pairs
+    of the next ``levels`` levels are laid out breadth-first in one contiguous run (``levels = 3``: up to
+    14 records, 112 bytes), so a descent through them touches one or two adjacent cache lines instead
+    of up to one line per level; the interior nodes of the treelet's last level root the next
+    treelets, laid out depth-first (Havran 2000, ch. 4.3 on kd-tree memory layouts; the same idea as
+    the subtree clustering of van Emde Boas / cache-oblivious layouts).
+
+    Returns
+    -------
+    new : (k,) int64
+        New index of every builder node.
+    size : int
+        Number of records, padding included.
+    """
     k = meta.shape[0]
-    new = np.empty(k, np.int64)
-    stack = np.empty(k + 2, np.int64)
+    new = np.full(k, -1, np.int64)
+    new[0] = 0
+    cnt = 2
+    stack = np.empty(k + 1, np.int64)
     stack[0] = 0
     sp = 1
-    cnt = 0
+    cur = np.empty(k + 1, np.int64)
+    nxt = np.empty(k + 1, np.int64)
     while sp > 0:
         sp -= 1
-        n = stack[sp]
-        new[n] = cnt
-        cnt += 1
-        if meta[n, 0] >= 0:
-            stack[sp] = meta[n, 1] + 1
-            stack[sp + 1] = meta[n, 1]
-            sp += 2
-    return new
+        cur[0] = stack[sp]
+        nc = 1
+        for lev in range(levels):
+            nn = 0
+            for q in range(nc):
+                x = cur[q]
+                if meta[x, 0] >= 0:
+                    c = meta[x, 1]
+                    new[c] = cnt
+                    new[c + 1] = cnt + 1
+                    cnt += 2
+                    nxt[nn] = c
+                    nxt[nn + 1] = c + 1
+                    nn += 2
+            for q in range(nn):
+                cur[q] = nxt[q]
+            nc = nn
+            if nc == 0:
+                break
+        # the last level's interior nodes root the next treelets (first one popped first)
+        for q in range(nc - 1, -1, -1):
+            if meta[cur[q], 0] >= 0:
+                stack[sp] = cur[q]
+                sp += 1
+    return new, cnt
 
 
 @kernel
 def node_depths(meta):
-    """Longest path from the root to every node of a packed tree: interior ``k`` has children ``k + 1``
-    and ``meta[k, 1]``, both after ``k`` (checked by the caller)."""
+    """Longest path from the root to every node of a packed tree: interior ``k`` has children ``meta[k, 1]``
+    and ``meta[k, 1] + 1``, both after ``k`` (checked by the caller)."""
     depth = np.zeros(meta.shape[0], np.int64)
     for k in range(meta.shape[0]):
         if meta[k, 0] >= 0:
@@ -541,6 +576,6 @@ def node_depths(meta):
             c = meta[k, 1]
             if depth[c] < d:
                 depth[c] = d
-            if depth[k + 1] < d:
-                depth[k + 1] = d
+            if depth[c + 1] < d:
+                depth[c + 1] = d
     return depth

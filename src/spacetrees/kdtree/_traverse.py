@@ -15,6 +15,12 @@ plane) with unsigned indices (no negative-index wrap-around code on the per-step
 descending into it (no push, pop or leaf visit for empty space; measured 8-15% fewer ns/ray on random
 rays over bunny, dragon and sphere, single-threaded).
 
+Each step computes the plane crossing as ``p * (1/d) - o/d`` from per-ray, per-axis constants
+(:func:`_axes`) picked by the node's axis, with a per-ray widening: a random ray's descent is bound by
+the latency of this load-compute-compare chain (its branches are unpredictable), so the chain is kept
+short (measured 15-20% fewer ns/ray on random rays over bunny and dragon, single-threaded). Sibling
+nodes are stored side by side in cache-line treelets (layout version 3, :func:`spacetrees.kdtree._build.treelet_order`).
+
 The stack holds at most one entry per level, so ``STACK_SIZE > max_depth`` (checked at build and on
 load) means it can never overflow.
 """
@@ -25,7 +31,7 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
-from .._geometry import INF, closer, ray_begin, ray_interval_box, ray_watertight, tri_hit, widen
+from .._geometry import _EPS, INF, closer, ray_begin, ray_interval_box, ray_watertight, tri_hit, widen
 from ._shared import MAILBOX, mailbox_seen, plane_split, push_hit, t_err, unique_hits
 
 #: Traversal stack entries; the builder caps ``max_depth`` below this.
@@ -50,9 +56,38 @@ def _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
 
 
 @inline_kernel
-def _descend(nodes, splits, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack, stack, stack_t0,
-             stack_t1, sp):
+def _axes(rv, ox, oy, oz, ix, iy, iz, scale, slack):
+    """Fill ``rv`` (12,) with the ray's per-axis step constants: for axis ``a``, ``rv[4a:4a+4]`` =
+    ``(1/d, o/d, widening, o)``.
+
+    A plane crossing is computed as ``p * (1/d) - o/d`` (one fused step on the per-node path instead of
+    a subtraction and a product); its absolute error is below ``3 eps (|p| + |o|) / |d|``, bounded with
+    ``|p| <= scale`` by the widening ``8 eps (|o| + scale) / |d| + slack``, constant per ray and axis.
+    """
+    _axis(rv, 0, ox, ix, scale, slack)
+    _axis(rv, 4, oy, iy, scale, slack)
+    _axis(rv, 8, oz, iz, scale, slack)
+
+
+@inline_kernel
+def _axis(rv, k, o, inv, scale, slack):
+    rv[k] = inv
+    rv[k + 1] = o * inv
+    e = 8.0 * _EPS * (abs(o) + scale) * abs(inv) + slack
+    rv[k + 2] = e if e < INF else INF  # (NaN for a zero component, whose planes take the exact path)
+    rv[k + 3] = o
+
+
+@inline_kernel
+def _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0, stack_t1, sp):
     """From ``node`` go down to a leaf along the near children, pushing far children.
+
+    ``rv`` holds the ray's per-axis constants (:func:`_axes`), read by the node's axis: loads
+    instead of a three-way branch, and a short dependency chain per step (load, fused plane
+    distance, compare), which is what a random ray's descent waits on. A direction component that is
+    zero (or so small that its reciprocal overflows) makes the ray parallel to the plane: only the
+    side holding the origin is visited, both when the origin lies in the plane (the exact
+    :func:`spacetrees.kdtree._shared.plane_split`, also taken when a product overflows).
 
     Returns ``(leaf, tn, tf, sp, visits, ok)``; ``ok`` is False when the interval emptied.
     """
@@ -64,33 +99,40 @@ def _descend(nodes, splits, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, sl
         visits += 1
         p = np.float64(splits[np.uint64(2 * node)])
         c = np.int64(code)
-        a = c & 3
-        right = c >> 4
-        if a == 0:
-            near, vn, ntf, vf, ftn = plane_split(ox, dx, ix, p, tn, tf, slack)
-        elif a == 1:
-            near, vn, ntf, vf, ftn = plane_split(oy, dy, iy, p, tn, tf, slack)
+        a4 = np.uint64(4 * (c & 3))
+        low = c >> 4
+        inv = rv[a4]
+        ts = p * inv - rv[a4 + np.uint64(1)]
+        if abs(ts) < INF:
+            e = rv[a4 + np.uint64(2)]
+            near = 0 if inv > 0.0 else 1
+            ntf = min(tf, ts + e)
+            ftn = max(tn, ts - e)
+            vn = tn <= ntf
+            vf = ftn <= tf
         else:
-            near, vn, ntf, vf, ftn = plane_split(oz, dz, iz, p, tn, tf, slack)
+            # a zero direction component (reciprocal +-inf), or an overflowing product: the exact split
+            near, vn, ntf, vf, ftn = plane_split(rv[a4 + np.uint64(3)], 1.0 / inv, inv, p, tn, tf,
+                                                 rv[a4 + np.uint64(2)])
         # an empty-leaf child (flag bits 4: low, 8: high) is passed over, not visited
         if near == 0:
-            nc = node + 1
-            fc = right
+            nc = low
+            fc = low + 1
             if c & 4:
                 vn = False
             if c & 8:
                 vf = False
         else:
-            nc = right
-            fc = node + 1
+            nc = low + 1
+            fc = low
             if c & 8:
                 vn = False
             if c & 4:
                 vf = False
         if vn and vf:
-            stack[sp] = fc
-            stack_t0[sp] = ftn
-            stack_t1[sp] = tf
+            stack[np.uint64(sp)] = fc
+            stack_t0[np.uint64(sp)] = ftn
+            stack_t1[np.uint64(sp)] = tf
             sp += 1
             node = nc
             tf = ntf
@@ -117,6 +159,7 @@ def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_pri
         stack_t0 = np.empty(STACK_SIZE)
         stack_t1 = np.empty(STACK_SIZE)
         mbox = np.empty(MAILBOX, np.int64)
+        rv = np.empty(12)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
             best_t = INF
             best_p = -1
@@ -133,12 +176,12 @@ def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_pri
                 ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
             if ok:
                 kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
+                _axes(rv, ox, oy, oz, ix, iy, iz, scale, slack)
                 mbox[:] = -1
                 node = 0
                 sp = 0
                 while True:
-                    node, tn, tf, sp, vis, live = _descend(nodes, splits, node, ox, oy, oz, dx, dy, dz, ix, iy,
-                                                           iz, tn, tf, slack, stack, stack_t0, stack_t1, sp)
+                    node, tn, tf, sp, vis, live = _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0, stack_t1, sp)
                     visits += vis
                     if live:
                         visits += 1
@@ -197,6 +240,7 @@ def any_hit(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_prim, coun
         stack_t0 = np.empty(STACK_SIZE)
         stack_t1 = np.empty(STACK_SIZE)
         mbox = np.empty(MAILBOX, np.int64)
+        rv = np.empty(12)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
             found_p = -1
             visits = 0
@@ -210,12 +254,12 @@ def any_hit(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_prim, coun
                 ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
             if ok:
                 kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
+                _axes(rv, ox, oy, oz, ix, iy, iz, scale, slack)
                 mbox[:] = -1
                 node = 0
                 sp = 0
                 while True:
-                    node, tn, tf, sp, vis, live = _descend(nodes, splits, node, ox, oy, oz, dx, dy, dz, ix, iy,
-                                                           iz, tn, tf, slack, stack, stack_t0, stack_t1, sp)
+                    node, tn, tf, sp, vis, live = _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0, stack_t1, sp)
                     visits += vis
                     if live:
                         visits += 1
@@ -248,7 +292,7 @@ def any_hit(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_prim, coun
 
 @kernel
 def _walk_all(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
-              mbox, buf_p, buf_t):
+              mbox, rv, buf_p, buf_t):
     """Every hit of ray ``i`` in ``[tmin, tmax]``, de-duplicated and sorted by ``(t, prim)`` in the buffers.
 
     Returns ``(nh, buf_p, buf_t, visits, tests, skips)`` (the buffers may have been reallocated).
@@ -264,12 +308,12 @@ def _walk_all(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, i, scale, st
     if not ok:
         return 0, buf_p, buf_t, 0, 0, 0
     kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
+    _axes(rv, ox, oy, oz, ix, iy, iz, scale, slack)
     mbox[:] = -1
     node = 0
     sp = 0
     while True:
-        node, tn, tf, sp, vis, live = _descend(nodes, splits, node, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf,
-                                               slack, stack, stack_t0, stack_t1, sp)
+        node, tn, tf, sp, vis, live = _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0, stack_t1, sp)
         visits += vis
         if live:
             visits += 1
@@ -306,12 +350,13 @@ def count(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_count, count
         stack_t0 = np.empty(STACK_SIZE)
         stack_t1 = np.empty(STACK_SIZE)
         mbox = np.empty(MAILBOX, np.int64)
+        rv = np.empty(12)
         buf_p = np.empty(64, np.int64)
         buf_t = np.empty(64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
             nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, nodes, splits, tris, prim_ids, O, D, TMIN,
                                                             TMAX, i, scale, stack, stack_t0, stack_t1, mbox,
-                                                            buf_p, buf_t)
+                                                            rv, buf_p, buf_t)
             out_count[i] = nh
             if want:
                 counters[i, 0] = vis
@@ -329,13 +374,14 @@ def fill(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim
         stack_t0 = np.empty(STACK_SIZE)
         stack_t1 = np.empty(STACK_SIZE)
         mbox = np.empty(MAILBOX, np.int64)
+        rv = np.empty(12)
         buf_p = np.empty(64, np.int64)
         buf_t = np.empty(64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
             if offsets[i + 1] > offsets[i]:
                 nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, nodes, splits, tris, prim_ids, O, D,
                                                                 TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
-                                                                mbox, buf_p, buf_t)
+                                                                mbox, rv, buf_p, buf_t)
                 k = min(nh, offsets[i + 1] - offsets[i])
                 for q in range(k):
                     out_prim[offsets[i] + q] = buf_p[q]
