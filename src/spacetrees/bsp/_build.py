@@ -362,28 +362,17 @@ def _greedy_pick(sub, fv, fstart, fcount, fsrc, src_plane, eps):
 
 
 @kernel
-def _rollout(ids, first_src, fv, fstart, fcount, fsrc, farea, src_plane, eps, area_min, budget, levels, k_cand, k_area,
-             n_eval, exact):
-    """Fragments added (pieces kept minus pieces cut) when the subset ``ids`` is partitioned with
-    the plane of source polygon ``first_src`` at its root and by the plain fewest-splits choice
-    below, down to ``levels`` levels (the root being level 1).
-
-    The plain choice tries every fragment (:func:`_greedy_pick`) when ``exact`` or in subsets of at
-    most ``k_cand + k_area``, else samples as :func:`_choose`. The fragments are copied into a scratch
-    pool; nothing of the real pool changes. The count stops early once it reaches ``budget`` (the
-    value returned is then at least ``budget``).
-    """
+def _scratch_copy(ids, fv, fstart, fcount, fsrc, farea):
+    """A scratch fragment pool holding copies of the fragments ``ids`` (in that order)."""
     m = ids.shape[0]
     nvt = 0
     for q in range(m):
         nvt += fcount[ids[q]]
-    cap_f = 4 * m + 16
-    cap_v = 4 * nvt + 64
-    lv = np.empty((cap_v, 3))
-    ls = np.empty(cap_f, np.int64)
-    lc = np.empty(cap_f, np.int64)
-    lsrc = np.empty(cap_f, np.int64)
-    lar = np.empty(cap_f)
+    lv = np.empty((4 * nvt + 64, 3))
+    ls = np.empty(4 * m + 16, np.int64)
+    lc = np.empty(4 * m + 16, np.int64)
+    lsrc = np.empty(4 * m + 16, np.int64)
+    lar = np.empty(4 * m + 16)
     nv = 0
     for q in range(m):
         f = ids[q]
@@ -397,6 +386,91 @@ def _rollout(ids, first_src, fv, fstart, fcount, fsrc, farea, src_plane, eps, ar
         lsrc[q] = fsrc[f]
         lar[q] = farea[f]
         nv += fcount[f]
+    return lv, ls, lc, lsrc, lar, nv
+
+
+@kernel
+def _scratch_partition(sub, p, lv, ls, lc, lsrc, lar, nv, nf, src_plane, eps, area_min):
+    """Partition ``sub`` of a scratch pool by the plane of source ``p`` exactly as
+    :func:`build_tree` does (same child orders, same pieces), appending the pieces to the pool.
+
+    Returns ``front, back, added, lv, ls, lc, lsrc, lar, nv, nf`` (``added``: pieces kept minus
+    fragments cut; the arrays are the pool, grown where needed).
+    """
+    n = sub.shape[0]
+    a = src_plane[p, 0]
+    b = src_plane[p, 1]
+    c = src_plane[p, 2]
+    d = src_plane[p, 3]
+    front = np.empty(2 * n, np.int64)
+    back = np.empty(2 * n, np.int64)
+    n_front = 0
+    n_back = 0
+    added = 0
+    for q in range(n):
+        f = sub[q]
+        if lsrc[f] == p:
+            continue
+        r = _classify(lv, ls, lc, f, a, b, c, d, eps, src_plane, lsrc)
+        if r == _FRONT:
+            front[n_front] = f
+            n_front += 1
+        elif r == _BACK:
+            back[n_back] = f
+            n_back += 1
+        elif r == _SPLIT:
+            nvf = lc[f]
+            fbuf = np.empty((nvf + 2, 3))
+            bbuf = np.empty((nvf + 2, 3))
+            n1, n2 = _split(lv, ls, lc, f, a, b, c, d, eps, fbuf, bbuf)
+            added -= 1
+            for piece in range(2):
+                buf = fbuf if piece == 0 else bbuf
+                cnt = n1 if piece == 0 else n2
+                piece_area = _piece_area(buf, cnt) if cnt >= 3 else 0.0
+                if not piece_area > area_min:
+                    continue
+                added += 1
+                if nf == ls.shape[0]:
+                    ls = _grow1(ls, 2 * nf)
+                    lc = _grow1(lc, 2 * nf)
+                    lsrc = _grow1(lsrc, 2 * nf)
+                    lar = _grow1(lar, 2 * nf)
+                if nv + cnt > lv.shape[0]:
+                    lv = _grow2(lv, 2 * (nv + cnt))
+                for q2 in range(cnt):
+                    lv[nv + q2, 0] = buf[q2, 0]
+                    lv[nv + q2, 1] = buf[q2, 1]
+                    lv[nv + q2, 2] = buf[q2, 2]
+                ls[nf] = nv
+                lc[nf] = cnt
+                lsrc[nf] = lsrc[f]
+                lar[nf] = piece_area
+                nv += cnt
+                if piece == 0:
+                    front[n_front] = nf
+                    n_front += 1
+                else:
+                    back[n_back] = nf
+                    n_back += 1
+                nf += 1
+    return front[:n_front].copy(), back[:n_back].copy(), added, lv, ls, lc, lsrc, lar, nv, nf
+
+
+@kernel
+def _rollout(ids, first_src, fv, fstart, fcount, fsrc, farea, src_plane, eps, area_min, budget, levels, k_cand, k_area,
+             n_eval, exact):
+    """Fragments added (pieces kept minus pieces cut) when the subset ``ids`` is partitioned with
+    the plane of source polygon ``first_src`` at its root and by the plain fewest-splits choice
+    below, down to ``levels`` levels (the root being level 1).
+
+    The plain choice tries every fragment (:func:`_greedy_pick`) when ``exact`` or in subsets of at
+    most ``k_cand + k_area``, else samples as :func:`_choose`. The fragments are copied into a scratch
+    pool; nothing of the real pool changes. The count stops early once it reaches ``budget`` (the
+    value returned is then at least ``budget``).
+    """
+    m = ids.shape[0]
+    lv, ls, lc, lsrc, lar, nv = _scratch_copy(ids, fv, fstart, fcount, fsrc, farea)
     nf = m
     added = 0
     stack = [np.arange(m)]
@@ -417,66 +491,14 @@ def _rollout(ids, first_src, fv, fstart, fcount, fsrc, farea, src_plane, eps, ar
         else:
             p = lsrc[sub[_choose(sub, FEWEST_SPLITS, k_cand, k_area, 1.0, 0.0, eps, n_eval, lv, ls, lc, lsrc, lar,
                                  src_plane)]]
-        a = src_plane[p, 0]
-        b = src_plane[p, 1]
-        c = src_plane[p, 2]
-        d = src_plane[p, 3]
-        front = np.empty(2 * n, np.int64)
-        back = np.empty(2 * n, np.int64)
-        n_front = 0
-        n_back = 0
-        for q in range(n):
-            f = sub[q]
-            if lsrc[f] == p:
-                continue
-            r = _classify(lv, ls, lc, f, a, b, c, d, eps, src_plane, lsrc)
-            if r == _FRONT:
-                front[n_front] = f
-                n_front += 1
-            elif r == _BACK:
-                back[n_back] = f
-                n_back += 1
-            elif r == _SPLIT:
-                nvf = lc[f]
-                fbuf = np.empty((nvf + 2, 3))
-                bbuf = np.empty((nvf + 2, 3))
-                n1, n2 = _split(lv, ls, lc, f, a, b, c, d, eps, fbuf, bbuf)
-                added -= 1
-                for piece in range(2):
-                    buf = fbuf if piece == 0 else bbuf
-                    cnt = n1 if piece == 0 else n2
-                    piece_area = _piece_area(buf, cnt) if cnt >= 3 else 0.0
-                    if not piece_area > area_min:
-                        continue
-                    added += 1
-                    if nf == ls.shape[0]:
-                        ls = _grow1(ls, 2 * nf)
-                        lc = _grow1(lc, 2 * nf)
-                        lsrc = _grow1(lsrc, 2 * nf)
-                        lar = _grow1(lar, 2 * nf)
-                    if nv + cnt > lv.shape[0]:
-                        lv = _grow2(lv, 2 * (nv + cnt))
-                    for q2 in range(cnt):
-                        lv[nv + q2, 0] = buf[q2, 0]
-                        lv[nv + q2, 1] = buf[q2, 1]
-                        lv[nv + q2, 2] = buf[q2, 2]
-                    ls[nf] = nv
-                    lc[nf] = cnt
-                    lsrc[nf] = lsrc[f]
-                    lar[nf] = piece_area
-                    nv += cnt
-                    if piece == 0:
-                        front[n_front] = nf
-                        n_front += 1
-                    else:
-                        back[n_back] = nf
-                        n_back += 1
-                    nf += 1
+        front, back, add, lv, ls, lc, lsrc, lar, nv, nf = _scratch_partition(sub, p, lv, ls, lc, lsrc, lar, nv, nf,
+                                                                             src_plane, eps, area_min)
+        added += add
         if added >= budget:
             return added
-        stack.append(back[:n_back].copy())
+        stack.append(back)
         stack_lev.append(lev + 1)
-        stack.append(front[:n_front].copy())
+        stack.append(front)
         stack_lev.append(lev + 1)
     return added
 
