@@ -5,7 +5,8 @@ Usage::
     python benchmarks/bsp.py [--quick] [--out results.json] [--meshes DIR]
 
 * heuristics: fragments out, splits (fragments created), depth, balance and build time of
-  ``fewest_splits``, ``balanced``, ``mix`` and ``random`` on the teapot, the bunny and the kitchen
+  ``fewest_splits``, ``fewest_splits_plain`` (the same without the lookahead in small subsets,
+  ``lookahead=0``), ``balanced``, ``mix`` and ``random`` on the teapot, the bunny and the kitchen
   (``--quick``: the teapot only), each on two polygon inputs: the triangles
   (``merge_coplanar=False``) and the merged coplanar convex polygons (``merge_coplanar=True``);
   then, per mesh and input, the ratio of fragments out ``random / fewest_splits`` (the 2x bar on
@@ -30,6 +31,8 @@ import spacetrees as st
 from spacetrees.bsp import BSPTree, paint
 
 ROOT = Path(__file__).resolve().parents[1]
+#: benchmark rows that are option variants of a heuristic
+VARIANTS = {"fewest_splits_plain": {"heuristic": "fewest_splits", "lookahead": 0}}
 
 
 def heuristics(meshes, names, kinds):
@@ -38,8 +41,9 @@ def heuristics(meshes, names, kinds):
         scene = st.load(meshes / name)
         for merge in (False, True):
             for h in kinds:
+                opts = dict(VARIANTS.get(h, {"heuristic": h}))
                 t0 = time.perf_counter()
-                tree = BSPTree(scene, heuristic=h, merge_coplanar=merge)
+                tree = BSPTree(scene, merge_coplanar=merge, **opts)
                 dt = time.perf_counter() - t0
                 i = tree.info()
                 row = dict(mesh=name, input="merged" if merge else "triangles", heuristic=h,
@@ -189,7 +193,8 @@ def main(argv=None):
     names = ["teapot.obj"] if args.quick else ["teapot.obj", "bunny.obj", "kitchen.ply"]
     results = {}
     if args.only in (None, "heuristics"):
-        results["heuristics"] = heuristics(meshes, names, ["fewest_splits", "balanced", "mix", "random"])
+        results["heuristics"] = heuristics(meshes, names, ["fewest_splits", "fewest_splits_plain", "balanced", "mix",
+                                                                 "random"])
         results["ratios"] = ratios(results["heuristics"])
         results["table"] = table(results["heuristics"], results["ratios"])
     if args.only == "heuristics":

@@ -121,8 +121,9 @@ class BSPTree(Accelerator):
         fragment is a candidate (subsets of at most ``candidates + area_candidates``) the subtree
         never gets more fragments than the plain choice would give it. The default 48 was measured
         on the kitchen (34,751 merged polygons): 55,263 fragments without, 54,008 with 32, 53,643
-        with 48 (build 4.6 -> 6.7 s); a sampled lookahead in larger subsets (128 fragments, 32
-        candidates rolled out: 53,139, 36 s) costs far more for little.
+        with 48 (build 4.2 -> 8.1 s; bunny 146,007 -> 143,890, 15.7 -> 26.2 s); a sampled lookahead
+        in larger subsets (128 fragments, 32 candidates rolled out: 53,139, 36 s; 500 fragments, 4
+        candidates: 52,842, 67 s) costs far more for little.
     lookahead_candidates : int
         Candidates rolled out per subset, best plain fewest-splits ones first (0: all of them).
     split_weight, balance_weight : float
