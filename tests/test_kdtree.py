@@ -62,6 +62,27 @@ def test_rays_in_and_on_split_planes(name, method, dtype):
     assert_agree(accel, oracle, o, d, rtol=RTOL[dtype], what="axis-parallel rays")
 
 
+@pytest.mark.parametrize("name", ["cornell", "sphere"])
+def test_tiny_and_subnormal_direction_components(name, dtype):
+    # the step computes p/d - o/d from per-ray constants: a component whose reciprocal overflows
+    # (subnormal) or is huge must take the exact path, far origins must stay within the widening
+    scene = scene_by_name(name)
+    accel = st.build(scene, "kdtree", dtype=dtype)
+    oracle = st.build(scene, "brute", dtype=dtype)
+    rng = np.random.default_rng(3)
+    lo, hi = scene.bounds
+    n = 600
+    o = rng.uniform(lo, hi, (n, 3))
+    d = rng.normal(size=(n, 3))
+    rows = np.arange(n)
+    for tiny in (5e-324, 1e-310, 1e-300, 1e-20):
+        dt = d.copy()
+        dt[rows, rng.integers(0, 3, n)] = tiny * rng.choice([-1.0, 1.0], n)
+        assert_agree(accel, oracle, o, dt, rtol=RTOL[dtype], what=f"rays with a {tiny:g} component")
+    far = o + (hi - lo) * 40.0 * rng.normal(size=(n, 3))
+    assert_agree(accel, oracle, far, o - far, rtol=RTOL[dtype], what="rays from far away")
+
+
 def test_axis_aligned_box_faces_on_planes(dtype):
     # a unit cube's faces lie exactly in the split planes the SAH picks (planar events)
     import trimesh
