@@ -504,7 +504,8 @@ def _rollout(ids, first_src, fv, fstart, fcount, fsrc, farea, src_plane, eps, ar
 
 
 @kernel
-def _choose_rollout(ids, fv, fstart, fcount, fsrc, farea, src_plane, eps, area_min, la_k, levels, k_cand, k_area, n_eval):
+def _choose_rollout(ids, fv, fstart, fcount, fsrc, farea, src_plane, eps, area_min, la_k, levels, k_cand, k_area,
+                    n_eval):
     """Fewest-splits choice with lookahead (a *rollout*, Bertsekas, Tsitsiklis and Wu,
     "Rollout Algorithms for Combinatorial Optimization", J. Heuristics 1997).
 
@@ -594,8 +595,8 @@ def _choose_rollout(ids, fv, fstart, fcount, fsrc, farea, src_plane, eps, area_m
 
 
 @kernel
-def build_tree(in_verts, in_off, src_plane, src_area, heuristic, k_cand, k_area, ws, wb, eps, area_min, seed, max_fragments, n_eval,
-               lookahead, la_k):
+def build_tree(in_verts, in_off, src_plane, src_area, heuristic, k_cand, k_area, ws, wb, eps, area_min, seed,
+               max_fragments, n_eval, lookahead, la_k):
     """Build the BSP tree over convex input polygons.
 
     Parameters
