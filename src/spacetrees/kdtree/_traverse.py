@@ -15,6 +15,10 @@ plane) with unsigned indices (no negative-index wrap-around code on the per-step
 descending into it (no push, pop or leaf visit for empty space; measured 8-15% fewer ns/ray on random
 rays over bunny, dragon and sphere, single-threaded).
 
+Closest-hit queries walk incoherent rays two at a time per thread, with branch-free steps, so that
+the core overlaps two independent descents (see :func:`closest`); the other queries, coherent rays
+(one shared origin) and rays needing the exact split walk one ray at a time.
+
 Each step computes the plane crossing as ``p * (1/d) - o/d`` from per-ray, per-axis constants
 (:func:`_axes`) picked by the node's axis, with a per-ray widening: a random ray's descent is bound by
 the latency of this load-compute-compare chain (its branches are unpredictable), so the chain is kept
@@ -146,86 +150,316 @@ def _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0, stack_t1, sp):
             return node, tn, tf, sp, visits, False
 
 
+@inline_kernel
+def _fast_axis(o, inv, scale):
+    """True when the plane crossings ``p * inv - o * inv`` of an axis cannot overflow (``|p| <= scale``):
+    a finite reciprocal and ``(|o| + scale) |inv| < 1e300``."""
+    return abs(inv) < INF and (abs(o) + scale) * abs(inv) < 1e300
+
+
+@inline_kernel
+def _lane_start(l, i, box, empty, O, D, TMIN, TMAX, scale, rv, fs, ks, mbox):
+    """Set up ray ``i`` in lane ``l`` of :func:`closest`; returns ``(state, tn, tf)``: state 1 when the ray
+    is live in the lane, 0 when it is already done (a miss, written by :func:`_lane_finish`), 2 when
+    one of its axes needs the exact plane split (:func:`_fast_axis`), left to the one-ray walk.
+
+    Lane state: ``rv[l]`` the step constants (:func:`_axes`), ``fs[l]`` = ``(tmin, tmax, best_t, u,
+    v, slack, sx, sy, sz, okx, oky, okz)``, ``ks[l]`` = ``(kx, ky, kz, best_prim, visits, tests,
+    skips, ray)``.
+    """
+    tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
+    ks[l, 7] = i
+    ks[l, 3] = -1
+    ks[l, 4] = 0
+    ks[l, 5] = 0
+    ks[l, 6] = 0
+    fs[l, 2] = INF
+    fs[l, 3] = 0.0
+    fs[l, 4] = 0.0
+    ok = (tmin <= tmax) and not empty
+    tn = 0.0
+    tf = 0.0
+    if ok:
+        ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+    if ok and not (_fast_axis(ox, ix, scale) and _fast_axis(oy, iy, scale) and _fast_axis(oz, iz, scale)):
+        return 2, tn, tf
+    if ok:
+        kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
+        _axes(rv[l], ox, oy, oz, ix, iy, iz, scale, slack)
+        fs[l, 0] = tmin
+        fs[l, 1] = tmax
+        fs[l, 5] = slack
+        fs[l, 6] = sx
+        fs[l, 7] = sy
+        fs[l, 8] = sz
+        fs[l, 9] = okx
+        fs[l, 10] = oky
+        fs[l, 11] = okz
+        ks[l, 0] = kx
+        ks[l, 1] = ky
+        ks[l, 2] = kz
+        mbox[l, :] = -1
+    return (1 if ok else 0), tn, tf
+
+
+@inline_kernel
+def _lane_finish(l, fs, ks, out_t, out_prim, out_u, out_v, counters, want):
+    i = ks[l, 7]
+    out_t[i] = fs[l, 2]
+    out_prim[i] = ks[l, 3]
+    out_u[i] = fs[l, 3]
+    out_v[i] = fs[l, 4]
+    if want:
+        counters[i, 0] = ks[l, 4]
+        counters[i, 1] = ks[l, 5]
+        counters[i, 2] = ks[l, 6]
+
+
+@inline_kernel
+def _lane_advance(l, node, tn, tf, sp, nodes, splits, tris, prim_ids, rv, fs, ks, mbox, stack, stack_t0,
+                  stack_t1):
+    """One step of lane ``l``: an interior node (branch-free near/far choice), or a leaf (its triangles,
+    then the resume rule of the closest-hit walk). Returns ``(node, tn, tf, sp, live)``; ``live`` is False
+    once the ray is done."""
+    code = nodes[np.uint64(2 * node + 1)]
+    ks[l, 4] += 1
+    if code >= 0:
+        p = np.float64(splits[np.uint64(2 * node)])
+        c = np.int64(code)
+        a4 = np.uint64(4 * (c & 3))
+        low = c >> 4
+        # (lanes only take rays whose every axis passes _fast_axis: no exact-split branch here, which
+        # would turn the selects below back into branches)
+        inv = rv[l, a4]
+        ts = p * inv - rv[l, a4 + np.uint64(1)]
+        e = rv[l, a4 + np.uint64(2)]
+        near = np.int64(inv < 0.0)
+        ntf = min(tf, ts + e)
+        ftn = max(tn, ts - e)
+        vn = tn <= ntf
+        vf = ftn <= tf
+        # an empty-leaf child (flag bits 4: low, 8: high) is passed over, not visited
+        vn = vn & (((c >> (2 + near)) & 1) == 0)
+        vf = vf & (((c >> (3 - near)) & 1) == 0)
+        vni = np.int64(vn)
+        vfi = np.int64(vf)
+        if (vni | vfi) != 0:
+            nc = low + near
+            fc = low + 1 - near
+            # the far child is written always, kept only when both sides are visited
+            stack[l, np.uint64(sp)] = fc
+            stack_t0[l, np.uint64(sp)] = ftn
+            stack_t1[l, np.uint64(sp)] = tf
+            sp += vni & vfi
+            node = fc + vni * (nc - fc)
+            tn2 = tn if vn else ftn
+            tf2 = ntf if vn else tf
+            return node, tn2, tf2, sp, True
+    else:
+        cnt = -1 - np.int64(code)
+        first = np.int64(nodes[np.uint64(2 * node)])
+        tmin = fs[l, 0]
+        tmax = fs[l, 1]
+        best_t = fs[l, 2]
+        best_p = ks[l, 3]
+        kx = ks[l, 0]
+        ky = ks[l, 1]
+        kz = ks[l, 2]
+        for j in range(first, first + cnt):
+            if mailbox_seen(mbox[l], prim_ids[j]):
+                ks[l, 6] += 1
+                continue
+            ks[l, 5] += 1
+            t, u, v = tri_hit(tris, j, fs[l, 9], fs[l, 10], fs[l, 11], kx, ky, kz, fs[l, 6], fs[l, 7],
+                              fs[l, 8], tmin, tmax)
+            if t < INF:
+                pr = prim_ids[j]
+                if closer(t, pr, best_t, best_p):
+                    best_t = t
+                    best_p = pr
+                    fs[l, 3] = u
+                    fs[l, 4] = v
+                    tmax = t
+        fs[l, 1] = tmax
+        fs[l, 2] = best_t
+        ks[l, 3] = best_p
+    # resume at the nearest pending node that may hold a closer hit: once the best hit lies (safely)
+    # inside the current leaf's interval, every pending node starts beyond it and the walk stops.
+    # (Not tested against the leaf's own interval: a ray lying in a splitting plane visits both
+    # sides over the same interval.)
+    wt = widen(fs[l, 2], fs[l, 5])
+    while sp > 0:
+        sp -= 1
+        if stack_t0[l, sp] <= wt:
+            return stack[l, sp], stack_t0[l, sp], stack_t1[l, sp], sp, True
+    return node, tn, tf, sp, False
+
+
+@inline_kernel
+def _closest_one(i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, stack, stack_t0,
+                 stack_t1, mbox, rv, out_t, out_prim, out_u, out_v, counters, want):
+    """Closest hit of ray ``i`` walked alone (branchy steps with the exact split where needed)."""
+    best_t = INF
+    best_p = -1
+    bu = 0.0
+    bv = 0.0
+    visits = 0
+    tests = 0
+    skips = 0
+    tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
+    ok = (tmin <= tmax) and not empty
+    tn = 0.0
+    tf = 0.0
+    if ok:
+        ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+    if ok:
+        kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
+        _axes(rv, ox, oy, oz, ix, iy, iz, scale, slack)
+        mbox[:] = -1
+        node = 0
+        sp = 0
+        while True:
+            node, tn, tf, sp, vis, live = _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0, stack_t1, sp)
+            visits += vis
+            if live:
+                visits += 1
+                cnt = -1 - np.int64(nodes[np.uint64(2 * node + 1)])
+                first = np.int64(nodes[np.uint64(2 * node)])
+                for q in range(first, first + cnt):
+                    j = q
+                    if mailbox_seen(mbox, prim_ids[j]):
+                        skips += 1
+                        continue
+                    tests += 1
+                    t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+                    if t < INF:
+                        p = prim_ids[j]
+                        if closer(t, p, best_t, best_p):
+                            best_t = t
+                            best_p = p
+                            bu = u
+                            bv = v
+                            tmax = t
+            # resume at the nearest pending node that may hold a closer hit: once the best
+            # hit lies (safely) inside the current leaf's interval, every pending node starts
+            # beyond it and the walk stops. (Not tested against the leaf's own interval:
+            # a ray lying in a splitting plane visits both sides over the same interval.)
+            found = False
+            wt = widen(best_t, slack)
+            while sp > 0:
+                sp -= 1
+                if stack_t0[sp] <= wt:
+                    node = stack[sp]
+                    tn = stack_t0[sp]
+                    tf = stack_t1[sp]
+                    found = True
+                    break
+            if not found:
+                break
+    out_t[i] = best_t
+    out_prim[i] = best_p
+    out_u[i] = bu
+    out_v[i] = bv
+    if want:
+        counters[i, 0] = visits
+        counters[i, 1] = tests
+        counters[i, 2] = skips
+
+
 @parallel_kernel
 def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
             counters):
+    """Closest hits: incoherent rays two at a time per thread, coherent ones one at a time.
+
+    A random ray's descent is a chain of dependent steps whose branches are unpredictable: every
+    mispredicted branch stalls the core, and a branch-free step exposes the whole latency of the
+    chain. Two rays walked together, each with branch-free steps, give the core two independent
+    chains to overlap (measured 1.25-1.3x more random rays per second on bunny and dragon,
+    single-threaded, same hits and counters). Rays that share one origin (a pinhole camera's) take
+    the same paths, which the branch predictor learns: a chunk of them is walked one ray at a time
+    with branchy steps (1.2x faster there than two lanes), as are rays with an axis that needs the
+    exact plane split. A lane that finishes takes the chunk's next ray.
+    """
     n = O.shape[0]
     want = counters.shape[0] > 0
     empty = nodes.shape[0] == 0
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(box)
     for c in prange(n_chunks):
-        stack = np.empty(STACK_SIZE, np.int64)
-        stack_t0 = np.empty(STACK_SIZE)
-        stack_t1 = np.empty(STACK_SIZE)
-        mbox = np.empty(MAILBOX, np.int64)
-        rv = np.empty(12)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            best_t = INF
-            best_p = -1
-            bu = 0.0
-            bv = 0.0
-            visits = 0
-            tests = 0
-            skips = 0
-            tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
-            ok = (tmin <= tmax) and not empty
-            tn = 0.0
-            tf = 0.0
-            if ok:
-                ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-            if ok:
-                kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
-                _axes(rv, ox, oy, oz, ix, iy, iz, scale, slack)
-                mbox[:] = -1
-                node = 0
-                sp = 0
-                while True:
-                    node, tn, tf, sp, vis, live = _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0, stack_t1, sp)
-                    visits += vis
-                    if live:
-                        visits += 1
-                        cnt = -1 - np.int64(nodes[np.uint64(2 * node + 1)])
-                        first = np.int64(nodes[np.uint64(2 * node)])
-                        for q in range(first, first + cnt):
-                            j = q
-                            if mailbox_seen(mbox, prim_ids[j]):
-                                skips += 1
-                                continue
-                            tests += 1
-                            t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
-                            if t < INF:
-                                p = prim_ids[j]
-                                if closer(t, p, best_t, best_p):
-                                    best_t = t
-                                    best_p = p
-                                    bu = u
-                                    bv = v
-                                    tmax = t
-                    # resume at the nearest pending node that may hold a closer hit: once the best
-                    # hit lies (safely) inside the current leaf's interval, every pending node starts
-                    # beyond it and the walk stops. (Not tested against the leaf's own interval:
-                    # a ray lying in a splitting plane visits both sides over the same interval.)
-                    found = False
-                    wt = widen(best_t, slack)
-                    while sp > 0:
-                        sp -= 1
-                        if stack_t0[sp] <= wt:
-                            node = stack[sp]
-                            tn = stack_t0[sp]
-                            tf = stack_t1[sp]
-                            found = True
-                            break
-                    if not found:
-                        break
-            out_t[i] = best_t
-            out_prim[i] = best_p
-            out_u[i] = bu
-            out_v[i] = bv
-            if want:
-                counters[i, 0] = visits
-                counters[i, 1] = tests
-                counters[i, 2] = skips
+        stack = np.empty((2, STACK_SIZE), np.int64)
+        stack_t0 = np.empty((2, STACK_SIZE))
+        stack_t1 = np.empty((2, STACK_SIZE))
+        mbox = np.empty((2, MAILBOX), np.int64)
+        rv = np.empty((2, 12))
+        fs = np.empty((2, 12))
+        ks = np.empty((2, 8), np.int64)
+        defer = np.empty(RAY_CHUNK, np.int64)
+        start = c * RAY_CHUNK
+        end = min(n, start + RAY_CHUNK)
+        shared = True
+        for i in range(start + 1, end):
+            if O[i, 0] != O[start, 0] or O[i, 1] != O[start, 1] or O[i, 2] != O[start, 2]:
+                shared = False
+                break
+        nd = 0
+        if shared:
+            for i in range(start, end):
+                defer[nd] = i
+                nd += 1
+        nxt = start if not shared else end
+        live0 = False
+        live1 = False
+        n0 = 0
+        tn0 = 0.0
+        tf0 = 0.0
+        sp0 = 0
+        n1 = 0
+        tn1 = 0.0
+        tf1 = 0.0
+        sp1 = 0
+        while True:
+            while not live0 and nxt < end:
+                st, tn0, tf0 = _lane_start(0, nxt, box, empty, O, D, TMIN, TMAX, scale, rv, fs, ks, mbox)
+                live0 = st == 1
+                n0 = 0
+                sp0 = 0
+                if st == 0:
+                    _lane_finish(0, fs, ks, out_t, out_prim, out_u, out_v, counters, want)
+                elif st == 2:
+                    defer[nd] = nxt
+                    nd += 1
+                nxt += 1
+            while not live1 and nxt < end:
+                st, tn1, tf1 = _lane_start(1, nxt, box, empty, O, D, TMIN, TMAX, scale, rv, fs, ks, mbox)
+                live1 = st == 1
+                n1 = 0
+                sp1 = 0
+                if st == 0:
+                    _lane_finish(1, fs, ks, out_t, out_prim, out_u, out_v, counters, want)
+                elif st == 2:
+                    defer[nd] = nxt
+                    nd += 1
+                nxt += 1
+            if not (live0 or live1):
+                break
+            if live0:
+                n0, tn0, tf0, sp0, live0 = _lane_advance(0, n0, tn0, tf0, sp0, nodes, splits, tris, prim_ids, rv,
+                                                         fs, ks, mbox, stack, stack_t0, stack_t1)
+                if not live0:
+                    _lane_finish(0, fs, ks, out_t, out_prim, out_u, out_v, counters, want)
+            if live1:
+                n1, tn1, tf1, sp1, live1 = _lane_advance(1, n1, tn1, tf1, sp1, nodes, splits, tris, prim_ids, rv,
+                                                         fs, ks, mbox, stack, stack_t0, stack_t1)
+                if not live1:
+                    _lane_finish(1, fs, ks, out_t, out_prim, out_u, out_v, counters, want)
+        s_ = stack[0]
+        s0_ = stack_t0[0]
+        s1_ = stack_t1[0]
+        m_ = mbox[0]
+        r_ = rv[0]
+        for q in range(nd):
+            _closest_one(defer[q], box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, s_, s0_,
+                         s1_, m_, r_, out_t, out_prim, out_u, out_v, counters, want)
 
 
 @parallel_kernel
