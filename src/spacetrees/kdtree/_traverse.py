@@ -158,147 +158,74 @@ def _fast_axis(o, inv, scale):
 
 
 @inline_kernel
-def _lane_start(l, i, box, empty, O, D, TMIN, TMAX, scale, rv, fs, ks, mbox):
-    """Set up ray ``i`` in lane ``l`` of :func:`closest`; returns ``(state, tn, tf)``: state 1 when the ray
-    is live in the lane, 0 when it is already done (a miss, written by :func:`_lane_finish`), 2 when
-    one of its axes needs the exact plane split (:func:`_fast_axis`), left to the one-ray walk.
+def _start(i, box, empty, O, D, TMIN, TMAX, scale, rv, mbox):
+    """Set-up of ray ``i`` shared by every walk: its interval clipped to the root box, the watertight
+    test's constants, the step constants in ``rv`` (:func:`_axes`) and an empty mailbox.
 
-    Lane state: ``rv[l]`` the step constants (:func:`_axes`), ``fs[l]`` = ``(tmin, tmax, best_t, u,
-    v, slack, sx, sy, sz, okx, oky, okz)``, ``ks[l]`` = ``(kx, ky, kz, best_prim, visits, tests,
-    skips, ray)``.
+    Returns ``(ok, fast, tmin, tmax, tn, tf, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz)``: ``ok``
+    False when the ray has nothing to visit, ``fast`` True when no axis needs the exact split
+    (:func:`_fast_axis`).
     """
     tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
-    ks[l, 7] = i
-    ks[l, 3] = -1
-    ks[l, 4] = 0
-    ks[l, 5] = 0
-    ks[l, 6] = 0
-    fs[l, 2] = INF
-    fs[l, 3] = 0.0
-    fs[l, 4] = 0.0
     ok = (tmin <= tmax) and not empty
     tn = 0.0
     tf = 0.0
     if ok:
         ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-    if ok and not (_fast_axis(ox, ix, scale) and _fast_axis(oy, iy, scale) and _fast_axis(oz, iz, scale)):
-        return 2, tn, tf
+    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
+    fast = _fast_axis(ox, ix, scale) and _fast_axis(oy, iy, scale) and _fast_axis(oz, iz, scale)
     if ok:
-        kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
-        _axes(rv[l], ox, oy, oz, ix, iy, iz, scale, slack)
-        fs[l, 0] = tmin
-        fs[l, 1] = tmax
-        fs[l, 5] = slack
-        fs[l, 6] = sx
-        fs[l, 7] = sy
-        fs[l, 8] = sz
-        fs[l, 9] = okx
-        fs[l, 10] = oky
-        fs[l, 11] = okz
-        ks[l, 0] = kx
-        ks[l, 1] = ky
-        ks[l, 2] = kz
-        mbox[l, :] = -1
-    return (1 if ok else 0), tn, tf
+        _axes(rv, ox, oy, oz, ix, iy, iz, scale, slack)
+        mbox[:] = -1
+    return ok, fast, tmin, tmax, tn, tf, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz
 
 
 @inline_kernel
-def _lane_finish(l, fs, ks, out_t, out_prim, out_u, out_v, counters, want):
-    i = ks[l, 7]
-    out_t[i] = fs[l, 2]
-    out_prim[i] = ks[l, 3]
-    out_u[i] = fs[l, 3]
-    out_v[i] = fs[l, 4]
-    if want:
-        counters[i, 0] = ks[l, 4]
-        counters[i, 1] = ks[l, 5]
-        counters[i, 2] = ks[l, 6]
+def _leaf_closest(node, nodes, tris, prim_ids, mbox, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax,
+                  best_t, best_p, bu, bv):
+    """The triangles of leaf ``node`` against the best hit so far (mailboxed).
+
+    Returns ``(tmax, best_t, best_p, bu, bv, tests, skips)``.
+    """
+    cnt = -1 - np.int64(nodes[np.uint64(2 * node + 1)])
+    first = np.int64(nodes[np.uint64(2 * node)])
+    tests = 0
+    skips = 0
+    for j in range(first, first + cnt):
+        if mailbox_seen(mbox, prim_ids[j]):
+            skips += 1
+            continue
+        tests += 1
+        t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+        if t < INF:
+            p = prim_ids[j]
+            if closer(t, p, best_t, best_p):
+                best_t = t
+                best_p = p
+                bu = u
+                bv = v
+                tmax = t
+    return tmax, best_t, best_p, bu, bv, tests, skips
 
 
 @inline_kernel
-def _lane_advance(l, node, tn, tf, sp, nodes, splits, tris, prim_ids, rv, fs, ks, mbox, stack, stack_t0,
-                  stack_t1):
-    """One step of lane ``l``: an interior node (branch-free near/far choice), or a leaf (its triangles,
-    then the resume rule of the closest-hit walk). Returns ``(node, tn, tf, sp, live)``; ``live`` is False
-    once the ray is done."""
-    code = nodes[np.uint64(2 * node + 1)]
-    ks[l, 4] += 1
-    if code >= 0:
-        p = np.float64(splits[np.uint64(2 * node)])
-        c = np.int64(code)
-        a4 = np.uint64(4 * (c & 3))
-        low = c >> 4
-        # (lanes only take rays whose every axis passes _fast_axis: no exact-split branch here, which
-        # would turn the selects below back into branches)
-        inv = rv[l, a4]
-        ts = p * inv - rv[l, a4 + np.uint64(1)]
-        e = rv[l, a4 + np.uint64(2)]
-        near = np.int64(inv < 0.0)
-        ntf = min(tf, ts + e)
-        ftn = max(tn, ts - e)
-        vn = tn <= ntf
-        vf = ftn <= tf
-        # an empty-leaf child (flag bits 4: low, 8: high) is passed over, not visited
-        vn = vn & (((c >> (2 + near)) & 1) == 0)
-        vf = vf & (((c >> (3 - near)) & 1) == 0)
-        vni = np.int64(vn)
-        vfi = np.int64(vf)
-        if (vni | vfi) != 0:
-            nc = low + near
-            fc = low + 1 - near
-            # the far child is written always, kept only when both sides are visited
-            stack[l, np.uint64(sp)] = fc
-            stack_t0[l, np.uint64(sp)] = ftn
-            stack_t1[l, np.uint64(sp)] = tf
-            sp += vni & vfi
-            node = fc + vni * (nc - fc)
-            tn2 = tn if vn else ftn
-            tf2 = ntf if vn else tf
-            return node, tn2, tf2, sp, True
-    else:
-        cnt = -1 - np.int64(code)
-        first = np.int64(nodes[np.uint64(2 * node)])
-        tmin = fs[l, 0]
-        tmax = fs[l, 1]
-        best_t = fs[l, 2]
-        best_p = ks[l, 3]
-        kx = ks[l, 0]
-        ky = ks[l, 1]
-        kz = ks[l, 2]
-        for j in range(first, first + cnt):
-            if mailbox_seen(mbox[l], prim_ids[j]):
-                ks[l, 6] += 1
-                continue
-            ks[l, 5] += 1
-            t, u, v = tri_hit(tris, j, fs[l, 9], fs[l, 10], fs[l, 11], kx, ky, kz, fs[l, 6], fs[l, 7],
-                              fs[l, 8], tmin, tmax)
-            if t < INF:
-                pr = prim_ids[j]
-                if closer(t, pr, best_t, best_p):
-                    best_t = t
-                    best_p = pr
-                    fs[l, 3] = u
-                    fs[l, 4] = v
-                    tmax = t
-        fs[l, 1] = tmax
-        fs[l, 2] = best_t
-        ks[l, 3] = best_p
-    # resume at the nearest pending node that may hold a closer hit: once the best hit lies (safely)
-    # inside the current leaf's interval, every pending node starts beyond it and the walk stops.
-    # (Not tested against the leaf's own interval: a ray lying in a splitting plane visits both
-    # sides over the same interval.)
-    wt = widen(fs[l, 2], fs[l, 5])
+def _resume(sp, best_t, slack, stack, stack_t0, stack_t1):
+    """Pop to the nearest pending node that may hold a closer hit: once the best hit lies (safely)
+    inside the current leaf's interval, every pending node starts beyond it and the walk stops. (Not
+    tested against the leaf's own interval: a ray lying in a splitting plane visits both sides over
+    the same interval.) Returns ``(found, node, tn, tf, sp)``."""
+    wt = widen(best_t, slack)
     while sp > 0:
         sp -= 1
-        if stack_t0[l, sp] <= wt:
-            return stack[l, sp], stack_t0[l, sp], stack_t1[l, sp], sp, True
-    return node, tn, tf, sp, False
+        if stack_t0[sp] <= wt:
+            return True, stack[sp], stack_t0[sp], stack_t1[sp], sp
+    return False, 0, 0.0, 0.0, 0
 
 
 @inline_kernel
 def _closest_one(i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, stack, stack_t0,
                  stack_t1, mbox, rv, out_t, out_prim, out_u, out_v, counters, want):
-    """Closest hit of ray ``i`` walked alone (branchy steps with the exact split where needed)."""
+    """Closest hit of ray ``i`` walked alone (branchy steps, the exact split where needed)."""
     best_t = INF
     best_p = -1
     bu = 0.0
@@ -306,56 +233,21 @@ def _closest_one(i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX,
     visits = 0
     tests = 0
     skips = 0
-    tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
-    ok = (tmin <= tmax) and not empty
-    tn = 0.0
-    tf = 0.0
-    if ok:
-        ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-    if ok:
-        kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
-        _axes(rv, ox, oy, oz, ix, iy, iz, scale, slack)
-        mbox[:] = -1
-        node = 0
-        sp = 0
-        while True:
-            node, tn, tf, sp, vis, live = _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0, stack_t1, sp)
-            visits += vis
-            if live:
-                visits += 1
-                cnt = -1 - np.int64(nodes[np.uint64(2 * node + 1)])
-                first = np.int64(nodes[np.uint64(2 * node)])
-                for q in range(first, first + cnt):
-                    j = q
-                    if mailbox_seen(mbox, prim_ids[j]):
-                        skips += 1
-                        continue
-                    tests += 1
-                    t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
-                    if t < INF:
-                        p = prim_ids[j]
-                        if closer(t, p, best_t, best_p):
-                            best_t = t
-                            best_p = p
-                            bu = u
-                            bv = v
-                            tmax = t
-            # resume at the nearest pending node that may hold a closer hit: once the best
-            # hit lies (safely) inside the current leaf's interval, every pending node starts
-            # beyond it and the walk stops. (Not tested against the leaf's own interval:
-            # a ray lying in a splitting plane visits both sides over the same interval.)
-            found = False
-            wt = widen(best_t, slack)
-            while sp > 0:
-                sp -= 1
-                if stack_t0[sp] <= wt:
-                    node = stack[sp]
-                    tn = stack_t0[sp]
-                    tf = stack_t1[sp]
-                    found = True
-                    break
-            if not found:
-                break
+    ok, _, tmin, tmax, tn, tf, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz = _start(
+        i, box, empty, O, D, TMIN, TMAX, scale, rv, mbox)
+    node = 0
+    sp = 0
+    while ok:
+        node, tn, tf, sp, vis, live = _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0, stack_t1, sp)
+        visits += vis
+        if live:
+            visits += 1
+            tmax, best_t, best_p, bu, bv, nt, ns = _leaf_closest(node, nodes, tris, prim_ids, mbox, okx, oky,
+                                                                 okz, kx, ky, kz, sx, sy, sz, tmin, tmax, best_t,
+                                                                 best_p, bu, bv)
+            tests += nt
+            skips += ns
+        ok, node, tn, tf, sp = _resume(sp, best_t, slack, stack, stack_t0, stack_t1)
     out_t[i] = best_t
     out_prim[i] = best_p
     out_u[i] = bu
@@ -366,9 +258,179 @@ def _closest_one(i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX,
         counters[i, 2] = skips
 
 
-@parallel_kernel
-def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
-            counters):
+@inline_kernel
+def _lane_start(i, box, empty, O, D, TMIN, TMAX, scale, rv, fs, ks, mbox):
+    """Set up ray ``i`` in a lane of :func:`closest`; returns ``(state, tn, tf)``: 1 when the ray is live
+    in the lane, 0 when it is already done (a miss, written by :func:`_lane_finish`), 2 when one of its
+    axes needs the exact plane split: left to the one-ray walk.
+
+    Lane state (row views): ``rv`` the step constants, ``fs`` = ``(tmin, tmax, best_t, u, v, slack, sx,
+    sy, sz, okx, oky, okz)``, ``ks`` = ``(kx, ky, kz, best_prim, visits, tests, skips, ray)``.
+    """
+    ok, fast, tmin, tmax, tn, tf, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz = _start(
+        i, box, empty, O, D, TMIN, TMAX, scale, rv, mbox)
+    if ok and not fast:
+        return 2, tn, tf
+    ks[7] = i
+    ks[3] = -1
+    ks[4] = 0
+    ks[5] = 0
+    ks[6] = 0
+    fs[2] = INF
+    fs[3] = 0.0
+    fs[4] = 0.0
+    if not ok:
+        return 0, tn, tf
+    fs[0] = tmin
+    fs[1] = tmax
+    fs[5] = slack
+    fs[6] = sx
+    fs[7] = sy
+    fs[8] = sz
+    fs[9] = okx
+    fs[10] = oky
+    fs[11] = okz
+    ks[0] = kx
+    ks[1] = ky
+    ks[2] = kz
+    return 1, tn, tf
+
+
+@inline_kernel
+def _lane_finish(fs, ks, out_t, out_prim, out_u, out_v, counters, want):
+    i = ks[7]
+    out_t[i] = fs[2]
+    out_prim[i] = ks[3]
+    out_u[i] = fs[3]
+    out_v[i] = fs[4]
+    if want:
+        counters[i, 0] = ks[4]
+        counters[i, 1] = ks[5]
+        counters[i, 2] = ks[6]
+
+
+@inline_kernel
+def _lane_advance(node, tn, tf, sp, nodes, splits, tris, prim_ids, rv, fs, ks, mbox, stack, stack_t0,
+                  stack_t1):
+    """One step of a lane: an interior node (branch-free near/far choice, no exact-split branch, which
+    would turn the selects back into branches: lanes only take rays whose every axis passes
+    :func:`_fast_axis`), or a leaf and the resume rule. Returns ``(node, tn, tf, sp, live)``; ``live``
+    is False once the ray is done."""
+    code = nodes[np.uint64(2 * node + 1)]
+    ks[4] += 1
+    if code >= 0:
+        p = np.float64(splits[np.uint64(2 * node)])
+        c = np.int64(code)
+        a4 = np.uint64(4 * (c & 3))
+        low = c >> 4
+        inv = rv[a4]
+        ts = p * inv - rv[a4 + np.uint64(1)]
+        e = rv[a4 + np.uint64(2)]
+        near = np.int64(inv < 0.0)
+        ntf = min(tf, ts + e)
+        ftn = max(tn, ts - e)
+        # an empty-leaf child (flag bits 4: low, 8: high) is passed over, not visited
+        vn = (tn <= ntf) & (((c >> (2 + near)) & 1) == 0)
+        vf = (ftn <= tf) & (((c >> (3 - near)) & 1) == 0)
+        vni = np.int64(vn)
+        vfi = np.int64(vf)
+        if (vni | vfi) != 0:
+            nc = low + near
+            fc = low + 1 - near
+            # the far child is written always, kept only when both sides are visited
+            stack[np.uint64(sp)] = fc
+            stack_t0[np.uint64(sp)] = ftn
+            stack_t1[np.uint64(sp)] = tf
+            sp += vni & vfi
+            node = fc + vni * (nc - fc)
+            tn2 = tn if vn else ftn
+            tf2 = ntf if vn else tf
+            return node, tn2, tf2, sp, True
+    else:
+        tmax, best_t, best_p, bu, bv, nt, ns = _leaf_closest(node, nodes, tris, prim_ids, mbox, fs[9], fs[10],
+                                                             fs[11], ks[0], ks[1], ks[2], fs[6], fs[7], fs[8],
+                                                             fs[0], fs[1], fs[2], ks[3], fs[3], fs[4])
+        fs[1] = tmax
+        fs[2] = best_t
+        ks[3] = best_p
+        fs[3] = bu
+        fs[4] = bv
+        ks[5] += nt
+        ks[6] += ns
+    found, node, tn, tf, sp = _resume(sp, fs[2], fs[5], stack, stack_t0, stack_t1)
+    return node, tn, tf, sp, found
+
+
+@inline_kernel
+def _lanes_chunk(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u,
+                 out_v, counters, want, empty, scale, single):
+    """Closest hits of rays ``start:end`` walked in two lanes; the rays left to the one-ray walk are
+    flagged in ``single`` (all of them when they share one origin)."""
+    stack = np.empty((2, STACK_SIZE), np.int64)
+    stack_t0 = np.empty((2, STACK_SIZE))
+    stack_t1 = np.empty((2, STACK_SIZE))
+    mbox = np.empty((2, MAILBOX), np.int64)
+    rv = np.empty((2, 12))
+    fs = np.empty((2, 12))
+    ks = np.empty((2, 8), np.int64)
+    # one set of row views per lane, made once per chunk
+    st0, sa0, sb0, mb0, rv0, fs0, ks0 = stack[0], stack_t0[0], stack_t1[0], mbox[0], rv[0], fs[0], ks[0]
+    st1, sa1, sb1, mb1, rv1, fs1, ks1 = stack[1], stack_t0[1], stack_t1[1], mbox[1], rv[1], fs[1], ks[1]
+    single[start:end] = False
+    shared = True
+    for i in range(start + 1, end):
+        if O[i, 0] != O[start, 0] or O[i, 1] != O[start, 1] or O[i, 2] != O[start, 2]:
+            shared = False
+            break
+    if shared:
+        single[start:end] = True
+    nxt = start if not shared else end
+    live0 = False
+    live1 = False
+    n0 = 0
+    tn0 = 0.0
+    tf0 = 0.0
+    sp0 = 0
+    n1 = 0
+    tn1 = 0.0
+    tf1 = 0.0
+    sp1 = 0
+    while True:
+        while not live0 and nxt < end:
+            state, tn0, tf0 = _lane_start(nxt, box, empty, O, D, TMIN, TMAX, scale, rv0, fs0, ks0, mb0)
+            live0 = state == 1
+            n0 = 0
+            sp0 = 0
+            if state == 0:
+                _lane_finish(fs0, ks0, out_t, out_prim, out_u, out_v, counters, want)
+            elif state == 2:
+                single[nxt] = True
+            nxt += 1
+        while not live1 and nxt < end:
+            state, tn1, tf1 = _lane_start(nxt, box, empty, O, D, TMIN, TMAX, scale, rv1, fs1, ks1, mb1)
+            live1 = state == 1
+            n1 = 0
+            sp1 = 0
+            if state == 0:
+                _lane_finish(fs1, ks1, out_t, out_prim, out_u, out_v, counters, want)
+            elif state == 2:
+                single[nxt] = True
+            nxt += 1
+        if not (live0 or live1):
+            break
+        if live0:
+            n0, tn0, tf0, sp0, live0 = _lane_advance(n0, tn0, tf0, sp0, nodes, splits, tris, prim_ids, rv0, fs0,
+                                                     ks0, mb0, st0, sa0, sb0)
+            if not live0:
+                _lane_finish(fs0, ks0, out_t, out_prim, out_u, out_v, counters, want)
+        if live1:
+            n1, tn1, tf1, sp1, live1 = _lane_advance(n1, tn1, tf1, sp1, nodes, splits, tris, prim_ids, rv1, fs1,
+                                                     ks1, mb1, st1, sa1, sb1)
+            if not live1:
+                _lane_finish(fs1, ks1, out_t, out_prim, out_u, out_v, counters, want)
+
+
+def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
     """Closest hits: incoherent rays two at a time per thread, coherent ones one at a time.
 
     A random ray's descent is a chain of dependent steps whose branches are unpredictable: every
@@ -379,87 +441,48 @@ def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_pri
     the same paths, which the branch predictor learns: a chunk of them is walked one ray at a time
     with branchy steps (1.2x faster there than two lanes), as are rays with an axis that needs the
     exact plane split. A lane that finishes takes the chunk's next ray.
+
+    Two compiled passes (each smaller to compile than one kernel holding both walks): the two-lane
+    walk, which flags the rays it leaves, then the one-ray walk over the flagged rays.
     """
+    single = np.empty(O.shape[0], np.bool_)
+    _closest_lanes(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters,
+                   single)
+    _closest_single(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters,
+                    single)
+
+
+@parallel_kernel
+def _closest_lanes(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters,
+                   single):
     n = O.shape[0]
     want = counters.shape[0] > 0
     empty = nodes.shape[0] == 0
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(box)
     for c in prange(n_chunks):
-        stack = np.empty((2, STACK_SIZE), np.int64)
-        stack_t0 = np.empty((2, STACK_SIZE))
-        stack_t1 = np.empty((2, STACK_SIZE))
-        mbox = np.empty((2, MAILBOX), np.int64)
-        rv = np.empty((2, 12))
-        fs = np.empty((2, 12))
-        ks = np.empty((2, 8), np.int64)
-        defer = np.empty(RAY_CHUNK, np.int64)
-        start = c * RAY_CHUNK
-        end = min(n, start + RAY_CHUNK)
-        shared = True
-        for i in range(start + 1, end):
-            if O[i, 0] != O[start, 0] or O[i, 1] != O[start, 1] or O[i, 2] != O[start, 2]:
-                shared = False
-                break
-        nd = 0
-        if shared:
-            for i in range(start, end):
-                defer[nd] = i
-                nd += 1
-        nxt = start if not shared else end
-        live0 = False
-        live1 = False
-        n0 = 0
-        tn0 = 0.0
-        tf0 = 0.0
-        sp0 = 0
-        n1 = 0
-        tn1 = 0.0
-        tf1 = 0.0
-        sp1 = 0
-        while True:
-            while not live0 and nxt < end:
-                st, tn0, tf0 = _lane_start(0, nxt, box, empty, O, D, TMIN, TMAX, scale, rv, fs, ks, mbox)
-                live0 = st == 1
-                n0 = 0
-                sp0 = 0
-                if st == 0:
-                    _lane_finish(0, fs, ks, out_t, out_prim, out_u, out_v, counters, want)
-                elif st == 2:
-                    defer[nd] = nxt
-                    nd += 1
-                nxt += 1
-            while not live1 and nxt < end:
-                st, tn1, tf1 = _lane_start(1, nxt, box, empty, O, D, TMIN, TMAX, scale, rv, fs, ks, mbox)
-                live1 = st == 1
-                n1 = 0
-                sp1 = 0
-                if st == 0:
-                    _lane_finish(1, fs, ks, out_t, out_prim, out_u, out_v, counters, want)
-                elif st == 2:
-                    defer[nd] = nxt
-                    nd += 1
-                nxt += 1
-            if not (live0 or live1):
-                break
-            if live0:
-                n0, tn0, tf0, sp0, live0 = _lane_advance(0, n0, tn0, tf0, sp0, nodes, splits, tris, prim_ids, rv,
-                                                         fs, ks, mbox, stack, stack_t0, stack_t1)
-                if not live0:
-                    _lane_finish(0, fs, ks, out_t, out_prim, out_u, out_v, counters, want)
-            if live1:
-                n1, tn1, tf1, sp1, live1 = _lane_advance(1, n1, tn1, tf1, sp1, nodes, splits, tris, prim_ids, rv,
-                                                         fs, ks, mbox, stack, stack_t0, stack_t1)
-                if not live1:
-                    _lane_finish(1, fs, ks, out_t, out_prim, out_u, out_v, counters, want)
-        s_ = stack[0]
-        s0_ = stack_t0[0]
-        s1_ = stack_t1[0]
-        m_ = mbox[0]
-        r_ = rv[0]
-        for q in range(nd):
-            _closest_one(defer[q], box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, s_, s0_,
-                         s1_, m_, r_, out_t, out_prim, out_u, out_v, counters, want)
+        _lanes_chunk(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), box, nodes, splits, tris, prim_ids, O, D, TMIN,
+                     TMAX, out_t, out_prim, out_u, out_v, counters, want, empty, scale, single)
+
+
+@parallel_kernel
+def _closest_single(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
+                    counters, single):
+    n = O.shape[0]
+    want = counters.shape[0] > 0
+    empty = nodes.shape[0] == 0
+    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    scale = _scale(box)
+    for c in prange(n_chunks):
+        stack = np.empty(STACK_SIZE, np.int64)
+        stack_t0 = np.empty(STACK_SIZE)
+        stack_t1 = np.empty(STACK_SIZE)
+        mbox = np.empty(MAILBOX, np.int64)
+        rv = np.empty(12)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            if single[i]:
+                _closest_one(i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, stack, stack_t0,
+                             stack_t1, mbox, rv, out_t, out_prim, out_u, out_v, counters, want)
 
 
 @parallel_kernel
@@ -480,43 +503,35 @@ def any_hit(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_prim, coun
             visits = 0
             tests = 0
             skips = 0
-            tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
-            ok = (tmin <= tmax) and not empty
-            tn = 0.0
-            tf = 0.0
-            if ok:
-                ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-            if ok:
-                kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
-                _axes(rv, ox, oy, oz, ix, iy, iz, scale, slack)
-                mbox[:] = -1
-                node = 0
-                sp = 0
-                while True:
-                    node, tn, tf, sp, vis, live = _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0, stack_t1, sp)
-                    visits += vis
-                    if live:
-                        visits += 1
-                        cnt = -1 - np.int64(nodes[np.uint64(2 * node + 1)])
-                        first = np.int64(nodes[np.uint64(2 * node)])
-                        for q in range(first, first + cnt):
-                            j = q
-                            if mailbox_seen(mbox, prim_ids[j]):
-                                skips += 1
-                                continue
-                            tests += 1
-                            t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
-                            if t < INF:
-                                found_p = prim_ids[j]
-                                break
-                        if found_p >= 0:
+            ok, _, tmin, tmax, tn, tf, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz = _start(
+                i, box, empty, O, D, TMIN, TMAX, scale, rv, mbox)
+            node = 0
+            sp = 0
+            while ok:
+                node, tn, tf, sp, vis, live = _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0,
+                                                       stack_t1, sp)
+                visits += vis
+                if live:
+                    visits += 1
+                    cnt = -1 - np.int64(nodes[np.uint64(2 * node + 1)])
+                    first = np.int64(nodes[np.uint64(2 * node)])
+                    for j in range(first, first + cnt):
+                        if mailbox_seen(mbox, prim_ids[j]):
+                            skips += 1
+                            continue
+                        tests += 1
+                        t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+                        if t < INF:
+                            found_p = prim_ids[j]
                             break
-                    if sp == 0:
+                    if found_p >= 0:
                         break
-                    sp -= 1
-                    node = stack[sp]
-                    tn = stack_t0[sp]
-                    tf = stack_t1[sp]
+                if sp == 0:
+                    break
+                sp -= 1
+                node = stack[sp]
+                tn = stack_t0[sp]
+                tf = stack_t1[sp]
             out_prim[i] = found_p
             if want:
                 counters[i, 0] = visits
@@ -535,26 +550,18 @@ def _walk_all(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, i, scale, st
     tests = 0
     skips = 0
     nh = 0
-    tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
-    if nodes.shape[0] == 0 or not (tmin <= tmax):
-        return 0, buf_p, buf_t, 0, 0, 0
-    ok, tn, tf = _root_interval(box, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-    if not ok:
-        return 0, buf_p, buf_t, 0, 0, 0
-    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
-    _axes(rv, ox, oy, oz, ix, iy, iz, scale, slack)
-    mbox[:] = -1
+    ok, _, tmin, tmax, tn, tf, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz = _start(
+        i, box, nodes.shape[0] == 0, O, D, TMIN, TMAX, scale, rv, mbox)
     node = 0
     sp = 0
-    while True:
+    while ok:
         node, tn, tf, sp, vis, live = _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0, stack_t1, sp)
         visits += vis
         if live:
             visits += 1
             cnt = -1 - np.int64(nodes[np.uint64(2 * node + 1)])
             first = np.int64(nodes[np.uint64(2 * node)])
-            for q in range(first, first + cnt):
-                j = q
+            for j in range(first, first + cnt):
                 if mailbox_seen(mbox, prim_ids[j]):
                     skips += 1
                     continue
