@@ -443,11 +443,16 @@ def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_pri
     exact plane split. A lane that finishes takes the chunk's next ray.
 
     Two compiled passes (each smaller to compile than one kernel holding both walks): the two-lane
-    walk, which flags the rays it leaves, then the one-ray walk over the flagged rays.
+    walk, which flags the rays it leaves, then the one-ray walk over the flagged rays. The two-lane
+    walk takes ~55 s to compile; it is compiled for float32 triangles only (the default storage,
+    the one benchmarked), and a tree storing float64 triangles walks every ray alone.
     """
-    single = np.empty(O.shape[0], np.bool_)
-    _closest_lanes(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters,
-                   single)
+    if tris.dtype == np.float32:
+        single = np.empty(O.shape[0], np.bool_)
+        _closest_lanes(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
+                       counters, single)
+    else:
+        single = np.ones(O.shape[0], np.bool_)
     _closest_single(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters,
                     single)
 
