@@ -13,6 +13,9 @@ interval, so the leaf's own interval is not the test); a direct-mapped per-ray m
 lie in several leaves (skips counted in ``counters[:, 2]``); ``count``/``intersect_all`` de-duplicate
 hits exactly.
 
+The per-cell walk (:func:`_descend`) and the root clip are inlined into each query kernel (a call per
+leaf had cost 3-28% of the time: 0.72-0.97x the ns per ray on stadium and bunny rays, same hits).
+
 The stack holds at most three entries per level (one per mid-plane), so ``STACK_SIZE >= 3 * max_depth
 + 1`` (checked at build and on load) means it never overflows. ``counters[:, 0]`` counts cells entered.
 """
@@ -22,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .._config import RAY_CHUNK, kernel, parallel_kernel
+from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._geometry import INF, closer, ray_begin, ray_interval_box, ray_watertight, tri_hit, widen
 from ..kdtree._shared import MAILBOX, mailbox_seen, plane_split, push_hit, t_err, unique_hits
 from ._build import child_center
@@ -38,7 +41,7 @@ def _scale(cube):
     return max(abs(cube[0]), max(abs(cube[1]), abs(cube[2]))) + cube[3]
 
 
-@kernel
+@inline_kernel
 def _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
     h = cube[3]
     lo = (cube[0] - h, cube[1] - h, cube[2] - h)
@@ -48,7 +51,7 @@ def _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
     return ok, t0, t1
 
 
-@kernel
+@inline_kernel
 def _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack,
              st_i, st_f, sp):
     """Walk down from a (cell, mid-plane level) state to the next leaf, pushing far sides.
