@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._config import kernel
+from .._config import inline_kernel, kernel
 
 FIRST, RANDOM, FEWEST_SPLITS, BALANCED, MIX = 0, 1, 2, 3, 4
 HEURISTICS = {"first": FIRST, "random": RANDOM, "fewest_splits": FEWEST_SPLITS, "balanced": BALANCED, "mix": MIX}
@@ -213,29 +213,12 @@ def _split(fv, fstart, fcount, f, a, b, c, d, eps, fbuf, bbuf):
     return nf, nb
 
 
-@kernel
-def _choose(ids, heuristic, k_cand, k_area, ws, wb, eps, n_eval, fv, fstart, fcount, fsrc, farea, src_plane):
-    """Index (into ``ids``) of the splitter for this subset.
-
-    Candidates: every fragment of a subset of at most ``k_cand + k_area`` fragments; in a larger one
-    ``k_area`` fragments drawn with a probability proportional to their area and ``k_cand`` drawn
-    uniformly (with replacement; a plane drawn twice is scored once). Each candidate's plane is
-    scored on the whole subset, or on a uniform sample of ``n_eval`` of its fragments. ``FEWEST_SPLITS``
-    takes the candidate splitting the fewest fragments, ties broken by the most fragments lying in the
-    plane (they leave the problem), then by balance ``|front - back|``; ``BALANCED`` and ``MIX``
-    minimise their weighted sums.
-    """
-    m = ids.shape[0]
-    if heuristic == FIRST or m == 1:
-        return 0
-    if heuristic == RANDOM:
-        return np.random.randint(0, m)
-    if heuristic == BALANCED:
-        w_split = 1.0 / (m + 1.0)
-        w_bal = 1.0
-    else:
-        w_split = ws
-        w_bal = wb
+@inline_kernel
+def _sample(ids, m, k_cand, k_area, n_eval, farea):
+    """Candidates and evaluation sample of a subset ``ids`` of ``m`` fragments: every fragment when
+    ``m <= k_cand + k_area``, else ``k_area`` drawn with probability proportional to area and
+    ``k_cand`` uniformly (with replacement); the evaluation sample is every fragment, or ``n_eval``
+    drawn uniformly. Returns ``(cands, evals, n_e)`` (indices into ``ids``)."""
     if m <= k_cand + k_area:
         cands = np.arange(m)
     else:
@@ -259,6 +242,75 @@ def _choose(ids, heuristic, k_cand, k_area, ws, wb, eps, n_eval, fv, fstart, fco
     else:
         for q in range(n_e):
             evals[q] = np.random.randint(0, m)
+    return cands, evals, n_e
+
+
+@inline_kernel
+def _seen_plane(p, cands, ci, ids, fsrc, indirect):
+    """True when an earlier candidate (``cands[:ci]``, indices into ``ids`` when ``indirect``, else
+    fragment ids) has the same source plane ``p``: it would get the same score."""
+    for cj in range(ci):
+        f = ids[cands[cj]] if indirect else cands[cj]
+        if fsrc[f] == p:
+            return True
+    return False
+
+
+@inline_kernel
+def _plane_counts(p, ids, evals, n_e, indirect, cutoff, fv, fstart, fcount, eps, src_plane, fsrc):
+    """Fragments of the sample in front of, behind, split by and in the plane of source polygon ``p``:
+    ``(front, back, splits, cop)``, the sample being ``ids[evals[:n_e]]`` (``indirect``) or
+    ``evals[:n_e]``; counting stops once ``splits`` exceeds ``cutoff``."""
+    a = src_plane[p, 0]
+    b = src_plane[p, 1]
+    c = src_plane[p, 2]
+    d = src_plane[p, 3]
+    front = 0
+    back = 0
+    splits = 0
+    cop = 0
+    for q in range(n_e):
+        f = ids[evals[q]] if indirect else evals[q]
+        r = _classify(fv, fstart, fcount, f, a, b, c, d, eps, src_plane, fsrc)
+        if r == _FRONT:
+            front += 1
+        elif r == _BACK:
+            back += 1
+        elif r == _SPLIT:
+            splits += 1
+            front += 1
+            back += 1
+            if splits > cutoff:
+                break
+        else:
+            cop += 1
+    return front, back, splits, cop
+
+
+@kernel
+def _choose(ids, heuristic, k_cand, k_area, ws, wb, eps, n_eval, fv, fstart, fcount, fsrc, farea, src_plane):
+    """Index (into ``ids``) of the splitter for this subset.
+
+    Candidates: every fragment of a subset of at most ``k_cand + k_area`` fragments; in a larger one
+    ``k_area`` fragments drawn with a probability proportional to their area and ``k_cand`` drawn
+    uniformly (with replacement; a plane drawn twice is scored once). Each candidate's plane is
+    scored on the whole subset, or on a uniform sample of ``n_eval`` of its fragments. ``FEWEST_SPLITS``
+    takes the candidate splitting the fewest fragments, ties broken by the most fragments lying in the
+    plane (they leave the problem), then by balance ``|front - back|``; ``BALANCED`` and ``MIX``
+    minimise their weighted sums.
+    """
+    m = ids.shape[0]
+    if heuristic == FIRST or m == 1:
+        return 0
+    if heuristic == RANDOM:
+        return np.random.randint(0, m)
+    if heuristic == BALANCED:
+        w_split = 1.0 / (m + 1.0)
+        w_bal = 1.0
+    else:
+        w_split = ws
+        w_bal = wb
+    cands, evals, n_e = _sample(ids, m, k_cand, k_area, n_eval, farea)
     best = 0
     best_score = np.inf
     best_splits = m + 1
@@ -268,33 +320,10 @@ def _choose(ids, heuristic, k_cand, k_area, ws, wb, eps, n_eval, fv, fstart, fco
         cand = cands[ci]
         p = fsrc[ids[cand]]
         # a plane already scored (same source polygon) gives the same score
-        dup = False
-        for cj in range(ci):
-            if fsrc[ids[cands[cj]]] == p:
-                dup = True
-                break
-        if dup:
+        if _seen_plane(p, cands, ci, ids, fsrc, True):
             continue
-        a = src_plane[p, 0]
-        b = src_plane[p, 1]
-        c = src_plane[p, 2]
-        d = src_plane[p, 3]
-        front = 0
-        back = 0
-        splits = 0
-        cop = 0
-        for q in range(n_e):
-            r = _classify(fv, fstart, fcount, ids[evals[q]], a, b, c, d, eps, src_plane, fsrc)
-            if r == _FRONT:
-                front += 1
-            elif r == _BACK:
-                back += 1
-            elif r == _SPLIT:
-                splits += 1
-                front += 1
-                back += 1
-            else:
-                cop += 1
+        front, back, splits, cop = _plane_counts(p, ids, evals, n_e, True, n_e + 1, fv, fstart, fcount, eps,
+                                                 src_plane, fsrc)
         bal = abs(front - back)
         if heuristic == FEWEST_SPLITS:
             if splits < best_splits or (splits == best_splits and (
@@ -322,35 +351,10 @@ def _greedy_pick(sub, fv, fstart, fcount, fsrc, src_plane, eps):
     best_bal = n + 1
     for ci in range(n):
         p = fsrc[sub[ci]]
-        dup = False
-        for cj in range(ci):
-            if fsrc[sub[cj]] == p:
-                dup = True
-                break
-        if dup:
+        if _seen_plane(p, sub, ci, sub, fsrc, False):
             continue
-        a = src_plane[p, 0]
-        b = src_plane[p, 1]
-        c = src_plane[p, 2]
-        d = src_plane[p, 3]
-        front = 0
-        back = 0
-        splits = 0
-        cop = 0
-        for q in range(n):
-            r = _classify(fv, fstart, fcount, sub[q], a, b, c, d, eps, src_plane, fsrc)
-            if r == _FRONT:
-                front += 1
-            elif r == _BACK:
-                back += 1
-            elif r == _SPLIT:
-                splits += 1
-                front += 1
-                back += 1
-                if splits > best_splits:
-                    break
-            else:
-                cop += 1
+        front, back, splits, cop = _plane_counts(p, sub, sub, n, False, best_splits, fv, fstart, fcount, eps,
+                                                 src_plane, fsrc)
         bal = abs(front - back)
         if splits < best_splits or (splits == best_splits and (
                 cop > best_cop or (cop == best_cop and bal < best_bal))):
@@ -520,61 +524,16 @@ def _choose_rollout(ids, fv, fstart, fcount, fsrc, farea, src_plane, eps, area_m
     gets more fragments than the plain choice builds (barring pieces dropped as slivers).
     """
     m = ids.shape[0]
-    if m <= k_cand + k_area:
-        cands = np.arange(m)
-    else:
-        cands = np.empty(k_cand + k_area, np.int64)
-        if k_area > 0:
-            cum = np.empty(m)
-            acc = 0.0
-            for q in range(m):
-                acc += farea[ids[q]]
-                cum[q] = acc
-            for j in range(k_area):
-                q = np.searchsorted(cum, np.random.random() * acc, side="right")
-                cands[j] = min(q, m - 1)
-        for j in range(k_cand):
-            cands[k_area + j] = np.random.randint(0, m)
-    n_e = m if m <= n_eval else n_eval
-    evals = np.empty(n_e, np.int64)
-    if n_e == m:
-        for q in range(m):
-            evals[q] = q
-    else:
-        for q in range(n_e):
-            evals[q] = np.random.randint(0, m)
+    cands, evals, n_e = _sample(ids, m, k_cand, k_area, n_eval, farea)
     nc = cands.shape[0]
     key = np.full(nc, np.inf)
     spl = np.zeros(nc, np.int64)
     for ci in range(nc):
         p = fsrc[ids[cands[ci]]]
-        dup = False
-        for cj in range(ci):
-            if fsrc[ids[cands[cj]]] == p:
-                dup = True
-                break
-        if dup:
+        if _seen_plane(p, cands, ci, ids, fsrc, True):
             continue
-        a = src_plane[p, 0]
-        b = src_plane[p, 1]
-        c = src_plane[p, 2]
-        d = src_plane[p, 3]
-        front = 0
-        back = 0
-        splits = 0
-        cop = 0
-        for q in range(n_e):
-            r = _classify(fv, fstart, fcount, ids[evals[q]], a, b, c, d, eps, src_plane, fsrc)
-            if r == _FRONT:
-                front += 1
-            elif r == _BACK:
-                back += 1
-            elif r == _SPLIT:
-                splits += 1
-                front += 1
-                back += 1
-            else:
-                cop += 1
+        front, back, splits, cop = _plane_counts(p, ids, evals, n_e, True, n_e + 1, fv, fstart, fcount, eps,
+                                                 src_plane, fsrc)
         spl[ci] = splits if n_e == m else 0
         key[ci] = (splits * (n_e + 1.0) + (n_e - cop)) * (n_e + 1.0) + abs(front - back)
     rank = np.argsort(key, kind="mergesort")
