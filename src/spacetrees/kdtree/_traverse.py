@@ -362,10 +362,19 @@ def _lane_advance(node, tn, tf, sp, nodes, splits, tris, prim_ids, rv, fs, ks, m
 
 
 @inline_kernel
+def _shared_origin(O, start, end):
+    """True when rays ``start:end`` share one origin (a pinhole camera's chunk of rays)."""
+    for i in range(start + 1, end):
+        if O[i, 0] != O[start, 0] or O[i, 1] != O[start, 1] or O[i, 2] != O[start, 2]:
+            return False
+    return True
+
+
+@inline_kernel
 def _lanes_chunk(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u,
                  out_v, counters, want, empty, scale, single):
-    """Closest hits of rays ``start:end`` walked in two lanes; the rays left to the one-ray walk are
-    flagged in ``single`` (all of them when they share one origin)."""
+    """Closest hits of rays ``start:end`` walked in two lanes; the rays left to the one-ray walk (an axis
+    needing the exact split) are flagged in ``single``."""
     stack = np.empty((2, STACK_SIZE), np.int64)
     stack_t0 = np.empty((2, STACK_SIZE))
     stack_t1 = np.empty((2, STACK_SIZE))
@@ -377,14 +386,7 @@ def _lanes_chunk(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMA
     st0, sa0, sb0, mb0, rv0, fs0, ks0 = stack[0], stack_t0[0], stack_t1[0], mbox[0], rv[0], fs[0], ks[0]
     st1, sa1, sb1, mb1, rv1, fs1, ks1 = stack[1], stack_t0[1], stack_t1[1], mbox[1], rv[1], fs[1], ks[1]
     single[start:end] = False
-    shared = True
-    for i in range(start + 1, end):
-        if O[i, 0] != O[start, 0] or O[i, 1] != O[start, 1] or O[i, 2] != O[start, 2]:
-            shared = False
-            break
-    if shared:
-        single[start:end] = True
-    nxt = start if not shared else end
+    nxt = start
     live0 = False
     live1 = False
     n0 = 0
@@ -466,8 +468,13 @@ def _closest_lanes(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, 
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(box)
     for c in prange(n_chunks):
-        _lanes_chunk(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), box, nodes, splits, tris, prim_ids, O, D, TMIN,
-                     TMAX, out_t, out_prim, out_u, out_v, counters, want, empty, scale, single)
+        start = c * RAY_CHUNK
+        end = min(n, start + RAY_CHUNK)
+        if _shared_origin(O, start, end):
+            single[start:end] = True  # coherent: the one-ray walk, no lane scratch allocated
+        else:
+            _lanes_chunk(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u,
+                         out_v, counters, want, empty, scale, single)
 
 
 @parallel_kernel
@@ -479,12 +486,21 @@ def _closest_single(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t,
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(box)
     for c in prange(n_chunks):
+        start = c * RAY_CHUNK
+        end = min(n, start + RAY_CHUNK)
+        flagged = False
+        for i in range(start, end):
+            if single[i]:
+                flagged = True
+                break
+        if not flagged:
+            continue  # (no scratch allocated for a chunk the lanes finished)
         stack = np.empty(STACK_SIZE, np.int64)
         stack_t0 = np.empty(STACK_SIZE)
         stack_t1 = np.empty(STACK_SIZE)
         mbox = np.empty(MAILBOX, np.int64)
         rv = np.empty(12)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+        for i in range(start, end):
             if single[i]:
                 _closest_one(i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, stack, stack_t0,
                              stack_t1, mbox, rv, out_t, out_prim, out_u, out_v, counters, want)
