@@ -517,8 +517,8 @@ def treelet_order(meta, levels):
     of the next ``levels`` levels are laid out breadth-first in one contiguous run (``levels = 3``: up to
     14 records, 112 bytes), so a descent through them touches one or two adjacent cache lines instead
     of up to one line per level; the interior nodes of the treelet's last level root the next
-    treelets, laid out depth-first (Havran 2000, ch. 4.3 on kd-tree memory layouts; the same idea as
-    the subtree clustering of van Emde Boas / cache-oblivious layouts).
+    treelets, laid out depth-first (subtree clustering, the idea of van Emde Boas and other
+    cache-oblivious tree layouts, at a fixed cache-line size).
 
     Returns
     -------
