@@ -105,6 +105,30 @@ def _grow1(a, cap):
     return out
 
 
+@inline_kernel
+def _append_fragment(buf, cnt, src, area, fv, fstart, fcount, fsrc, farea, nv, nf):
+    """Append fragment ``nf`` (the ``cnt`` vertices ``buf[:cnt]``, of source polygon ``src`` and area
+    ``area``) to a fragment pool, growing its arrays by doubling. Returns the (possibly reallocated)
+    arrays and the new vertex count ``(fv, fstart, fcount, fsrc, farea, nv)``."""
+    if nf == fstart.shape[0]:
+        cap = 2 * nf
+        fstart = _grow1(fstart, cap)
+        fcount = _grow1(fcount, cap)
+        fsrc = _grow1(fsrc, cap)
+        farea = _grow1(farea, cap)
+    if nv + cnt > fv.shape[0]:
+        fv = _grow2(fv, 2 * (nv + cnt))
+    for q2 in range(cnt):
+        fv[nv + q2, 0] = buf[q2, 0]
+        fv[nv + q2, 1] = buf[q2, 1]
+        fv[nv + q2, 2] = buf[q2, 2]
+    fstart[nf] = nv
+    fcount[nf] = cnt
+    fsrc[nf] = src
+    farea[nf] = area
+    return fv, fstart, fcount, fsrc, farea, nv + cnt
+
+
 @kernel
 def _classify(fv, fstart, fcount, f, a, b, c, d, eps, src_plane, fsrc):
     pos = 0
@@ -435,22 +459,8 @@ def _scratch_partition(sub, p, lv, ls, lc, lsrc, lar, nv, nf, src_plane, eps, ar
                 if not piece_area > area_min:
                     continue
                 added += 1
-                if nf == ls.shape[0]:
-                    ls = _grow1(ls, 2 * nf)
-                    lc = _grow1(lc, 2 * nf)
-                    lsrc = _grow1(lsrc, 2 * nf)
-                    lar = _grow1(lar, 2 * nf)
-                if nv + cnt > lv.shape[0]:
-                    lv = _grow2(lv, 2 * (nv + cnt))
-                for q2 in range(cnt):
-                    lv[nv + q2, 0] = buf[q2, 0]
-                    lv[nv + q2, 1] = buf[q2, 1]
-                    lv[nv + q2, 2] = buf[q2, 2]
-                ls[nf] = nv
-                lc[nf] = cnt
-                lsrc[nf] = lsrc[f]
-                lar[nf] = piece_area
-                nv += cnt
+                lv, ls, lc, lsrc, lar, nv = _append_fragment(buf, cnt, lsrc[f], piece_area, lv, ls, lc, lsrc, lar,
+                                                             nv, nf)
                 if piece == 0:
                     front[n_front] = nf
                     n_front += 1
@@ -737,23 +747,8 @@ def build_tree(in_verts, in_off, src_plane, src_area, heuristic, k_cand, k_area,
                     if not piece_area > area_min:
                         dropped += 1
                         continue
-                    if nf == fstart.shape[0]:
-                        cap = 2 * nf
-                        fstart = _grow1(fstart, cap)
-                        fcount = _grow1(fcount, cap)
-                        fsrc = _grow1(fsrc, cap)
-                        farea = _grow1(farea, cap)
-                    if nv + cnt > fv.shape[0]:
-                        fv = _grow2(fv, 2 * (nv + cnt))
-                    for q2 in range(cnt):
-                        fv[nv + q2, 0] = buf[q2, 0]
-                        fv[nv + q2, 1] = buf[q2, 1]
-                        fv[nv + q2, 2] = buf[q2, 2]
-                    fstart[nf] = nv
-                    fcount[nf] = cnt
-                    fsrc[nf] = fsrc[f]
-                    farea[nf] = piece_area
-                    nv += cnt
+                    fv, fstart, fcount, fsrc, farea, nv = _append_fragment(buf, cnt, fsrc[f], piece_area, fv, fstart,
+                                                                           fcount, fsrc, farea, nv, nf)
                     if piece == 0:
                         front[n_front] = nf
                         n_front += 1
