@@ -1,13 +1,14 @@
 """The one ray-query interface that every ray accelerator implements, and the structure registry.
 
 A structure subclasses :class:`Accelerator`, declares its ``NAME``, its ``OPTIONS`` (defaults) and four
-compiled kernels with a common calling convention (see :class:`Accelerator`), and registers itself with
-:func:`register`. Validation, broadcasting, threading, statistics, result packaging and
+compiled kernels with a common calling convention (see :class:`Accelerator`), and is listed by name in
+:data:`STRUCTURES` (imported lazily, so there is no import cycle between this module and the structures). Validation, broadcasting, threading, statistics, result packaging and
 serialisation are written once, here.
 """
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import time
@@ -16,31 +17,12 @@ from typing import NamedTuple
 import numpy as np
 
 from . import _config
-from ._config import kernel
-from ._validate import check_dtype, check_options, prepare_rays
+from ._validate import check_dtype, check_options
+from ._kernels.hits import package_hits
+from ._kernels.rays import prepare_rays
 from .scene import Scene
 
 FORMAT_VERSION = 1
-_REGISTRY: dict[str, type] = {}
-
-
-@kernel
-def _package_hits(prim, normals, geom_ids, u, v, geom, normal):
-    """Geometry id and unit normal per hit (-1 and 0 on a miss, where ``u, v`` are zeroed too)."""
-    for i in range(prim.shape[0]):
-        p = prim[i]
-        if p < 0:
-            geom[i] = -1
-            normal[i, 0] = 0.0
-            normal[i, 1] = 0.0
-            normal[i, 2] = 0.0
-            u[i] = 0.0
-            v[i] = 0.0
-        else:
-            geom[i] = geom_ids[p]
-            normal[i, 0] = normals[p, 0]
-            normal[i, 1] = normals[p, 1]
-            normal[i, 2] = normals[p, 2]
 
 
 class Hits(NamedTuple):
@@ -113,32 +95,63 @@ class RayStats(NamedTuple):
         return {f: float(np.mean(getattr(self, f))) if getattr(self, f).size else 0.0 for f in self._fields}
 
 
-def register(cls):
-    """Class decorator: add a structure to the registry under ``cls.NAME``."""
-    _REGISTRY[cls.NAME] = cls
+#: The structure registry: name -> ``"module:Class"``, imported on first use (so that this module never
+#: imports a structure and no structure needs to import anything but the base class from here).
+STRUCTURES = {
+    "brute": "spacetrees.brute:Brute",
+    "bvh": "spacetrees.bvh:BVH",
+    "grid": "spacetrees.grid:Grid",
+    "nested_grid": "spacetrees.grid:NestedGrid",
+    "octree": "spacetrees.octree:Octree",
+    "kdtree": "spacetrees.kdtree:KDTree",
+    "bsp": "spacetrees.bsp:BSPTree",
+}
+
+#: Queries every ray accelerator answers; structures declare extra ones in ``CAPABILITIES``.
+RAY_QUERIES = frozenset({"intersect", "occluded", "count", "intersect_all"})
+
+_CLASSES: dict[str, type] = {}
+
+
+def structure_class(name):
+    """The class of structure ``name`` (imported on first use).
+
+    Raises
+    ------
+    ValueError
+        For a name that is not in :data:`STRUCTURES`.
+    """
+    if name not in STRUCTURES:
+        raise ValueError(f"unknown structure {name!r}; valid structures: {', '.join(STRUCTURES)}")
+    cls = _CLASSES.get(name)
+    if cls is None:
+        module, attr = STRUCTURES[name].split(":")
+        cls = getattr(importlib.import_module(module), attr)
+        _CLASSES[name] = cls
     return cls
 
 
-_ORDER = ("brute", "bvh", "grid", "nested_grid", "octree", "kdtree", "bsp")
+def structures(capability=None):
+    """Names of the ray structures (the oracle first, then the lecture's order).
 
+    Parameters
+    ----------
+    capability : str, optional
+        Only the structures that answer this query (see :attr:`Accelerator.CAPABILITIES`), e.g.
+        ``"paint"``.
 
-def structures():
-    """Names of the registered ray structures (the oracle first, then the lecture's order)."""
-    _load_all()
-    rank = {name: i for i, name in enumerate(_ORDER)}
-    return sorted(_REGISTRY, key=lambda name: (rank.get(name, len(rank)), name))
-
-
-def _load_all():
-    # Importing the structure packages registers them.
-    from . import brute, bvh  # noqa: F401
-
-    for optional in ("grid", "octree", "kdtree", "bsp"):
-        try:
-            __import__(f"{__package__}.{optional}")
-        except ModuleNotFoundError as exc:  # a structure not written yet
-            if exc.name != f"{__package__}.{optional}":
-                raise
+    Examples
+    --------
+    >>> import spacetrees as st
+    >>> st.structures()[:3]
+    ['brute', 'bvh', 'grid']
+    >>> st.structures("paint")
+    ['bsp']
+    """
+    names = list(STRUCTURES)
+    if capability is None:
+        return names
+    return [n for n in names if capability in structure_class(n).CAPABILITIES]
 
 
 def build(scene, structure="bvh", **options):
@@ -158,11 +171,8 @@ def build(scene, structure="bvh", **options):
     -------
     Accelerator
     """
-    _load_all()
-    if structure not in _REGISTRY:
-        raise ValueError(f"unknown structure {structure!r}; valid structures: {', '.join(_REGISTRY)}")
-    scene = _as_scene(scene)
-    return _REGISTRY[structure](scene, **options)
+    cls = structure_class(structure)
+    return cls(_as_scene(scene), **options)
 
 
 def _as_scene(scene):
@@ -187,12 +197,13 @@ class Accelerator:
 
     Subclasses set ``NAME`` and ``OPTIONS`` and implement :meth:`_build` (fill ``self.layout``, a
     NamedTuple of flat arrays) and :meth:`_kernel_args` (the layout arrays passed first to each
-    kernel). The four kernels are class attributes with these signatures, after the layout arrays::
+    kernel), and point ``kernels`` at the structure's traversal module, which defines four compiled
+    kernels with these signatures after the layout arrays::
 
-        _k_closest(O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters)
-        _k_any(O, D, TMIN, TMAX, out_prim, counters)
-        _k_count(O, D, TMIN, TMAX, out_count, counters)
-        _k_fill(O, D, TMIN, TMAX, offsets, out_prim, out_t)
+        closest(O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters)
+        any_hit(O, D, TMIN, TMAX, out_prim, counters)
+        count(O, D, TMIN, TMAX, out_count, counters)
+        fill(O, D, TMIN, TMAX, offsets, out_prim, out_t)
 
     ``O, D`` are (n, 3) float64 rays, ``TMIN, TMAX`` (n,) float64; ``counters`` is (n, 3) int64
     (nodes, tests, mailbox skips) or (0, 3) when statistics are not wanted. Primitive ids written
@@ -200,7 +211,13 @@ class Accelerator:
     """
 
     NAME = "abstract"
+    #: The structure's traversal module (``closest``, ``any_hit``, ``count``, ``fill``).
+    kernels = None
     OPTIONS: dict = {"dtype": "float32"}
+    #: Queries the structure answers: every ray query (:data:`RAY_QUERIES`), plus the structure's own
+    #: (e.g. ``"paint"`` for the BSP tree). Tests, the command line and the bench discover structures by
+    #: these instead of listing them.
+    CAPABILITIES = RAY_QUERIES
     #: Version of the structure's own layout in saved files; bumped when the meaning of its arrays
     #: changes, so that an old file is refused instead of being misread.
     LAYOUT_VERSION = 1
@@ -254,7 +271,7 @@ class Accelerator:
         v = np.empty(n)
         counters = np.zeros((n if stats else 0, 3), np.int64)
         if n:
-            self._run(self._k_closest, threads, O, D, TMIN, TMAX, t, prim, u, v, counters)
+            self._run(self.kernels.closest, threads, O, D, TMIN, TMAX, t, prim, u, v, counters)
         hits = self._package(t, prim, u, v, shape)
         return (hits, self._stats(counters, shape)) if stats else hits
 
@@ -279,7 +296,7 @@ class Accelerator:
         prim = np.full(n, -1, np.int64)
         counters = np.zeros((n if stats else 0, 3), np.int64)
         if n:
-            self._run(self._k_any, threads, O, D, TMIN, TMAX, prim, counters)
+            self._run(self.kernels.any_hit, threads, O, D, TMIN, TMAX, prim, counters)
         return prim, counters, shape
 
     def count(self, origins, directions, tmin=0.0, tmax=np.inf, *, stats=False, threads=None):
@@ -289,7 +306,7 @@ class Accelerator:
         out = np.zeros(n, np.int64)
         counters = np.zeros((n if stats else 0, 3), np.int64)
         if n:
-            self._run(self._k_count, threads, O, D, TMIN, TMAX, out, counters)
+            self._run(self.kernels.count, threads, O, D, TMIN, TMAX, out, counters)
         result = out.reshape(shape)
         return (result, self._stats(counters, shape)) if stats else result
 
@@ -300,14 +317,14 @@ class Accelerator:
         counts = np.zeros(n, np.int64)
         counters = np.zeros((n if stats else 0, 3), np.int64)
         if n:
-            self._run(self._k_count, threads, O, D, TMIN, TMAX, counts, counters)
+            self._run(self.kernels.count, threads, O, D, TMIN, TMAX, counts, counters)
         offsets = np.zeros(n + 1, np.int64)
         np.cumsum(counts, out=offsets[1:])
         total = int(offsets[-1])
         prim = np.empty(total, np.int64)
         t = np.empty(total)
         if total:
-            self._run(self._k_fill, threads, O, D, TMIN, TMAX, offsets, prim, t)
+            self._run(self.kernels.fill, threads, O, D, TMIN, TMAX, offsets, prim, t)
         ray = np.repeat(np.arange(n, dtype=np.int64), counts)
         result = AllHits(ray, prim, t)
         return (result, self._stats(counters, shape)) if stats else result
@@ -327,7 +344,7 @@ class Accelerator:
         geom = np.empty(len(prim), np.int32)
         normal = np.empty((len(prim), 3))
         if len(prim):
-            _package_hits(prim, self._normals, self.scene.geom, u, v, geom, normal)
+            package_hits(prim, self._normals, self.scene.geom, u, v, geom, normal)
         return Hits(
             t.reshape(shape), prim.reshape(shape), u.reshape(shape), v.reshape(shape),
             geom.reshape(shape), normal.reshape(shape + (3,)),
@@ -342,6 +359,10 @@ class Accelerator:
     def nbytes(self):
         """Bytes held by the structure's arrays (the layout, including its copy of the triangles)."""
         return int(sum(a.nbytes for a in self.layout if isinstance(a, np.ndarray)))
+
+    def supports(self, capability):
+        """True when the structure answers ``capability`` (a query name, see :attr:`CAPABILITIES`)."""
+        return capability in self.CAPABILITIES
 
     def info(self):
         """Description of the built structure: sizes, depth, node and leaf counts, costs."""
@@ -400,7 +421,6 @@ def load_structure(path):
         When the file is not a spacetrees structure, is corrupt, or was written by another format
         version.
     """
-    _load_all()
     path = os.fspath(path)
     try:
         with np.load(path, allow_pickle=False) as data:
@@ -417,9 +437,9 @@ def load_structure(path):
             f"{path!r} has format version {meta.get('version')!r}; this spacetrees reads version {FORMAT_VERSION}"
         )
     name = meta.get("structure")
-    if name not in _REGISTRY:
+    if name not in STRUCTURES:
         raise ValueError(f"{path!r} holds unknown structure {name!r}")
-    cls = _REGISTRY[name]
+    cls = structure_class(name)
     if meta.get("layout_version", 1) != cls.LAYOUT_VERSION:
         raise ValueError(
             f"{path!r} holds a {name!r} structure of layout version {meta.get('layout_version', 1)!r}; "

@@ -409,7 +409,7 @@ def _structure_names(config):
 def run(config):
     """Run the benchmark described by ``config`` (see :func:`make_config`); returns the results dict."""
     from . import _config
-    from .accel import _REGISTRY, build
+    from .accel import build, structure_class
     from .demo import demo_scene
     from . import peers as peer_mod
 
@@ -419,7 +419,7 @@ def run(config):
     scene_specs, notes = resolve_scenes(config["scenes"], config["meshes"])
     limits = dict(config["max_triangles"])
     for name in names:
-        hint = getattr(_REGISTRY[name], "BENCH_MAX_TRIANGLES", None)
+        hint = getattr(structure_class(name), "BENCH_MAX_TRIANGLES", None)
         if hint is not None and name not in limits:
             limits[name] = int(hint)
 
@@ -703,7 +703,7 @@ def _agree_row(row, ref, ref_name, sets):
 
 def _measure_structure(row, name, scene, sets, repeats, threads, config, ref, ref_name, say=lambda text: None):
     from . import _config
-    from ._validate import prepare_rays
+    from ._kernels.rays import prepare_rays
     from .accel import build
 
     probes = _probe_build(name, scene, threads, float(config["max_build_seconds"]))
@@ -786,12 +786,12 @@ def _measure_structure(row, name, scene, sets, repeats, threads, config, ref, re
 
             def kern():
                 out_p.fill(-1)
-                acc._run(acc._k_any, threads, *P[:4], out_p, none)
+                acc._run(acc.kernels.any_hit, threads, *P[:4], out_p, none)
         else:
             bufs = (np.empty(m), np.empty(m, np.int64), np.empty(m), np.empty(m))
 
             def kern():
-                acc._run(acc._k_closest, threads, *P[:4], *bufs, none)
+                acc._run(acc.kernels.closest, threads, *P[:4], *bufs, none)
         _, ksecs = _timed(kern, reps)
         e.update(kernel_seconds=_median(ksecs), kernel_seconds_all=ksecs, kernel_mrays_per_s=_rate(m, _median(ksecs)))
         del P

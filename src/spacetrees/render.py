@@ -19,7 +19,9 @@ import numpy as np
 from numba import prange
 
 from ._config import parallel_kernel
-from ._geometry import INF, ray_setup, tri_hit
+from ._kernels.floats import INF
+from ._kernels.rays import ray_setup
+from ._kernels.triangles import tri_hit
 from .camera import Camera, from_z_up
 
 _PALETTE = np.array([
@@ -237,10 +239,10 @@ def run_demo(scene_name="stadium", path="demo.png", size=(512, 384), structures=
           f"image {size[0]}x{size[1]}, shadow rays toward 2 lights, 1 mirror bounce")
     rows = []
     reference = None
-    from .accel import _REGISTRY
+    from .accel import structure_class
 
     for name in tqdm(names, desc="structures", unit="structure"):
-        limit = getattr(_REGISTRY.get(name), "BENCH_MAX_TRIANGLES", None)
+        limit = getattr(structure_class(name), "BENCH_MAX_TRIANGLES", None)
         if limit is not None and scene.n_triangles > limit and structures is None:
             rows.append({"structure": name, "error": f"skipped: builds slowly above {limit} triangles "
                          f"(ask for it with --structures {name}, or use --scene cornell)"})

@@ -6,8 +6,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..accel import Accelerator, register
-from .._common import triangle_arrays
+from ..accel import Accelerator
+from .._kernels.triangles import triangle_arrays
 from . import _traverse
 
 
@@ -23,17 +23,13 @@ class BruteLayout(NamedTuple):
     tris: np.ndarray
 
 
-@register
 class Brute(Accelerator):
     """Test every ray against every triangle (O(n·m)); exact reference for the other structures."""
 
     NAME = "brute"
     OPTIONS = {"dtype": "float64"}
     Layout = BruteLayout
-    _k_closest = staticmethod(_traverse.closest)
-    _k_any = staticmethod(_traverse.any_hit)
-    _k_count = staticmethod(_traverse.count)
-    _k_fill = staticmethod(_traverse.fill)
+    kernels = _traverse
 
     def _build(self, scene, options):
         tris, _ = triangle_arrays(scene, self.dtype)

@@ -5,7 +5,10 @@ from __future__ import annotations
 from numba import prange
 
 from .._config import parallel_kernel
-from .._geometry import INF, closer, ray_watertight, sort_hits, tri_hit
+from .._kernels.floats import INF
+from .._kernels.hits import closer, sort_hits
+from .._kernels.rays import ray_watertight
+from .._kernels.triangles import tri_hit
 
 
 @parallel_kernel

@@ -23,10 +23,12 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
-from .._geometry import (GAMMA3, INF, closer, ray_begin, ray_interval_box, ray_watertight, sort_hits, tri_hit,
-                         widen)
+from .._kernels.floats import EPS as _EPS, GAMMA3, INF, widen
+from .._kernels.hits import closer, sort_hits
+from .._kernels.rays import ray_begin, ray_watertight
+from .._kernels.triangles import tri_hit
+from .._kernels.volumes import ray_interval_box
 
-_EPS = 2.0**-53
 CLOSEST, ANY, COUNT, FILL = 0, 1, 2, 3
 #: At most this many parallel chunks per query (each allocates a mailbox of one stamp per polygon).
 MAX_CHUNKS = 32

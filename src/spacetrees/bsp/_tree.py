@@ -6,9 +6,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._common import triangle_arrays
+from .._kernels.triangles import valid_triangles
 from .._validate import as_float_array, check_choice, check_float, check_int
-from ..accel import Accelerator, _as_scene, register
+from ..accel import Accelerator, _as_scene
 from . import _build, _merge, _paint, _traverse
 
 
@@ -77,7 +77,6 @@ def _palette(n):
     return np.array([colorsys.hsv_to_rgb((0.13 + 0.618034 * i) % 1.0, 0.45, 1.0) for i in range(max(n, 1))]) * 255.0
 
 
-@register
 class BSPTree(Accelerator):
     """Binary space partitioning tree of a static scene (Fuchs, Kedem and Naylor, SIGGRAPH 1980).
 
@@ -143,16 +142,15 @@ class BSPTree(Accelerator):
     #: triangles on a 2-core machine); ``spacetrees demo`` and ``spacetrees bench`` skip larger scenes.
     BENCH_MAX_TRIANGLES = 60_000
     NAME = "bsp"
+    #: Beyond rays: drawing orders for the painter's algorithm (:meth:`back_to_front`, :func:`spacetrees.paint`).
+    CAPABILITIES = Accelerator.CAPABILITIES | {"paint"}
     OPTIONS = {
         "merge_coplanar": True, "heuristic": "mix", "candidates": 16, "area_candidates": 32,
         "eval_sample": 2000, "lookahead": 48, "lookahead_candidates": 0, "split_weight": 1.0,
         "balance_weight": 0.1, "eps": 1e-7, "seed": 0, "max_fragments": 0, "dtype": "float32",
     }
     Layout = BSPLayout
-    _k_closest = staticmethod(_traverse.closest)
-    _k_any = staticmethod(_traverse.any_hit)
-    _k_count = staticmethod(_traverse.count)
-    _k_fill = staticmethod(_traverse.fill)
+    kernels = _traverse
 
     def __init__(self, scene, **options):
         super().__init__(_as_scene(scene), **options)
@@ -175,9 +173,7 @@ class BSPTree(Accelerator):
         merge = o["merge_coplanar"]
         if not isinstance(merge, (bool, np.bool_)):
             raise ValueError(f"option 'merge_coplanar' must be a bool, got {merge!r}")
-        tris, valid = triangle_arrays(scene, self.dtype)
-        ids = np.flatnonzero(valid).astype(np.int64)
-        tris = np.ascontiguousarray(tris[ids])
+        tris, ids = valid_triangles(scene, self.dtype)
         m = len(tris)
         if budget == 0:
             budget = max(200_000, 64 * m)

@@ -6,8 +6,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..accel import Accelerator, register
-from .._common import triangle_arrays, triangle_boxes
+from ..accel import Accelerator
+from .._kernels.triangles import triangle_boxes, valid_triangles
 from .._validate import check_choice, check_float, check_int
 from . import _build, _traverse
 
@@ -38,7 +38,6 @@ class BVHLayout(NamedTuple):
     prim_ids: np.ndarray
 
 
-@register
 class BVH(Accelerator):
     """Binary BVH with ordered stack traversal.
 
@@ -68,10 +67,7 @@ class BVH(Accelerator):
         "traversal_cost": 1.0, "intersection_cost": 1.0, "dtype": "float32",
     }
     Layout = BVHLayout
-    _k_closest = staticmethod(_traverse.closest)
-    _k_any = staticmethod(_traverse.any_hit)
-    _k_count = staticmethod(_traverse.count)
-    _k_fill = staticmethod(_traverse.fill)
+    kernels = _traverse
 
     def _build(self, scene, o):
         check_choice("method", o["method"], ("sah", "median"))
@@ -81,9 +77,7 @@ class BVH(Accelerator):
         bins = check_int("bins", o["bins"], 2, 256)
         ct = check_float("traversal_cost", o["traversal_cost"], 0.0)
         ci = check_float("intersection_cost", o["intersection_cost"], 1e-12)
-        tris, valid = triangle_arrays(scene, self.dtype)
-        ids = np.flatnonzero(valid).astype(np.int64)
-        tris = tris[ids]
+        tris, ids = valid_triangles(scene, self.dtype)
         lo, hi = triangle_boxes(tris)
         bounds, meta, order, deepest = _build.build_tree(lo, hi, leaf, depth, bins, o["method"] == "sah", ct, ci)
         self.binary_depth = int(deepest)

@@ -20,7 +20,11 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
-from .._geometry import INF, SLAB_SCALE, closer, ray_begin, ray_watertight, slab, sort_hits, tri_hit, widen
+from .._kernels.floats import INF, SLAB_SCALE, widen
+from .._kernels.hits import closer, sort_hits
+from .._kernels.rays import ray_begin, ray_watertight
+from .._kernels.triangles import tri_hit
+from .._kernels.volumes import slab
 
 #: Deepest tree the builder makes (``max_depth`` option bound).
 MAX_DEPTH = 100

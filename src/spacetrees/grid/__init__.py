@@ -12,8 +12,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..accel import Accelerator, register
-from .._common import triangle_arrays
+from ..accel import Accelerator
+from .._kernels.triangles import valid_triangles
 from .._validate import check_float, check_int
 from . import _build, _traverse
 
@@ -285,10 +285,7 @@ class _GridBase(Accelerator):
     """Shared build, validation and description of :class:`Grid` and :class:`NestedGrid`."""
 
     Layout = GridLayout
-    _k_closest = staticmethod(_traverse.closest)
-    _k_any = staticmethod(_traverse.any_hit)
-    _k_count = staticmethod(_traverse.count)
-    _k_fill = staticmethod(_traverse.fill)
+    kernels = _traverse
 
     def _nesting(self, o):  # (sub_density, threshold, max_depth, max_sub_cells)
         return 1.0, 1, 0, None
@@ -320,9 +317,7 @@ class _GridBase(Accelerator):
             density = self.DEFAULT_DENSITY if dens_opt is None else check_float("density", dens_opt, 0.0)
             if not density > 0:
                 raise ValueError(f"density must be > 0 cells per triangle, got {dens_opt!r}")
-        tris, valid = triangle_arrays(scene, self.dtype)
-        ids = np.flatnonzero(valid).astype(np.int64)
-        tris = np.ascontiguousarray(tris[ids])
+        tris, ids = valid_triangles(scene, self.dtype)
         if len(tris) == 0:
             e = np.zeros
             self.layout = GridLayout(e((0, 6)), e((0, 4), np.int64), e(0, np.int32), e(0, np.uint8),
@@ -431,7 +426,6 @@ class _GridBase(Accelerator):
         return out
 
 
-@register
 class Grid(_GridBase):
     """Uniform grid: a 3-D array of cells tiling the scene bounds, each listing the triangles that
     really overlap it; 3-D DDA traversal (Amanatides and Woo 1987) with a per-ray mailbox.
@@ -459,7 +453,6 @@ class Grid(_GridBase):
                "dtype": "float32"}
 
 
-@register
 class NestedGrid(_GridBase):
     """Nested grid: a coarse uniform grid whose crowded cells hold their own finer grid, recursively;
     3-D DDA at every level (the lecture's answer to clumpy scenes, e.g. the teapot in a stadium).

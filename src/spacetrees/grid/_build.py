@@ -17,7 +17,7 @@ import numpy as np
 from numba import prange
 
 from .._config import inline_kernel, kernel, parallel_kernel
-from .._geometry import tri_box_overlap
+from .._kernels.triangles import tri_box_overlap
 
 #: Cell boxes are enlarged by this fraction of the cell size...
 REL_PAD = 1e-6

@@ -45,7 +45,11 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
-from .._geometry import INF, closer, ray_begin, ray_interval_box, ray_watertight, slab, sort_hits, tri_hit, widen
+from .._kernels.floats import INF, widen
+from .._kernels.hits import closer, sort_hits
+from .._kernels.rays import ray_begin, ray_watertight
+from .._kernels.triangles import tri_hit
+from .._kernels.volumes import ray_interval_box, slab
 
 #: Grid levels a walk can descend through (root included); builders cap ``max_depth`` below it.
 MAX_LEVELS = 8

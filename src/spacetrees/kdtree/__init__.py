@@ -6,8 +6,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..accel import Accelerator, register
-from .._common import triangle_arrays, triangle_boxes
+from ..accel import Accelerator
+from .._kernels.triangles import triangle_boxes, valid_triangles
 from .._validate import check_choice, check_float, check_int
 from . import _build, _traverse
 
@@ -54,7 +54,6 @@ def default_depth(n):
     return int(min(MAX_DEPTH, 8 + 1.3 * np.log2(max(n, 1))))
 
 
-@register
 class KDTree(Accelerator):
     """k-d tree with front-to-back near/far traversal.
 
@@ -83,10 +82,7 @@ class KDTree(Accelerator):
         "intersection_cost": 0.5, "empty_bonus": 0.8, "dtype": "float32",
     }
     Layout = KDLayout
-    _k_closest = staticmethod(_traverse.closest)
-    _k_any = staticmethod(_traverse.any_hit)
-    _k_count = staticmethod(_traverse.count)
-    _k_fill = staticmethod(_traverse.fill)
+    kernels = _traverse
 
     def _build(self, scene, o):
         check_choice("method", o["method"], ("sah", "median"))
@@ -96,9 +92,7 @@ class KDTree(Accelerator):
         bonus = check_float("empty_bonus", o["empty_bonus"], 1e-6)
         if bonus > 1.0:
             raise ValueError(f"empty_bonus must be <= 1, got {bonus}")
-        tris, valid = triangle_arrays(scene, self.dtype)
-        ids = np.flatnonzero(valid).astype(np.int64)
-        tris = np.ascontiguousarray(tris[ids])
+        tris, ids = valid_triangles(scene, self.dtype)
         m = len(ids)
         if o["max_depth"] is None:
             depth = default_depth(m)

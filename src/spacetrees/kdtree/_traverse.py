@@ -2,7 +2,7 @@
 
 The classic recursive ray traversal of a k-d tree (Jansen 1986; Havran 2000, "Heuristic Ray Shooting
 Algorithms", algorithm TA_rec_B in its stack form): at an interior node the interval ``[tn, tf]`` is
-split at the plane crossing (:func:`spacetrees.kdtree._shared.plane_split`); the near child is visited
+split at the plane crossing (:func:`spacetrees._kernels.planes.plane_split`); the near child is visited
 first and the far one pushed with its interval. Closest hit resumes only at pushed nodes that start
 no later than the best hit (widened by the ray's slack), so it stops at the first leaf whose hit lies
 safely inside that leaf's interval; the test is made on the pushed intervals rather than on the
@@ -35,8 +35,12 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
-from .._geometry import _EPS, INF, closer, ray_begin, ray_interval_box, ray_watertight, tri_hit, widen
-from ._shared import MAILBOX, mailbox_seen, plane_split, push_hit, t_err, unique_hits
+from .._kernels.floats import EPS as _EPS, INF, t_err, widen
+from .._kernels.hits import MAILBOX, closer, mailbox_seen, push_hit, unique_hits
+from .._kernels.rays import ray_begin, ray_watertight
+from .._kernels.triangles import tri_hit
+from .._kernels.volumes import ray_interval_box
+from .._kernels.planes import plane_split
 
 #: Traversal stack entries; the builder caps ``max_depth`` below this.
 STACK_SIZE = 72
@@ -91,7 +95,7 @@ def _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0, stack_t1, sp):
     distance, compare), which is what a random ray's descent waits on. A direction component that is
     zero (or so small that its reciprocal overflows) makes the ray parallel to the plane: only the
     side holding the origin is visited, both when the origin lies in the plane (the exact
-    :func:`spacetrees.kdtree._shared.plane_split`, also taken when a product overflows).
+    :func:`spacetrees._kernels.planes.plane_split`, also taken when a product overflows).
 
     Returns ``(leaf, tn, tf, sp, visits, ok)``; ``ok`` is False when the interval emptied.
     """

@@ -6,8 +6,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..accel import Accelerator, register
-from .._common import triangle_arrays, triangle_boxes
+from ..accel import Accelerator
+from .._kernels.triangles import triangle_boxes, valid_triangles
 from .._validate import check_int
 from . import _build, _traverse
 
@@ -43,7 +43,6 @@ class OctreeLayout(NamedTuple):
     prim_ids: np.ndarray
 
 
-@register
 class Octree(Accelerator):
     """Octree with ordered (front-to-back) child traversal and per-ray mailboxing.
 
@@ -64,17 +63,12 @@ class Octree(Accelerator):
     NAME = "octree"
     OPTIONS = {"max_leaf_size": 8, "max_depth": 16, "dtype": "float32"}
     Layout = OctreeLayout
-    _k_closest = staticmethod(_traverse.closest)
-    _k_any = staticmethod(_traverse.any_hit)
-    _k_count = staticmethod(_traverse.count)
-    _k_fill = staticmethod(_traverse.fill)
+    kernels = _traverse
 
     def _build(self, scene, o):
         leaf = check_int("max_leaf_size", o["max_leaf_size"], 1, 1 << 20)
         depth = check_int("max_depth", o["max_depth"], 0, MAX_DEPTH)
-        tris, valid = triangle_arrays(scene, self.dtype)
-        ids = np.flatnonzero(valid).astype(np.int64)
-        tris = np.ascontiguousarray(tris[ids])
+        tris, ids = valid_triangles(scene, self.dtype)
         m = len(ids)
         if m == 0:
             self.layout = OctreeLayout(np.zeros(4), np.zeros((0, 2), np.int32), np.zeros(0, np.int32), tris, ids)

@@ -20,7 +20,7 @@ from numba import types
 from numba.typed import List
 
 from .._config import kernel
-from .._geometry import tri_box_overlap
+from .._kernels.triangles import tri_box_overlap
 
 
 @kernel

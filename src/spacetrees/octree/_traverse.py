@@ -1,7 +1,7 @@
 """Octree traversal: children visited in the order the ray meets them, front to back.
 
 An interior cell is crossed as three implicit binary splits at its mid-planes (x, then y, then z),
-each handled like a k-d tree node (:func:`spacetrees.kdtree._shared.plane_split`: near side first,
+each handled like a k-d tree node (:func:`spacetrees._kernels.planes.plane_split`: near side first,
 far side pushed with its parametric interval). This visits exactly the one to four children the ray
 pierces (a ray grazing a mid-plane within rounding visits both sides), in the order it meets them: an
 ordered scheme equivalent to the parametric traversal of Revelles, Urena and Lastra, "An Efficient
@@ -26,8 +26,12 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
-from .._geometry import INF, closer, ray_begin, ray_interval_box, ray_watertight, tri_hit, widen
-from ..kdtree._shared import MAILBOX, mailbox_seen, plane_split, push_hit, t_err, unique_hits
+from .._kernels.floats import INF, t_err, widen
+from .._kernels.hits import MAILBOX, closer, mailbox_seen, push_hit, unique_hits
+from .._kernels.rays import ray_begin, ray_watertight
+from .._kernels.triangles import tri_hit
+from .._kernels.volumes import ray_interval_box
+from .._kernels.planes import plane_split
 from ._build import child_center
 
 #: Largest accepted depth bound.
