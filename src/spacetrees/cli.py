@@ -7,27 +7,9 @@ import argparse
 import importlib
 import sys
 
+from ._cliargs import scene_arg as _scene_arg, size_arg as _size
+
 _PLUGINS = ("spacetrees.bench", "spacetrees.bsp._cli")
-
-
-def _size(text):
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must look like 512x384, got {text!r}") from None
-    if w < 1 or h < 1:
-        raise argparse.ArgumentTypeError("size must be positive")
-    return w, h
-
-
-def _scene_arg(text):
-    """A mesh path or the name of a built-in scene."""
-    from .demo import demo_scene, demo_scenes
-    from .scene import load
-
-    if text in demo_scenes():
-        return demo_scene(text)
-    return load(text)
 
 
 def build_parser():
