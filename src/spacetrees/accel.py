@@ -19,7 +19,9 @@ import numpy as np
 from . import _config
 from ._validate import check_dtype, check_options
 from ._kernels.hits import package_hits
+from ._kernels.queries import ANY, CLOSEST, COUNT, FILL, no_outputs
 from ._kernels.rays import prepare_rays
+from ._kernels.triangles import prim_blocks, triangle_arrays
 from .scene import Scene
 
 FORMAT_VERSION = 1
@@ -197,13 +199,10 @@ class Accelerator:
 
     Subclasses set ``NAME`` and ``OPTIONS`` and implement :meth:`_build` (fill ``self.layout``, a
     NamedTuple of flat arrays) and :meth:`_kernel_args` (the layout arrays passed first to each
-    kernel), and point ``kernels`` at the structure's traversal module, which defines four compiled
-    kernels with these signatures after the layout arrays::
+    kernel), and point ``kernels`` at the structure's traversal module, which defines the compiled
+    entry point of :mod:`spacetrees._kernels.queries`, after the layout arrays::
 
-        closest(O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters)
-        any_hit(O, D, TMIN, TMAX, out_prim, counters)
-        count(O, D, TMIN, TMAX, out_count, counters)
-        fill(O, D, TMIN, TMAX, offsets, out_prim, out_t)
+        query(O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, offsets, counters)
 
     ``O, D`` are (n, 3) float64 rays, ``TMIN, TMAX`` (n,) float64; ``counters`` is (n, 3) int64
     (nodes, tests, mailbox skips) or (0, 3) when statistics are not wanted. Primitive ids written
@@ -211,7 +210,7 @@ class Accelerator:
     """
 
     NAME = "abstract"
-    #: The structure's traversal module (``closest``, ``any_hit``, ``count``, ``fill``).
+    #: The structure's traversal module (its ``query`` kernel).
     kernels = None
     OPTIONS: dict = {"dtype": "float32"}
     #: Queries the structure answers: every ray query (:data:`RAY_QUERIES`), plus the structure's own
@@ -231,6 +230,7 @@ class Accelerator:
         self._build(scene, self.options)
         self.build_seconds = time.perf_counter() - t0
         self._normals = None
+        self._stored_tris = None
 
     # ------------------------------------------------------------------ to implement
     def _build(self, scene, options):  # pragma: no cover - abstract
@@ -263,15 +263,7 @@ class Accelerator:
         -------
         Hits, or (Hits, RayStats) when ``stats``.
         """
-        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
-        n = len(O)
-        t = np.empty(n)
-        prim = np.empty(n, np.int64)
-        u = np.empty(n)
-        v = np.empty(n)
-        counters = np.zeros((n if stats else 0, 3), np.int64)
-        if n:
-            self._run(self.kernels.closest, threads, O, D, TMIN, TMAX, t, prim, u, v, counters)
+        t, prim, u, v, counters, shape = self._query(CLOSEST, origins, directions, tmin, tmax, stats, threads)
         hits = self._package(t, prim, u, v, shape)
         return (hits, self._stats(counters, shape)) if stats else hits
 
@@ -281,32 +273,18 @@ class Accelerator:
         Parameters are those of :meth:`intersect`. Returns a (...) bool array (and :class:`RayStats`
         when ``stats``).
         """
-        prim, counters, shape = self._any(origins, directions, tmin, tmax, stats, threads)
+        _, prim, _, _, counters, shape = self._query(ANY, origins, directions, tmin, tmax, stats, threads)
         result = (prim >= 0).reshape(shape)
         return (result, self._stats(counters, shape)) if stats else result
 
     def occluder(self, origins, directions, tmin=0.0, tmax=np.inf, *, threads=None):
         """Like :meth:`occluded` but returns the id of *a* blocking triangle (not the nearest), -1 if none."""
-        prim, _, shape = self._any(origins, directions, tmin, tmax, False, threads)
+        _, prim, _, _, _, shape = self._query(ANY, origins, directions, tmin, tmax, False, threads)
         return prim.reshape(shape)
-
-    def _any(self, origins, directions, tmin, tmax, stats, threads):
-        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
-        n = len(O)
-        prim = np.full(n, -1, np.int64)
-        counters = np.zeros((n if stats else 0, 3), np.int64)
-        if n:
-            self._run(self.kernels.any_hit, threads, O, D, TMIN, TMAX, prim, counters)
-        return prim, counters, shape
 
     def count(self, origins, directions, tmin=0.0, tmax=np.inf, *, stats=False, threads=None):
         """Number of distinct triangles each ray meets in ``[tmin, tmax]``: a (...) int64 array."""
-        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
-        n = len(O)
-        out = np.zeros(n, np.int64)
-        counters = np.zeros((n if stats else 0, 3), np.int64)
-        if n:
-            self._run(self.kernels.count, threads, O, D, TMIN, TMAX, out, counters)
+        _, out, _, _, counters, shape = self._query(COUNT, origins, directions, tmin, tmax, stats, threads)
         result = out.reshape(shape)
         return (result, self._stats(counters, shape)) if stats else result
 
@@ -316,24 +294,95 @@ class Accelerator:
         n = len(O)
         counts = np.zeros(n, np.int64)
         counters = np.zeros((n if stats else 0, 3), np.int64)
+        none_f, none_i = no_outputs()
         if n:
-            self._run(self.kernels.count, threads, O, D, TMIN, TMAX, counts, counters)
+            self._run(COUNT, threads, O, D, TMIN, TMAX, none_f, counts, none_f, none_f, none_i, counters)
         offsets = np.zeros(n + 1, np.int64)
         np.cumsum(counts, out=offsets[1:])
         total = int(offsets[-1])
         prim = np.empty(total, np.int64)
         t = np.empty(total)
         if total:
-            self._run(self.kernels.fill, threads, O, D, TMIN, TMAX, offsets, prim, t)
+            self._run(FILL, threads, O, D, TMIN, TMAX, t, prim, none_f, none_f, offsets, counters[:0])
         ray = np.repeat(np.arange(n, dtype=np.int64), counts)
         result = AllHits(ray, prim, t)
         return (result, self._stats(counters, shape)) if stats else result
 
+    def blocks(self, origins, directions, prims, tmin=0.0, tmax=np.inf, *, threads=None):
+        """Whether one given triangle per ray meets the ray: the test behind shadow caching.
+
+        The triangle is tested as the structure stores it (in its ``dtype``), with the same watertight
+        test its traversal uses, so a cached answer is always the answer the structure would give.
+
+        Parameters
+        ----------
+        origins, directions : (..., 3) float
+            Rays, as for :meth:`intersect`.
+        prims : (...) int
+            Scene triangle id to test per ray; ``-1`` for none (answer False).
+        tmin, tmax : float or (...) float
+
+        Returns
+        -------
+        (...) bool
+
+        Examples
+        --------
+        >>> import spacetrees as st
+        >>> accel = st.build(st.demo_scene("cornell"), "brute")
+        >>> hit = accel.intersect([0.0, 0.0, 0.0], [0.0, 0.0, -1.0])
+        >>> bool(accel.blocks([0.0, 0.0, 0.0], [0.0, 0.0, -1.0], hit.prim)), bool(accel.blocks([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], hit.prim))
+        (True, False)
+        """
+        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
+        p = np.asarray(prims)
+        if p.dtype.kind not in "iu":
+            raise TypeError(f"prims must be an integer array, got dtype {p.dtype}")
+        try:
+            p = np.ascontiguousarray(np.broadcast_to(p, shape), np.int64).reshape(-1)
+        except ValueError:
+            raise ValueError(f"prims of shape {p.shape} does not broadcast to the ray shape {shape}") from None
+        if p.size and (p.min() < -1 or p.max() >= self.scene.n_triangles):
+            raise ValueError(f"prims must lie in [-1, {self.scene.n_triangles}), got {p.min()}..{p.max()}")
+        if self._stored_tris is None:
+            self._stored_tris = triangle_arrays(self.scene, self.dtype)[0]
+        out = np.zeros(len(O), bool)
+        if len(O):
+            previous = _config.set_threads(threads)
+            try:
+                prim_blocks(self._stored_tris, p, O, D, TMIN, TMAX, out)
+            finally:
+                if threads is not None:
+                    _config.set_threads(previous)
+        return out.reshape(shape)
+
     # ------------------------------------------------------------------ helpers
-    def _run(self, kernel, threads, *args):
+    def _query(self, mode, origins, directions, tmin, tmax, stats, threads):
+        """Run a per-ray query (``CLOSEST``, ``ANY`` or ``COUNT``) over validated rays; returns the
+        output arrays ``t, prim, u, v`` (``prim`` holds the count for ``COUNT``; unused ones are
+        empty), the counters and the ray shape."""
+        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
+        n = len(O)
+        none_f, none_i = no_outputs()
+        per_ray = mode == CLOSEST
+        t = np.empty(n) if per_ray else none_f
+        u = np.empty(n) if per_ray else none_f
+        v = np.empty(n) if per_ray else none_f
+        prim = np.empty(n, np.int64)
+        counters = np.zeros((n if stats else 0, 3), np.int64)
+        if n:
+            self._run(mode, threads, O, D, TMIN, TMAX, t, prim, u, v, none_i, counters)
+        return t, prim, u, v, counters, shape
+
+    def _run(self, mode, threads, *args):
+        """Call the structure's ``query`` kernel with its layout arrays, in ``threads`` threads."""
         previous = _config.set_threads(threads)
         try:
-            kernel(*self._kernel_args(), *args)
+            query = getattr(self.kernels, "query", None)
+            if query is not None:
+                query(*self._kernel_args(), *args[:4], mode, *args[4:])
+            else:  # TEMPORARY: a structure still on four kernels
+                _legacy(self.kernels, self._kernel_args(), mode, *args)
         finally:
             if threads is not None:
                 _config.set_threads(previous)
@@ -404,12 +453,26 @@ class Accelerator:
         self.scene = scene
         self.build_seconds = build_seconds
         self._normals = None
+        self._stored_tris = None
         self.layout = self.Layout(**layout_arrays)
         self._restore()
         return self
 
     def _restore(self):
         """Hook for subclasses that derive attributes from ``self.layout`` after loading."""
+
+
+def _legacy(k, layout, mode, O, D, TMIN, TMAX, t, prim, u, v, offsets, counters):
+    if mode == CLOSEST:
+        k.closest(*layout, O, D, TMIN, TMAX, t, prim, u, v, counters)
+    elif mode == ANY:
+        prim[:] = -1
+        k.any_hit(*layout, O, D, TMIN, TMAX, prim, counters)
+    elif mode == COUNT:
+        prim[:] = 0
+        k.count(*layout, O, D, TMIN, TMAX, prim, counters)
+    else:
+        k.fill(*layout, O, D, TMIN, TMAX, offsets, prim, t)
 
 
 def load_structure(path):

@@ -115,10 +115,10 @@ class Camera:
             Up axis of the scene; default ``scene.up`` when set (meshes read by :func:`load`), else z.
             ``direction`` is turned with it (z-up to y-up maps ``(x, y, z)`` to ``(x, z, -y)``).
         """
-        view = getattr(scene, "default_view", None)
+        view = scene.default_view
         if view is not None:
             return cls(view["eye"], view["target"], view.get("up", (0, 0, 1)), view.get("fov", fov), width, height)
-        up = np.asarray(up if up is not None else (getattr(scene, "up", None) or (0.0, 0.0, 1.0)), float)
+        up = np.asarray(up if up is not None else (scene.up or (0.0, 0.0, 1.0)), float)
         if up.shape != (3,) or not np.all(np.isfinite(up)) or not np.any(up):
             raise ValueError(f"up must be a non-zero finite 3-vector, got {up!r}")
         up = up / np.linalg.norm(up)

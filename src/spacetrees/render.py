@@ -16,12 +16,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from numba import prange
-
-from ._config import parallel_kernel
-from ._kernels.floats import INF
-from ._kernels.rays import ray_setup
-from ._kernels.triangles import tri_hit
 from .camera import Camera, from_z_up
 
 _PALETTE = np.array([
@@ -30,30 +24,17 @@ _PALETTE = np.array([
 ])
 
 
-@parallel_kernel
-def _cached_test(tris, cand, O, D, TMIN, TMAX, out):
-    """``out[i] = True`` where triangle ``cand[i]`` (>= 0) blocks ray ``i`` within ``[TMIN, TMAX]``."""
-    for i in prange(O.shape[0]):
-        j = cand[i]
-        out[i] = False
-        if j < 0 or not (TMIN[i] <= TMAX[i]):
-            continue
-        kx, ky, kz, sx, sy, sz = ray_setup(D[i, 0], D[i, 1], D[i, 2])
-        t, u, v = tri_hit(tris, j, O[i, kx], O[i, ky], O[i, kz], kx, ky, kz, sx, sy, sz, TMIN[i], TMAX[i])
-        out[i] = t < INF
-
-
 def default_lights(scene):
     """Two point lights above the scene: a key light and a weaker fill light, as ``(positions, intensities)``."""
     lo, hi = scene.bounds
     c = (lo + hi) / 2
     r = max(float(np.linalg.norm(hi - lo)) / 2, 1e-9)
-    view = getattr(scene, "default_view", None)
+    view = scene.default_view
     if view is not None:  # light the part of the scene the default camera looks at
         c = np.asarray(view["target"], float)
         r = float(np.linalg.norm(np.asarray(view["eye"], float) - c)) * 0.8
     offsets = np.array([[0.6, -0.9, 1.4], [-1.2, -0.2, 0.8]])  # z-up; turned to the scene's up axis
-    pos = c + from_z_up(offsets, getattr(scene, "up", None) or (0.0, 0.0, 1.0)) * r
+    pos = c + from_z_up(offsets, scene.up or (0.0, 0.0, 1.0)) * r
     return pos, np.array([0.75, 0.3])
 
 
@@ -96,7 +77,6 @@ def render(accel, camera, *, lights=None, shadows=True, shadow_cache=True, bounc
     if len(reflectivity) < len(scene.names):
         reflectivity = np.concatenate([reflectivity, np.zeros(len(scene.names) - len(reflectivity))])
     colours = _PALETTE[np.arange(max(len(scene.names), 1)) % len(_PALETTE)]
-    tris = np.ascontiguousarray(scene.vertices[scene.faces].reshape(-1, 9))
     lo, hi = scene.bounds
     eps = 1e-5 * max(float(np.linalg.norm(hi - lo)), 1e-9)
     h, w = camera.height, camera.width
@@ -138,7 +118,7 @@ def render(accel, camera, *, lights=None, shadows=True, shadow_cache=True, bounc
             if shadows and lit.any():
                 t0 = time.perf_counter()
                 idx = np.flatnonzero(lit)
-                blocked = _shadow(accel, tris, p_off[idx], to_l[idx], pix[idx], w, shadow_cache, threads, stats)
+                blocked = _shadow(accel, p_off[idx], to_l[idx], pix[idx], w, shadow_cache, threads, stats)
                 vis[idx] = ~blocked
                 stats["seconds"].setdefault("shadow", 0.0)
                 stats["seconds"]["shadow"] += time.perf_counter() - t0
@@ -158,7 +138,7 @@ def render(accel, camera, *, lights=None, shadows=True, shadow_cache=True, bounc
     return (img * 255 + 0.5).astype(np.uint8), stats
 
 
-def _shadow(accel, tris, origins, to_light, pix, width, use_cache, threads, stats):
+def _shadow(accel, origins, to_light, pix, width, use_cache, threads, stats):
     """Occlusion of shadow rays ``origins + s * to_light``, s in [0, 1 - 1e-6]."""
     n = len(origins)
     stats["shadow_rays"] += n
@@ -179,8 +159,7 @@ def _shadow(accel, tris, origins, to_light, pix, width, use_cache, threads, stat
     for a, b in zip(starts, ends):
         sel = order[a:b]
         cand = last[col[sel]]
-        hit_cached = np.zeros(len(sel), bool)
-        _cached_test(tris, cand, O[sel], D[sel], tmin[sel], tmax[sel], hit_cached)
+        hit_cached = accel.blocks(O[sel], D[sel], cand, tmin[sel], tmax[sel], threads=threads)
         stats["shadow_cache_hits"] += int(hit_cached.sum())
         rest = sel[~hit_cached]
         occ = np.full(len(sel), -1, np.int64)
@@ -217,16 +196,37 @@ def render_to_file(scene, path, structure="bvh", size=(512, 512), bounces=1, thr
     return image, stats
 
 
+#: ``spacetrees demo`` renders with a structure only when the cost model ``n*B + m*I`` (``n`` nodes and
+#: ``m`` triangle tests per ray, counted on a subset of the rays first) predicts that its primary rays
+#: take less than this many seconds on one core; slower ones are measured on the subset alone.
+DEMO_FULL_SECONDS = 2.0
+#: Cost-model constants for that prediction (seconds per node visit and per triangle test; the fit of
+#: ``spacetrees bench`` gives 4.7-6.2 ns and 6.8-7.5 ns on a 2-core EPYC).
+DEMO_B, DEMO_I = 6e-9, 7.5e-9
+#: Rays (spread over the image) on which every structure's work is counted first.
+DEMO_SUBSET = 8192
+
+
 def run_demo(scene_name="stadium", path="demo.png", size=(512, 384), structures=None, threads=None):
     """``spacetrees demo``: build every structure over a built-in scene, render it, print a table.
 
     Every structure renders the same image (checked pixel for pixel against the BVH's image, so the
     table doubles as an agreement test), and its build time, memory, primary-ray throughput and
-    per-ray work (nodes or cells visited, triangle tests) are printed.
+    per-ray work (nodes or cells visited, triangle tests) are printed. A structure whose primary rays
+    the cost model predicts to take longer than :data:`DEMO_FULL_SECONDS` (from its work counted on
+    :data:`DEMO_SUBSET` rays spread over the image; e.g. the uniform grid on the teapot in a stadium,
+    ~10,000 triangle tests per ray) is measured on that subset only, its hits compared with the BVH's
+    on the same rays, and the table says so.
+
+    Returns
+    -------
+    list of dict
+        One row per structure (``structure``, ``build_s``, ``MB``, ``Mrays_s``, ``rays``, ``nodes``,
+        ``tests``, ``render_s``, ``cache``, ``image``; or ``error``).
     """
     from tqdm import tqdm
 
-    from .accel import build, structures as all_structures
+    from .accel import build, structure_class, structures as all_structures
     from .demo import demo_scene
 
     scene = demo_scene(scene_name)
@@ -235,13 +235,17 @@ def run_demo(scene_name="stadium", path="demo.png", size=(512, 384), structures=
         names = ["bvh"] + [s for s in names if s != "bvh"]
     cam = Camera.default_for(scene, width=size[0], height=size[1])
     O, D = cam.rays()
+    O = np.broadcast_to(O, D.shape)
+    n = len(D)
+    sub = np.unique(np.linspace(0, n - 1, min(n, DEMO_SUBSET)).astype(np.int64))
     print(f"scene {scene_name}: {scene.n_triangles} triangles, {len(scene.names)} geometries; "
           f"image {size[0]}x{size[1]}, shadow rays toward 2 lights, 1 mirror bounce")
     rows = []
     reference = None
-    from .accel import structure_class
-
-    for name in tqdm(names, desc="structures", unit="structure"):
+    reference_hits = None
+    bar = tqdm(names, desc="structures", unit="structure")
+    for name in bar:
+        bar.set_postfix_str(name)
         limit = getattr(structure_class(name), "BENCH_MAX_TRIANGLES", None)
         if limit is not None and scene.n_triangles > limit and structures is None:
             rows.append({"structure": name, "error": f"skipped: builds slowly above {limit} triangles "
@@ -252,37 +256,60 @@ def run_demo(scene_name="stadium", path="demo.png", size=(512, 384), structures=
         except Exception as exc:  # report and go on: one broken structure must not hide the others
             rows.append({"structure": name, "error": f"{type(exc).__name__}: {exc}"})
             continue
-        accel.intersect(O[:64], D[:64], threads=threads)  # compile / warm up
-        t0 = time.perf_counter()
-        accel.intersect(O, D, threads=threads)
-        primary = time.perf_counter() - t0
-        _, st = accel.intersect(O, D, stats=True, threads=threads)
-        image, rstats = render(accel, cam, threads=threads)
-        if reference is None:
-            reference = image
-            save_image(image, path)
-            same = "reference"
+        Os, Ds = np.ascontiguousarray(O[sub]), D[sub]
+        sub_hits, st = accel.intersect(Os, Ds, stats=True, threads=threads)  # (compiles on first use)
+        predicted = n * (DEMO_B * st.nodes.mean() + DEMO_I * st.tests.mean())
+        full = predicted <= DEMO_FULL_SECONDS
+        if full:
+            accel.intersect(O[:64], D[:64], threads=threads)
+            t0 = time.perf_counter()
+            accel.intersect(O, D, threads=threads)
+            primary = time.perf_counter() - t0
+            _, st = accel.intersect(O, D, stats=True, threads=threads)
         else:
-            diff = np.any(image != reference, axis=-1).mean()
-            same = "identical" if diff == 0 else f"{100 * diff:.3f}% px differ"
-        rows.append({
-            "structure": name, "build_s": accel.build_seconds, "MB": accel.nbytes / 1e6,
-            "Mrays_s": len(O) / primary / 1e6, "nodes": float(st.nodes.mean()), "tests": float(st.tests.mean()),
-            "render_s": rstats["seconds"]["total"], "cache": rstats["shadow_cache_hits"] / max(1, rstats["shadow_rays"]),
-            "image": same,
-        })
-    _print_table(rows)
-    print(f"wrote {path}")
+            t0 = time.perf_counter()
+            accel.intersect(Os, Ds, threads=threads)
+            primary = time.perf_counter() - t0
+        row = {"structure": name, "build_s": accel.build_seconds, "MB": accel.nbytes / 1e6,
+               "Mrays_s": len(st.nodes) / max(primary, 1e-9) / 1e6, "rays": len(st.nodes),
+               "nodes": float(st.nodes.mean()), "tests": float(st.tests.mean())}
+        if reference_hits is None:
+            reference_hits = sub_hits
+        if full:
+            image, rstats = render(accel, cam, threads=threads)
+            row["render_s"] = rstats["seconds"]["total"]
+            row["cache"] = rstats["shadow_cache_hits"] / max(1, rstats["shadow_rays"])
+            if reference is None:
+                reference = image
+                save_image(image, path)
+                row["image"] = "reference"
+            else:
+                diff = np.any(image != reference, axis=-1).mean()
+                row["image"] = "identical" if diff == 0 else f"{100 * diff:.3f}% px differ"
+        else:
+            same = np.array_equal(sub_hits.prim, reference_hits.prim)
+            row["image"] = (f"not rendered (slow); hits {'identical' if same else 'DIFFER'} on {len(sub)} rays")
+        rows.append(row)
+    if reference is None:
+        print("no structure rendered the image")
+    _print_table(rows, n)
+    if reference is not None:
+        print(f"wrote {path}")
     return rows
 
 
-def _print_table(rows):
-    head = f"{'structure':<12} {'build s':>8} {'MB':>8} {'Mrays/s':>8} {'nodes/ray':>10} {'tests/ray':>10} {'render s':>9} {'shadow cache':>12}  image"
+def _print_table(rows, n_rays):
+    head = (f"{'structure':<12} {'build s':>8} {'MB':>8} {'Mrays/s':>8} {'rays':>7} {'nodes/ray':>10} {'tests/ray':>10} "
+            f"{'render s':>9} {'shadow cache':>12}  image")
     print(head)
     print("-" * len(head))
     for r in rows:
         if "error" in r:
             print(f"{r['structure']:<12} {r['error'] if r['error'].startswith('skipped') else 'failed: ' + r['error']}")
             continue
-        print(f"{r['structure']:<12} {r['build_s']:>8.3f} {r['MB']:>8.1f} {r['Mrays_s']:>8.2f} {r['nodes']:>10.1f} "
-              f"{r['tests']:>10.1f} {r['render_s']:>9.3f} {100 * r['cache']:>11.1f}%  {r['image']}")
+        render_s = f"{r['render_s']:>9.3f}" if "render_s" in r else f"{'-':>9}"
+        cache = f"{100 * r['cache']:>11.1f}%" if "cache" in r else f"{'-':>12}"
+        print(f"{r['structure']:<12} {r['build_s']:>8.3f} {r['MB']:>8.1f} {r['Mrays_s']:>8.2f} {r['rays']:>7} "
+              f"{r['nodes']:>10.1f} {r['tests']:>10.1f} {render_s} {cache}  {r['image']}")
+    print(f"(Mrays/s, nodes and tests over the 'rays' column: all {n_rays} camera rays, or a subset spread over the "
+          f"image for a structure too slow to render here)")

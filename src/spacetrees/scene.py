@@ -23,14 +23,41 @@ class Scene:
         Defaults to zeros.
     names : sequence of str, optional
         Name of each geometry id.
+    up : (3,) float, optional
+        The scene's up axis, used by :meth:`Camera.default_for` and the default lights (``None``: z).
+    default_view : dict, optional
+        A view that frames the scene: ``{"eye": (3,), "target": (3,), "fov": degrees}`` and optionally
+        ``"up"`` (built-in scenes carry one).
+    cells : spacetrees.painter.Cells, optional
+        Cells and portals of an indoor scene, for portal culling when painting.
+    camera_path : (k, 3) float, optional
+        Points a fly-through walks along.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    geom : (m,) int32
+    names : list of str
+    up, default_view, cells, camera_path
+        As given (``None`` when not), settable.
 
     Raises
     ------
     ValueError, TypeError
         Naming ``vertices``, ``faces`` or ``geom`` and what was expected.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import spacetrees as st
+    >>> scene = st.Scene([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    >>> scene.n_triangles, scene.bounds.tolist()
+    (1, [[0.0, 0.0, 0.0], [1.0, 1.0, 0.0]])
     """
 
-    def __init__(self, vertices, faces, geom=None, names=None):
+    def __init__(self, vertices, faces, geom=None, names=None, *, up=None, default_view=None, cells=None,
+                 camera_path=None):
         v = as_float_array(vertices, "vertices")
         if v.ndim != 2 or v.shape[1] != 3:
             raise ValueError(f"vertices must have shape (n, 3), got {v.shape}")
@@ -63,6 +90,10 @@ class Scene:
         self.geom = g
         n_geom = int(g.max()) + 1 if g.size else 1
         self.names = list(names) if names is not None else [f"geometry_{i}" for i in range(n_geom)]
+        self.up = None if up is None else tuple(float(x) for x in as_float_array(up, "up").reshape(3))
+        self.default_view = default_view
+        self.cells = cells
+        self.camera_path = None if camera_path is None else as_float_array(camera_path, "camera_path", last_dim=3)
 
     # ------------------------------------------------------------------ constructors
     @classmethod

@@ -13,8 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._config import inline_kernel, kernel
+from numba import prange
+
+from .._config import inline_kernel, kernel, parallel_kernel
 from .floats import INF
+from .rays import ray_setup
 
 
 @inline_kernel
@@ -233,3 +236,17 @@ def valid_triangles(scene, dtype):
     tris, valid = triangle_arrays(scene, dtype)
     ids = np.flatnonzero(valid).astype(np.int64)
     return np.ascontiguousarray(tris[ids]), ids
+
+
+@parallel_kernel
+def prim_blocks(tris, prims, O, D, TMIN, TMAX, out):
+    """``out[i] = True`` where triangle row ``prims[i]`` (>= 0) of ``tris`` meets ray ``i`` within
+    ``[TMIN[i], TMAX[i]]`` (the watertight test; ``prims[i] = -1`` or an invalid ray: False)."""
+    for i in prange(O.shape[0]):
+        j = prims[i]
+        out[i] = False
+        if j < 0 or not (TMIN[i] <= TMAX[i]):
+            continue
+        kx, ky, kz, sx, sy, sz = ray_setup(D[i, 0], D[i, 1], D[i, 2])
+        t, u, v = tri_hit(tris, j, O[i, kx], O[i, ky], O[i, kz], kx, ky, kz, sx, sy, sz, TMIN[i], TMAX[i])
+        out[i] = t < INF

@@ -22,6 +22,7 @@ from numba import prange
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._kernels.floats import INF, SLAB_SCALE, widen
 from .._kernels.hits import closer, sort_hits
+from .._kernels.queries import ANY, CLOSEST, FILL, count_work, record
 from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
 from .._kernels.volumes import slab
@@ -121,14 +122,10 @@ def _ray_start(root, O, D, TMIN, TMAX, i, scale, empty):
     return (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz)
 
 
-#: Walk modes: what a leaf hit does.
-CLOSEST, ANY, COUNT, FILL = 0, 1, 2, 3
-
-
 @inline_kernel
 def _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, mode, out_prim, out_t, offset,
           stack_i, stack_c, stack_t, hit_t, hit_i, hit_c):
-    """Ordered stack walk of ray ``i`` (inlined, ``mode`` a constant at each call site).
+    """Ordered stack walk of ray ``i`` for query ``mode`` (:mod:`spacetrees._kernels.queries`).
 
     ``CLOSEST`` shrinks ``tmax`` to each nearer hit and skips popped subtrees that start beyond it;
     ``ANY`` stops at the first hit; ``COUNT`` counts every hit and ``FILL`` also writes them to
@@ -212,80 +209,25 @@ def _scratch():
 
 
 @parallel_kernel
-def closest(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
+def query(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, offsets,
+          counters):
+    """Every query of :mod:`spacetrees._kernels.queries` (``mode`` a runtime value), rays in parallel
+    chunks of ``RAY_CHUNK``, each chunk with its own stack."""
     n = O.shape[0]
-    want = counters.shape[0] > 0
     empty = nodes.shape[0] == 0
     scale = _scale(root)
-    no_p = np.empty(0, np.int64)
-    no_t = np.empty(0)
     for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
         stack_i, stack_c, stack_t, hit_t, hit_i, hit_c = _scratch()
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            t, p, u, v, _, visits, tests = _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale,
-                                                 empty, CLOSEST, no_p, no_t, 0,
-                                                 stack_i, stack_c, stack_t, hit_t, hit_i, hit_c)
-            out_t[i] = t
-            out_prim[i] = p
-            out_u[i] = u
-            out_v[i] = v
-            if want:
-                counters[i, 0] = visits
-                counters[i, 1] = tests
-                counters[i, 2] = 0
-
-
-@parallel_kernel
-def any_hit(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
-    n = O.shape[0]
-    want = counters.shape[0] > 0
-    empty = nodes.shape[0] == 0
-    scale = _scale(root)
-    no_p = np.empty(0, np.int64)
-    no_t = np.empty(0)
-    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
-        stack_i, stack_c, stack_t, hit_t, hit_i, hit_c = _scratch()
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            t, p, u, v, _, visits, tests = _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale,
-                                                 empty, ANY, no_p, no_t, 0,
-                                                 stack_i, stack_c, stack_t, hit_t, hit_i, hit_c)
-            out_prim[i] = p
-            if want:
-                counters[i, 0] = visits
-                counters[i, 1] = tests
-                counters[i, 2] = 0
-
-
-@parallel_kernel
-def count(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
-    n = O.shape[0]
-    want = counters.shape[0] > 0
-    empty = nodes.shape[0] == 0
-    scale = _scale(root)
-    no_p = np.empty(0, np.int64)
-    no_t = np.empty(0)
-    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
-        stack_i, stack_c, stack_t, hit_t, hit_i, hit_c = _scratch()
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            offset = 0
+            if mode == FILL:
+                offset = offsets[i]
+                if offsets[i + 1] == offset:
+                    continue
             t, p, u, v, hits, visits, tests = _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale,
-                                                    empty, COUNT, no_p, no_t, 0,
+                                                    empty, mode, out_prim, out_t, offset,
                                                     stack_i, stack_c, stack_t, hit_t, hit_i, hit_c)
-            out_count[i] = hits
-            if want:
-                counters[i, 0] = visits
-                counters[i, 1] = tests
-                counters[i, 2] = 0
-
-
-@parallel_kernel
-def fill(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
-    n = O.shape[0]
-    empty = nodes.shape[0] == 0
-    scale = _scale(root)
-    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
-        stack_i, stack_c, stack_t, hit_t, hit_i, hit_c = _scratch()
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            if offsets[i + 1] > offsets[i]:
-                _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, FILL, out_prim, out_t,
-                      offsets[i], stack_i, stack_c, stack_t, hit_t, hit_i, hit_c)
-                sort_hits(out_t, out_prim, offsets[i], offsets[i + 1])
+            if mode == FILL:
+                sort_hits(out_t, out_prim, offset, offsets[i + 1])
+            record(mode, i, t, p, u, v, hits, out_t, out_prim, out_u, out_v)
+            count_work(counters, i, visits, tests, 0)
