@@ -76,7 +76,7 @@ def timed(fn, *args, **kw):
 
 def embree_numbers(scene, O, D):
     try:
-        from spacetrees.peers import Embree
+        from spacetrees.bench.peers import Embree
     except ImportError as exc:  # pragma: no cover
         return {"available": False, "reason": str(exc)}
     peer = Embree()

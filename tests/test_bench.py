@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from spacetrees import bench, peers
+from spacetrees import bench
+from spacetrees.bench import peers
 
 TINY = ["--scenes", "cornell,sphere:triangles=320", "--structures", "bvh", "--camera", "24x16",
         "--random-rays", "500", "--stats-rays", "200", "--repeats", "1", "--no-progress"]
@@ -156,7 +157,7 @@ def test_cli_has_bench():
     from spacetrees import cli
 
     args = cli.build_parser().parse_args(["bench", "--quick", "--threads", "1"])
-    assert args.func is bench._cmd_bench and args.quick and args.threads == 1
+    assert args.func is bench.command._cmd_bench and args.quick and args.threads == 1
     cfg = bench.config_from_args(args)
     assert cfg["camera"] == (256, 256) and cfg["repeats"] == 1 and cfg["scenes"] == list(bench.QUICK_SCENES)
     assert cli.main(["bench", "--threads", "0"]) == 2
