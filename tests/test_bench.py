@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +18,15 @@ RAY_KEYS = {"query", "n", "seconds", "seconds_all", "mrays_per_s", "kernel_mrays
             "tests_per_ray", "mailbox_skips_per_ray", "stats_rays", "hit_fraction", "measured_ns_per_ray"}
 
 
+def _targets():
+    """``benchmarks/targets.py`` (the project's bars), imported from its file."""
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "targets.py"
+    spec = importlib.util.spec_from_file_location("targets", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def _config(**kw):
     base = dict(scenes=["cornell", "sphere:triangles=320"], structures=["bvh"], camera=(16, 12), random_rays=300,
                 stats_rays=100, repeats=1, progress=False, plot=False, peers=[], embree_processes=False)
@@ -26,10 +37,12 @@ def _config(**kw):
 def test_main_writes_json_plot_and_table(tmp_path, capsys):
     assert bench.main(TINY + ["--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
-    assert "Throughput" in printed and "Bars" in printed and "bvh" in printed
+    assert "Throughput" in printed and "bvh" in printed
+    assert "Bars" not in printed  # the project's targets are not the library's: benchmarks/targets.py
     assert (tmp_path / "bench.png").stat().st_size > 1000
     res = json.loads((tmp_path / "bench.json").read_text())
-    assert {"created", "config", "machine", "first_call", "scenes", "rows", "cost_model", "bars", "notes"} <= set(res)
+    assert {"created", "config", "machine", "first_call", "scenes", "rows", "cost_model", "notes"} <= set(res)
+    assert "bars" not in res
     m = res["machine"]
     assert {"cpu", "cores", "numba", "numpy", "embreex", "open3d", "threads"} <= set(m)
     assert res["config"]["threads"] == m["threads"] >= 1
@@ -70,7 +83,19 @@ def test_main_writes_json_plot_and_table(tmp_path, capsys):
     assert cm["B_ns"] >= 0 and cm["I_ns"] >= 0 and cm["rows"] == 4
     assert all("model_ns_per_ray" in e for r in res["rows"] if r["kind"] == "spacetrees"
                for k, e in r["rays"].items() if k != "shadow")
-    assert {b["bar"] for b in res["bars"]} >= {"bvh-vs-embree", "bvh-build"}
+    # the project's bars, from the bench.json the command wrote
+    targets = _targets()
+    assert targets.main([str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith("Bars") and "BVH closest hit >= 0.75x Embree: sphere:triangles=320 coherent" in printed
+    items = targets.bars(targets.load(tmp_path / "bench.json"))
+    assert {b["bar"] for b in items} >= {"bvh-vs-embree", "bvh-build"}
+    for b in items:
+        assert b["scene"] == "sphere:triangles=320"  # cornell is in no bar
+        if by[(b["scene"], "embree")]["status"] != "ok":
+            assert b["ratio"] is None and b["met"] is None
+        elif b["bar"] == "bvh-vs-embree":
+            assert b["ratio"] > 0 and b["met"] is (b["ratio"] >= 0.75) and b["kernel_ratio"] > 0
 
 
 def test_peer_unavailable_skips_and_limits(monkeypatch):
@@ -161,3 +186,38 @@ def test_cli_has_bench():
     cfg = bench.config_from_args(args)
     assert cfg["camera"] == (256, 256) and cfg["repeats"] == 1 and cfg["scenes"] == list(bench.QUICK_SCENES)
     assert cli.main(["bench", "--threads", "0"]) == 2
+
+
+def test_targets_judge_the_measured_rows(tmp_path, capsys):
+    targets = _targets()
+
+    def row(scene, structure, kind, mrays, build=1.0, status="ok"):
+        rays = {s: {"mrays_per_s": mrays, "kernel_mrays_per_s": 2 * mrays} for s in ("coherent", "incoherent")}
+        return {"scene": scene, "structure": structure, "kind": kind, "status": status, "build_seconds": build,
+                "info": {"sah_cost": 3.0}, "rays": rays if status == "ok" else {}}
+
+    res = {"scenes": [{"scene": "stadium:triangles=9", "family": "stadium"}, {"scene": "bunny", "family": "meshes"}],
+           "rows": [row("stadium:triangles=9", "bvh", "spacetrees", 1.0, build=3.0),
+                    row("stadium:triangles=9", "embree", "peer", 2.0),
+                    row("stadium:triangles=9", "grid", "spacetrees", 1.0),
+                    row("stadium:triangles=9", "nested_grid", "spacetrees", 6.0),
+                    row("bunny", "bvh", "spacetrees", 1.0),
+                    row("bunny", "kdtree", "spacetrees", 0.0, status="skipped (too big)")]}
+    items = {(b["bar"], b["scene"], b["rays"]): b for b in targets.bars(res)}
+    emb = items[("bvh-vs-embree", "stadium:triangles=9", "coherent")]
+    assert emb["ratio"] == 0.5 and emb["met"] is False and emb["kernel_ratio"] == 1.0
+    assert items[("nested-vs-grid", "stadium:triangles=9", "incoherent")]["met"] is True
+    octree = items[("octree-vs-grid", "stadium:triangles=9", "coherent")]
+    assert octree["ratio"] is None and octree["missing"] == "octree: not measured"
+    kd = items[("kdtree-vs-bvh", "bunny", "coherent")]
+    assert kd["met"] is None and kd["missing"] == "kdtree: skipped (too big)"
+    build = items[("bvh-build", "stadium:triangles=9", None)]
+    assert build["ratio"] == 3.0 and build["met"] is False and build["sah_cost"] == 3.0
+    assert not any(b["scene"] == "bunny" and b["bar"] == "bvh-vs-embree" for b in items.values())
+    (tmp_path / "bench.json").write_text(json.dumps(res))
+    assert targets.main([str(tmp_path / "bench.json")]) == 0
+    assert targets.main([str(tmp_path), "--strict", "--json", str(tmp_path / "bars.json")]) == 1
+    text = capsys.readouterr().out
+    assert "[NOT MET] BVH closest hit >= 0.75x Embree: stadium:triangles=9 coherent: ratio 0.50 (kernel alone 1.00)" \
+        in text and "[MET] nested grid >= 5x the uniform grid" in text and "[n/a] octree vs uniform grid" in text
+    assert len(json.loads((tmp_path / "bars.json").read_text())) == len(items)

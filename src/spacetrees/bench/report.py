@@ -115,17 +115,6 @@ def format_report(results):
                 body.append([r["scene"], r["structure"], s, f"{a['hit_mismatches']}/{a['rays']}" if a else "-",
                              _fmt(a.get("t_rel_err_max"), ".1e")])
         out += ["", "Open3D against Embree", _table(["scene", "peer", "rays", "mismatch", "t rel max"], body)]
-    out += ["", "Bars"]
-    for b in results["bars"]:
-        state = "n/a" if b["ratio"] is None else ("reported" if b["met"] is None else ("MET" if b["met"] else "NOT MET"))
-        extra = f" ({b['missing']})" if b.get("missing") else ""
-        if b.get("kernel_ratio") is not None:
-            extra += f" (kernel alone {b['kernel_ratio']:.2f})"
-        if b.get("sah_cost") is not None:
-            extra += f" (SAH cost {b['sah_cost']:.1f})"
-        ratio = "-" if b["ratio"] is None else f"{b['ratio']:.2f}"
-        out.append(f"  [{state}] {b['text']}: {b['scene']}{' ' + b['rays'] if b['rays'] else ''}: "
-                   f"ratio {ratio}{extra}")
     fc = results.get("first_call", {})
     if fc:
         out += ["", "First calls (Numba compilation or cache loading, excluded from the timings above): " + "; ".join(

@@ -10,7 +10,6 @@ import traceback
 import numpy as np
 
 from . import peers as peer_mod
-from .bars import bars
 from .machine import machine_info
 from .measure import effective_threads, numba_threads, ratios, row, status_line
 from .measure_peers import (agree_row, measure_embree, measure_embree_processes, measure_embree_shadow,
@@ -192,7 +191,6 @@ def run(config):
         "scenes": scene_rows,
         "rows": rows,
         "cost_model": model,
-        "bars": bars(rows, scene_rows),
         "notes": notes + _standard_notes(config, threads),
     }
 
