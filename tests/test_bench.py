@@ -221,3 +221,22 @@ def test_targets_judge_the_measured_rows(tmp_path, capsys):
     assert "[NOT MET] BVH closest hit >= 0.75x Embree: stadium:triangles=9 coherent: ratio 0.50 (kernel alone 1.00)" \
         in text and "[MET] nested grid >= 5x the uniform grid" in text and "[n/a] octree vs uniform grid" in text
     assert len(json.loads((tmp_path / "bars.json").read_text())) == len(items)
+
+
+def test_structures_and_their_queries_come_from_the_registry(monkeypatch):
+    import spacetrees as st
+    from spacetrees.accel import RAY_QUERIES, structure_class
+    from spacetrees.bench import measure_structures
+
+    assert measure_structures.structure_names() == [s for s in st.structures() if s != "brute"]
+    assert measure_structures.structure_names(["brute"]) == ["brute"]
+    with pytest.raises(ValueError, match="unknown structure"):
+        measure_structures.structure_names(["nope"])
+    # a structure that answers no occlusion query is given no shadow rays
+    monkeypatch.setattr(structure_class("bvh"), "CAPABILITIES", RAY_QUERIES - {"occluded"})
+    res = bench.run(_config(scenes=["cornell"]))
+    e = res["rows"][0]["rays"]
+    assert e["shadow"] == {"query": "occluded", "n": res["scenes"][0]["rays"]["shadow"],
+                           "status": "skipped (bvh has no occluded query)"}
+    assert e["coherent"]["mrays_per_s"] > 0 and "occluded_seconds" not in res["first_call"]["bvh"]
+    assert "shadow: skipped (bvh has no occluded query)" in bench.format_report(res)
