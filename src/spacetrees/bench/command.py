@@ -6,6 +6,7 @@ import argparse
 import warnings
 
 from .._cliargs import size_arg
+from .peers import PEERS
 from .report import format_report, write
 from .runner import make_config, run
 from .scenes import DEFAULT_SCENES, QUICK_SCENES, default_meshes_dir
@@ -33,7 +34,8 @@ def add_arguments(p):
                         "(sphere:triangles=20000), 'meshes' (every mesh in --meshes), a mesh stem or file "
                         f"(default: {','.join(DEFAULT_SCENES)})")
     p.add_argument("--structures", default=None, help="comma-separated structures (default: all but brute)")
-    p.add_argument("--peers", default="embree,open3d", help="comma-separated peers, or 'none' (default: embree,open3d)")
+    p.add_argument("--peers", default=",".join(PEERS),
+                   help=f"comma-separated peers, or 'none' (default: {','.join(PEERS)})")
     p.add_argument("--threads", type=int, default=2, help="threads for everyone (default 2)")
     p.add_argument("--repeats", type=int, default=None, help="timed runs per measurement, median taken (default 3)")
     p.add_argument("--camera", type=size_arg, default=None, help="coherent rays: camera size WxH (default 1024x1024)")
