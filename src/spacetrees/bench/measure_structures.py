@@ -10,6 +10,7 @@ import traceback
 
 import numpy as np
 
+from .._kernels.queries import ANY, CLOSEST, no_outputs
 from .._kernels.rays import prepare_rays
 from .measure import agree, median, numba_threads, rate, timed
 from .rays import QUERIES, camera_rays, strided
@@ -255,17 +256,17 @@ def _trace(acc, set_name, O32, D32, occl, repeats, threads, config, limit, ref, 
     # the traversal kernel alone: rays validated beforehand, no result packaging
     P = prepare_rays(O, D, 0.0, 1.0 if occl else np.inf)
     none = np.zeros((0, 3), np.int64)
+    none_f, none_i = no_outputs()
     if occl:
-        out_p = np.full(m, -1, np.int64)
+        out_p = np.empty(m, np.int64)
 
         def kern():
-            out_p.fill(-1)
-            acc._run(acc.kernels.any_hit, threads, *P[:4], out_p, none)
+            acc._run(ANY, threads, *P[:4], none_f, out_p, none_f, none_f, none_i, none)
     else:
         bufs = (np.empty(m), np.empty(m, np.int64), np.empty(m), np.empty(m))
 
         def kern():
-            acc._run(acc.kernels.closest, threads, *P[:4], *bufs, none)
+            acc._run(CLOSEST, threads, *P[:4], *bufs, none_i, none)
     _, ksecs = timed(kern, reps)
     e.update(kernel_seconds=median(ksecs), kernel_seconds_all=ksecs, kernel_mrays_per_s=rate(m, median(ksecs)))
     del P
