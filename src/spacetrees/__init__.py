@@ -7,17 +7,30 @@ Quick start::
     accel = st.build(scene, "bvh")
     origins, directions = st.Camera.default_for(scene).rays()
     hits = accel.intersect(origins, directions)
+
+Examples
+--------
+>>> import spacetrees as st
+>>> scene = st.demo_scene("cornell")
+>>> accel = st.build(scene, "bvh")
+>>> origins, directions = st.Camera.default_for(scene, 16, 16).rays()
+>>> bool(accel.intersect(origins, directions).hit.all())  # inside a closed room
+True
 """
 
-from .accel import AllHits, Accelerator, Hits, RayStats, build, load_structure, structures
+from .accel import (
+    RAY_QUERIES, STRUCTURES, AllHits, Accelerator, Hits, RayStats, build, load_structure, structure_class, structures,
+)
+from .bsp import BSPTree, paint
 from .camera import Camera
 from .demo import demo_scene, demo_scenes
+from .render import default_lights, render
 from .scene import Scene, load
-from .bsp import BSPTree, paint  # noqa: E402  (a broken bsp package must fail loudly here)
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Accelerator", "AllHits", "Camera", "Hits", "RayStats", "Scene", "build", "demo_scene",
-    "demo_scenes", "load", "load_structure", "structures", "__version__",
+    "Accelerator", "AllHits", "BSPTree", "Camera", "Hits", "RAY_QUERIES", "RayStats", "STRUCTURES", "Scene",
+    "build", "default_lights", "demo_scene", "demo_scenes", "load", "load_structure", "paint", "render",
+    "structure_class", "structures", "__version__",
 ]

@@ -172,6 +172,15 @@ def build(scene, structure="bvh", **options):
     Returns
     -------
     Accelerator
+
+    Examples
+    --------
+    >>> import spacetrees as st
+    >>> scene = st.demo_scene("cornell")
+    >>> accel = st.build(scene, "bvh", max_leaf_size=4)
+    >>> hits = accel.intersect([0.0, 0.0, 0.0], [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    >>> hits.t.round(3).tolist(), hits.hit.tolist()
+    ([1.0, 1.0], [True, True])
     """
     cls = structure_class(structure)
     return cls(_as_scene(scene), **options)
@@ -262,6 +271,15 @@ class Accelerator:
         Returns
         -------
         Hits, or (Hits, RayStats) when ``stats``.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import spacetrees as st
+        >>> accel = st.build(st.demo_scene("cornell"), "bvh")
+        >>> hits, stats = accel.intersect(np.zeros(3), [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]], stats=True)
+        >>> hits.t.tolist(), hits.geom.tolist(), bool((stats.tests > 0).all())
+        ([1.0, 1.0], [0, 0], True)
         """
         t, prim, u, v, counters, shape = self._query(CLOSEST, origins, directions, tmin, tmax, stats, threads)
         hits = self._package(t, prim, u, v, shape)
@@ -272,6 +290,13 @@ class Accelerator:
 
         Parameters are those of :meth:`intersect`. Returns a (...) bool array (and :class:`RayStats`
         when ``stats``).
+
+        Examples
+        --------
+        >>> import spacetrees as st
+        >>> accel = st.build(st.demo_scene("cornell"), "bvh")
+        >>> accel.occluded([0.3, 0.1, 0.0], [[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]], tmax=[0.5, 2.0]).tolist()
+        [False, True]
         """
         _, prim, _, _, counters, shape = self._query(ANY, origins, directions, tmin, tmax, stats, threads)
         result = (prim >= 0).reshape(shape)
@@ -283,13 +308,30 @@ class Accelerator:
         return prim.reshape(shape)
 
     def count(self, origins, directions, tmin=0.0, tmax=np.inf, *, stats=False, threads=None):
-        """Number of distinct triangles each ray meets in ``[tmin, tmax]``: a (...) int64 array."""
+        """Number of distinct triangles each ray meets in ``[tmin, tmax]``: a (...) int64 array.
+
+        Examples
+        --------
+        >>> import spacetrees as st
+        >>> accel = st.build(st.demo_scene("cornell"), "kdtree")
+        >>> accel.count([0.3, 0.1, -2.0], [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]).tolist()  # floor + ceiling; nothing
+        [2, 0]
+        """
         _, out, _, _, counters, shape = self._query(COUNT, origins, directions, tmin, tmax, stats, threads)
         result = out.reshape(shape)
         return (result, self._stats(counters, shape)) if stats else result
 
     def intersect_all(self, origins, directions, tmin=0.0, tmax=np.inf, *, stats=False, threads=None):
-        """Every hit of every ray, as :class:`AllHits` (flat, sorted by ray, then t, then prim)."""
+        """Every hit of every ray, as :class:`AllHits` (flat, sorted by ray, then t, then prim).
+
+        Examples
+        --------
+        >>> import spacetrees as st
+        >>> accel = st.build(st.demo_scene("cornell"), "octree")
+        >>> every = accel.intersect_all([0.3, 0.1, -2.0], [0.0, 0.0, 1.0])
+        >>> every.t.round(6).tolist()  # floor and ceiling of the room
+        [1.0, 3.0]
+        """
         O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
         n = len(O)
         counts = np.zeros(n, np.int64)
@@ -483,6 +525,16 @@ def load_structure(path):
     ValueError
         When the file is not a spacetrees structure, is corrupt, or was written by another format
         version.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> import spacetrees as st
+    >>> accel = st.build(st.demo_scene("cornell"), "bvh")
+    >>> path = os.path.join(tempfile.mkdtemp(), "room.npz")
+    >>> accel.save(path)
+    >>> st.load_structure(path).info()["structure"]
+    'bvh'
     """
     path = os.fspath(path)
     try:

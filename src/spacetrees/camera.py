@@ -114,6 +114,18 @@ class Camera:
         up : (3,) float, optional
             Up axis of the scene; default ``scene.up`` when set (meshes read by :func:`load`), else z.
             ``direction`` is turned with it (z-up to y-up maps ``(x, y, z)`` to ``(x, z, -y)``).
+
+        Returns
+        -------
+        Camera
+
+        Examples
+        --------
+        >>> import spacetrees as st
+        >>> cam = st.Camera.default_for(st.demo_scene("cornell"), 64, 48)
+        >>> origins, directions = cam.rays()
+        >>> directions.shape
+        (3072, 3)
         """
         view = scene.default_view
         if view is not None:

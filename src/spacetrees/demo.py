@@ -168,7 +168,27 @@ def demo_scenes():
 
 
 def demo_scene(name, **params):
-    """A built-in procedural scene by name (see :func:`demo_scenes`), e.g. ``demo_scene("sphere", triangles=20000)``."""
+    """A built-in procedural scene by name (see :func:`demo_scenes`).
+
+    Parameters
+    ----------
+    name : str
+        One of :func:`demo_scenes`.
+    **params
+        The scene's own parameters (e.g. ``triangles`` for ``stadium`` and ``sphere``).
+
+    Returns
+    -------
+    Scene
+
+    Examples
+    --------
+    >>> import spacetrees as st
+    >>> st.demo_scene("sphere", triangles=20000).n_triangles
+    20480
+    >>> "stadium" in st.demo_scenes()
+    True
+    """
     if name not in _SCENES:
         raise ValueError(f"unknown demo scene {name!r}; valid names: {', '.join(_SCENES)}")
     return _SCENES[name](**params)

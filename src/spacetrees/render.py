@@ -65,6 +65,14 @@ def render(accel, camera, *, lights=None, shadows=True, shadow_cache=True, bounc
     image : (height, width, 3) uint8
     stats : dict
         Ray counts per kind, shadow-cache hits, timings.
+
+    Examples
+    --------
+    >>> import spacetrees as st
+    >>> scene = st.demo_scene("cornell")
+    >>> image, stats = st.render(st.build(scene, "bvh"), st.Camera.default_for(scene, 32, 24))
+    >>> image.shape, image.dtype.name, stats["primary_rays"]
+    ((24, 32, 3), 'uint8', 768)
     """
     scene = accel.scene
     if lights is None:
