@@ -182,3 +182,38 @@ def test_broadcasting_and_shapes(structure):
     assert accel.count([0, 0, 0], d).shape == (4, 5)
     assert h.hit.all()  # inside a closed room
     np.testing.assert_allclose(np.linalg.norm(h.normal, axis=-1), 1.0)
+
+
+#: Options that change a structure's code path (tree shape, leaf handling, mailbox, depth limits): each
+#: is checked against the oracle like the defaults are.
+VARIANTS = [
+    ("bvh", {"width": 2}), ("bvh", {"method": "median"}), ("bvh", {"max_leaf_size": 1}),
+    ("bvh", {"max_depth": 3}), ("bvh", {"width": 2, "method": "median", "dtype": "float64"}),
+    ("kdtree", {"method": "median"}), ("kdtree", {"max_depth": 2}), ("kdtree", {"method": "median", "max_leaf_size": 1}),
+    ("grid", {"mailbox": 0}), ("grid", {"resolution": 1}), ("grid", {"resolution": (7, 1, 3), "mailbox": 0}),
+    ("nested_grid", {"max_depth": 1}), ("nested_grid", {"threshold": 2, "mailbox": 0}),
+    ("octree", {"max_leaf_size": 1}), ("octree", {"max_depth": 1}), ("octree", {"max_depth": 0}),
+    ("bsp", {"heuristic": "random"}), ("bsp", {"merge_coplanar": False, "heuristic": "balanced"}),
+]
+
+
+def _variant_id(v):
+    name, opts = v
+    return name + "-" + "-".join(f"{k}={val}" for k, val in opts.items())
+
+
+@pytest.mark.parametrize("scene_name", ["stadium", "sphere", "soup"])
+@pytest.mark.parametrize("structure,options", VARIANTS, ids=[_variant_id(v) for v in VARIANTS])
+def test_option_variants_agree_with_brute(scene_name, structure, options):
+    scene = scene_by_name(scene_name)
+    dtype = options.get("dtype", "float32")
+    accel = st.build(scene, structure, **options)
+    oracle = st.build(scene, "brute", dtype=dtype)
+    o, d = random_rays(scene, 800, seed=11)
+    assert_agree(accel, oracle, o, d, rtol=RTOL[dtype], what=f"random rays, {options}")
+    o, d = axis_rays(scene, n_side=4)
+    assert_agree(accel, oracle, o, d, rtol=RTOL[dtype], what=f"axis-parallel rays, {options}")
+    if scene_name == "sphere":
+        o, d = aimed_rays(scene, 600, seed=12, kind="edge")
+        h = assert_agree(accel, oracle, o, d, rtol=RTOL[dtype], what=f"rays at edges, {options}")
+        assert h.hit.all()
