@@ -22,6 +22,8 @@ def build_parser():
     p.add_argument("--size", type=_size, default=(512, 384), help="image size WxH (default 512x384)")
     p.add_argument("--structures", default=None, help="comma-separated structures (default: all)")
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--no-warm-up", dest="warm_up", action="store_false",
+                   help="do not compile the kernels in a second process ahead of use (first runs only)")
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("render", help="ray trace a mesh file (or built-in scene) with shadows")
@@ -53,7 +55,7 @@ def _cmd_demo(args):
     from .render import run_demo
 
     structures = args.structures.split(",") if args.structures else None
-    run_demo(args.scene, args.output, args.size, structures, args.threads)
+    run_demo(args.scene, args.output, args.size, structures, args.threads, warm_up=args.warm_up)
 
 
 def _cmd_render(args):

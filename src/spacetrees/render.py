@@ -215,7 +215,7 @@ DEMO_B, DEMO_I = 6e-9, 7.5e-9
 DEMO_SUBSET = 8192
 
 
-def run_demo(scene_name="stadium", path="demo.png", size=(512, 384), structures=None, threads=None):
+def run_demo(scene_name="stadium", path="demo.png", size=(512, 384), structures=None, threads=None, warm_up=True):
     """``spacetrees demo``: build every structure over a built-in scene, render it, print a table.
 
     Every structure renders the same image (checked pixel for pixel against the BVH's image, so the
@@ -224,7 +224,9 @@ def run_demo(scene_name="stadium", path="demo.png", size=(512, 384), structures=
     the cost model predicts to take longer than :data:`DEMO_FULL_SECONDS` (from its work counted on
     :data:`DEMO_SUBSET` rays spread over the image; e.g. the uniform grid on the teapot in a stadium,
     ~10,000 triangle tests per ray) is measured on that subset only, its hits compared with the BVH's
-    on the same rays, and the table says so.
+    on the same rays, and the table says so. With ``warm_up`` a second process compiles the same
+    structures' kernels in the reverse order (:mod:`spacetrees._warmup`), so that a first run on a
+    machine compiles on both cores.
 
     Returns
     -------
@@ -235,12 +237,15 @@ def run_demo(scene_name="stadium", path="demo.png", size=(512, 384), structures=
     from tqdm import tqdm
 
     from .accel import build, structure_class, structures as all_structures
+    from ._warmup import start_background
     from .demo import demo_scene
 
-    scene = demo_scene(scene_name)
     names = structures or [s for s in all_structures() if s != "brute"]
     if "bvh" in names:  # render with the BVH first so the others are compared with it
         names = ["bvh"] + [s for s in names if s != "bvh"]
+    # the second core compiles the same kernels from the other end of the list (see _warmup)
+    helper = start_background([s for s in reversed(names) if s != "bsp"]) if warm_up else None
+    scene = demo_scene(scene_name)
     cam = Camera.default_for(scene, width=size[0], height=size[1])
     O, D = cam.rays()
     O = np.broadcast_to(O, D.shape)
@@ -298,6 +303,10 @@ def run_demo(scene_name="stadium", path="demo.png", size=(512, 384), structures=
             same = np.array_equal(sub_hits.prim, reference_hits.prim)
             row["image"] = (f"not rendered (slow); hits {'identical' if same else 'DIFFER'} on {len(sub)} rays")
         rows.append(row)
+    if helper is not None:
+        helper.join(timeout=0.5)
+        if helper.is_alive():
+            helper.terminate()
     if reference is None:
         print("no structure rendered the image")
     _print_table(rows, n)
