@@ -27,6 +27,15 @@ def closer(t, prim, best_t, best_prim):
     return t < best_t or (t == best_t and prim < best_prim and t < INF)
 
 
+@inline_kernel
+def take_closer(t, p, u, v, best_t, best_p, bu, bv, tmax):
+    """The closest-hit update of a traversal: ``(t, p, u, v)`` replaces ``(best_t, best_p, bu, bv)``
+    and shrinks ``tmax`` to ``t`` when :func:`closer`; returns ``(best_t, best_p, bu, bv, tmax)``."""
+    if closer(t, p, best_t, best_p):
+        return t, p, u, v, t
+    return best_t, best_p, bu, bv, tmax
+
+
 @kernel
 def sort_hits(ts, prims, start, end):
     """Insertion-sort ``ts[start:end]`` (and ``prims`` with it) by ``(t, prim)``."""

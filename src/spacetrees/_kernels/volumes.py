@@ -12,6 +12,26 @@ from .floats import SLAB_SCALE, widen
 
 
 @inline_kernel
+def slab_axis(lo, hi, o, inv, t0, t1, slack):
+    """One axis of the slab test: the interval ``[t0, t1]`` clipped to the slab ``lo <= x <= hi`` of a
+    ray with origin ``o`` and reciprocal direction ``inv`` on that axis, the far distance scaled by
+    ``1 + 2 gamma(3)`` and widened by ``slack`` (Ize 2013). A NaN from ``0 * inf`` (the ray lies in a
+    face of the slab) fails both comparisons and leaves the interval unchanged."""
+    if inv >= 0.0:
+        a = (lo - o) * inv
+        b = (hi - o) * inv
+    else:
+        a = (hi - o) * inv
+        b = (lo - o) * inv
+    b = b * SLAB_SCALE + slack
+    if a > t0:
+        t0 = a
+    if b < t1:
+        t1 = b
+    return t0, t1
+
+
+@inline_kernel
 def slab(bounds, k, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
     """Conservative ray/box test against row ``k`` of ``bounds`` (Ize 2013).
 
@@ -36,65 +56,16 @@ def slab(bounds, k, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
     tnear : float
         Entry distance (``>= tmin``) when ``hit``.
     """
-    if ix >= 0.0:
-        a = (np.float64(bounds[k, 0]) - ox) * ix
-        b = (np.float64(bounds[k, 3]) - ox) * ix
-    else:
-        a = (np.float64(bounds[k, 3]) - ox) * ix
-        b = (np.float64(bounds[k, 0]) - ox) * ix
-    t0 = tmin
-    t1 = widen(tmax, slack)
-    b = b * SLAB_SCALE + slack
-    if a > t0:
-        t0 = a
-    if b < t1:
-        t1 = b
-    if iy >= 0.0:
-        a = (np.float64(bounds[k, 1]) - oy) * iy
-        b = (np.float64(bounds[k, 4]) - oy) * iy
-    else:
-        a = (np.float64(bounds[k, 4]) - oy) * iy
-        b = (np.float64(bounds[k, 1]) - oy) * iy
-    b = b * SLAB_SCALE + slack
-    if a > t0:
-        t0 = a
-    if b < t1:
-        t1 = b
-    if iz >= 0.0:
-        a = (np.float64(bounds[k, 2]) - oz) * iz
-        b = (np.float64(bounds[k, 5]) - oz) * iz
-    else:
-        a = (np.float64(bounds[k, 5]) - oz) * iz
-        b = (np.float64(bounds[k, 2]) - oz) * iz
-    b = b * SLAB_SCALE + slack
-    if a > t0:
-        t0 = a
-    if b < t1:
-        t1 = b
+    t0, t1 = slab_axis(np.float64(bounds[k, 0]), np.float64(bounds[k, 3]), ox, ix, tmin, widen(tmax, slack), slack)
+    t0, t1 = slab_axis(np.float64(bounds[k, 1]), np.float64(bounds[k, 4]), oy, iy, t0, t1, slack)
+    t0, t1 = slab_axis(np.float64(bounds[k, 2]), np.float64(bounds[k, 5]), oz, iz, t0, t1, slack)
     return t0 <= t1, t0
 
 
 @kernel
 def ray_interval_box(lo, hi, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
     """Like :func:`slab` for one box given as two 3-tuples; returns ``(hit, tnear, tfar)``."""
-    t0 = tmin
-    t1 = widen(tmax, slack)
-    for axis in range(3):
-        if axis == 0:
-            o, inv, l, h = ox, ix, lo[0], hi[0]
-        elif axis == 1:
-            o, inv, l, h = oy, iy, lo[1], hi[1]
-        else:
-            o, inv, l, h = oz, iz, lo[2], hi[2]
-        if inv >= 0.0:
-            a = (l - o) * inv
-            b = (h - o) * inv
-        else:
-            a = (h - o) * inv
-            b = (l - o) * inv
-        b = b * SLAB_SCALE + slack
-        if a > t0:
-            t0 = a
-        if b < t1:
-            t1 = b
+    t0, t1 = slab_axis(lo[0], hi[0], ox, ix, tmin, widen(tmax, slack), slack)
+    t0, t1 = slab_axis(lo[1], hi[1], oy, iy, t0, t1, slack)
+    t0, t1 = slab_axis(lo[2], hi[2], oz, iz, t0, t1, slack)
     return t0 <= t1, t0, t1

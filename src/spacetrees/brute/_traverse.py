@@ -6,7 +6,7 @@ from numba import prange
 
 from .._config import parallel_kernel
 from .._kernels.floats import INF
-from .._kernels.hits import closer, sort_hits
+from .._kernels.hits import sort_hits, take_closer
 from .._kernels.queries import ANY, CLOSEST, FILL, count_work, record
 from .._kernels.rays import ray_watertight
 from .._kernels.triangles import tri_hit
@@ -38,12 +38,7 @@ def query(tris, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, offsets, 
                 t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
                 if t < INF:
                     if mode == CLOSEST:
-                        if closer(t, j, best_t, best_p):
-                            best_t = t
-                            best_p = j
-                            bu = u
-                            bv = v
-                            tmax = t
+                        best_t, best_p, bu, bv, tmax = take_closer(t, j, u, v, best_t, best_p, bu, bv, tmax)
                     elif mode == ANY:
                         best_p = j
                         break

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._config import kernel
+from .._config import inline_kernel, kernel
 
 
 @kernel
@@ -22,6 +22,13 @@ def _area(b0, b1, b2, b3, b4, b5):
     if dx < 0.0 or dy < 0.0 or dz < 0.0:
         return 0.0
     return 2.0 * (dx * dy + dy * dz + dz * dx)
+
+
+@inline_kernel
+def _grow(b0, b1, b2, b3, b4, b5, boxes, a, b):
+    """The box ``(b0..b5)`` grown to hold bin ``boxes[a, b]`` (lower corner, then upper)."""
+    return (min(b0, boxes[a, b, 0]), min(b1, boxes[a, b, 1]), min(b2, boxes[a, b, 2]),
+            max(b3, boxes[a, b, 3]), max(b4, boxes[a, b, 4]), max(b5, boxes[a, b, 5]))
 
 
 @kernel
@@ -152,12 +159,7 @@ def _build_range(lo, hi, cent, order, bounds, meta, root, start0, end0, depth0, 
                 rc = 0
                 for b in range(nbins - 1, 0, -1):
                     rc += bin_count[a, b]
-                    r0 = min(r0, bin_box[a, b, 0])
-                    r1 = min(r1, bin_box[a, b, 1])
-                    r2 = min(r2, bin_box[a, b, 2])
-                    r3 = max(r3, bin_box[a, b, 3])
-                    r4 = max(r4, bin_box[a, b, 4])
-                    r5 = max(r5, bin_box[a, b, 5])
+                    r0, r1, r2, r3, r4, r5 = _grow(r0, r1, r2, r3, r4, r5, bin_box, a, b)
                     right_count[b] = rc
                     right_area[b] = _area(r0, r1, r2, r3, r4, r5)
                 l0 = l1 = l2 = np.inf
@@ -165,12 +167,7 @@ def _build_range(lo, hi, cent, order, bounds, meta, root, start0, end0, depth0, 
                 lc = 0
                 for b in range(0, nbins - 1):
                     lc += bin_count[a, b]
-                    l0 = min(l0, bin_box[a, b, 0])
-                    l1 = min(l1, bin_box[a, b, 1])
-                    l2 = min(l2, bin_box[a, b, 2])
-                    l3 = max(l3, bin_box[a, b, 3])
-                    l4 = max(l4, bin_box[a, b, 4])
-                    l5 = max(l5, bin_box[a, b, 5])
+                    l0, l1, l2, l3, l4, l5 = _grow(l0, l1, l2, l3, l4, l5, bin_box, a, b)
                     rcount = right_count[b + 1]
                     if lc == 0 or rcount == 0:
                         continue

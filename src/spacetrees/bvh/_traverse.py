@@ -21,7 +21,7 @@ from numba import prange
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._kernels.floats import INF, SLAB_SCALE, widen
-from .._kernels.hits import closer, sort_hits
+from .._kernels.hits import sort_hits, take_closer
 from .._kernels.queries import ANY, CLOSEST, FILL, count_work, record
 from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
@@ -156,12 +156,7 @@ def _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, 
                     if t < INF:
                         p = prim_ids[j]
                         if mode == CLOSEST:
-                            if closer(t, p, best_t, best_p):
-                                best_t = t
-                                best_p = p
-                                bu = u
-                                bv = v
-                                tmax = t
+                            best_t, best_p, bu, bv, tmax = take_closer(t, p, u, v, best_t, best_p, bu, bv, tmax)
                         elif mode == ANY:
                             best_t = t
                             best_p = p
