@@ -28,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 import spacetrees as st
-from spacetrees.bsp import BSPTree, paint
+from spacetrees.bsp import BSPTree
+from spacetrees.painter import camera_path, paint
 
 ROOT = Path(__file__).resolve().parents[1]
 #: benchmark rows that are option variants of a heuristic
@@ -156,8 +157,6 @@ def portals(size, frames):
     t0 = time.perf_counter()
     tree = BSPTree(scene, heuristic="fewest_splits")
     build = time.perf_counter() - t0
-    from spacetrees.bsp._cli import camera_path
-
     rows = []
     for cam in camera_path(scene, frames, size):
         full = paint(tree, cam, full=True)

@@ -15,8 +15,8 @@ PKG = "spacetrees"
 #: Folders that hold one structure each; they may import only from these house modules and themselves.
 STRUCTURE_FOLDERS = ("brute", "bvh", "grid", "octree", "kdtree", "bsp")
 HOUSE = ("_kernels", "_config", "_validate", "accel")
-#: What the BSP tree needs beyond rays (painting through a camera, scenes it returns).
-EXTRA = {"bsp": ("camera", "scene")}
+#: What a structure needs beyond the house modules (none: the BSP painter is the package ``painter``).
+EXTRA = {}
 
 
 def _module_name(path):

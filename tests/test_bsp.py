@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import spacetrees as st
-from spacetrees.bsp import BSP2D, BSPTree, paint, zbuffer_render
+from spacetrees.bsp import BSP2D, BSPTree
+from spacetrees.painter import paint, zbuffer_render
 
 # ---------------------------------------------------------------------------- helpers
 
@@ -432,7 +433,7 @@ def test_save_load_paints_the_same(tmp_path):
     assert back.info()["fragments"] == tree.info()["fragments"]
 
 
-def test_building_is_a_registered_scene():
+def test_building_is_a_demo_scene():
     assert "building" in st.demo_scenes()
     s = st.demo_scene("building", rooms_x=2, rooms_y=1)
     assert s.cells.boxes.shape == (2, 6) and s.cells.portal_cells.shape == (1, 2)
@@ -475,7 +476,7 @@ def _grid_scene(nx, ny, z=0.0, mask=None):
 
 def _check_polygons(tree):
     """Every input polygon is convex, planar and exactly the union of its triangles (by area)."""
-    from spacetrees.bsp._tree import merge_polygons
+    from spacetrees.bsp._merge import merge_polygons
 
     L = tree.layout
     verts = L.tris.astype(np.float64).reshape(-1, 3)

@@ -13,7 +13,8 @@ from .accel import AllHits, Accelerator, Hits, RayStats, build, load_structure, 
 from .camera import Camera
 from .demo import demo_scene, demo_scenes
 from .scene import Scene, load
-from .bsp import BSPTree, paint  # noqa: E402  (a broken bsp package must fail loudly here)
+from .bsp import BSPTree  # noqa: E402  (a broken bsp or painter package must fail loudly here)
+from .painter import paint  # noqa: E402
 
 __version__ = "0.1.0"
 

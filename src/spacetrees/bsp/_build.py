@@ -867,3 +867,54 @@ def tree_depths(children):
             depth[ch] = depth[node] + 1
             deepest = max(deepest, depth[ch])
     return depth, deepest, True
+
+
+# ---------------------------------------------------------------------- the build, from Python
+
+
+def unreliable(verts, offsets, eps_abs):
+    """Planes and areas of the polygons, and a mask of those whose vertices are not within ``eps/2``
+    of their own computed plane or whose area is not above ``area_min``."""
+    planes_in, areas = input_planes(verts, offsets)
+    per = np.diff(offsets)
+    owner = np.repeat(np.arange(len(per)), per)
+    dist = np.abs(np.einsum("ij,ij->i", verts, planes_in[owner, :3]) + planes_in[owner, 3])
+    worst = np.zeros(len(per))
+    np.maximum.at(worst, owner, dist)
+    bad = (worst > 0.5 * eps_abs) | ~(areas > 1e-6 * eps_abs * eps_abs)
+    return planes_in, areas, bad
+
+
+def build_layout(verts, offsets, poly_toff, poly_tris, tris, ids, bounds, heuristic, cand, n_eval, ws, wb, eps, diag,
+                 scale, seed, budget, k_area=0, lookahead=0, la_k=0):
+    """Build the tree over the polygons ``verts[offsets[p]:offsets[p+1]]`` (made of the triangles
+    ``tris[poly_tris[poly_toff[p]:poly_toff[p+1]]]``) and return the arrays of a
+    :class:`spacetrees.bsp.BSPLayout`, in its field order."""
+    eps_abs = eps * diag if diag > 0 else eps
+    area_min = 1e-6 * eps_abs * eps_abs
+    planes_in = np.zeros((len(offsets) - 1, 4))
+    areas = np.zeros(len(offsets) - 1)
+    loose = np.zeros(0, np.int64)
+    if len(tris):
+        # polygons whose vertices are not within eps/2 of their own computed plane (nearly collinear
+        # slivers, where the normal is rounding noise) cannot be partitioned reliably: keep them apart
+        planes_in, areas, bad = unreliable(verts, offsets, eps_abs)
+        rows = poly_tris[np.repeat(bad, np.diff(poly_toff))]
+        loose = np.sort(rows).astype(np.int64)
+        planes_in[bad] = 0.0
+    (planes, children, node_polys, _depth, order, fv, fstart, fcount, fsrc, stats) = build_tree(
+        verts, offsets, planes_in, areas, HEURISTICS[heuristic], cand, k_area, ws, wb, eps_abs, area_min,
+        seed, budget, n_eval, lookahead, la_k if la_k > 0 else 1 << 62)
+    if stats[3] != 0:
+        raise ValueError(
+            f"BSP build exceeded max_fragments={budget} fragments with heuristic {heuristic!r}; "
+            "use heuristic='fewest_splits' or 'mix', or raise max_fragments")
+    frag_off, frag_verts, frag_src = gather_fragments(order, fv, fstart, fcount, fsrc)
+    sub_box = subtree_boxes(children, node_polys, frag_off, frag_verts)
+    max_verts = int(np.diff(frag_off).max()) if len(frag_src) else 3
+    params = np.array([eps_abs, scale, int(stats[2]), area_min, max_verts, int(stats[0]), int(stats[1]),
+                       len(offsets) - 1, len(poly_tris), int(np.sum(np.diff(poly_toff) > 1))], np.float64)
+    return (
+        np.ascontiguousarray(planes), np.ascontiguousarray(children), np.ascontiguousarray(node_polys),
+        np.ascontiguousarray(sub_box), frag_off, frag_verts, frag_src, np.ascontiguousarray(poly_toff, np.int64),
+        np.ascontiguousarray(poly_tris, np.int64), tris, ids, bounds, loose, params)

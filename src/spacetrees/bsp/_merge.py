@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._config import kernel
+from ._build import unreliable
 
 
 @kernel
@@ -254,3 +255,49 @@ def weld(verts):
     inv = np.empty(len(verts), np.int64)
     inv[o] = ids
     return np.ascontiguousarray(s[new]), inv
+
+
+#: Merge tolerances: a merged vertex lies within this fraction of ``eps`` of the plane of the polygon
+#: it joins, normals agree within about 1.4e-3 rad, and a merged polygon has at most this many vertices
+#: (so at most 30 triangles).
+MERGE_DIST, MERGE_COS, MERGE_MAX_VERTS = 0.25, 1.0 - 1e-6, 32
+
+
+def merge_polygons(verts, group, eps_abs):
+    """Merge edge-adjacent coplanar triangles into convex polygons (see the module's docstring).
+
+    Parameters
+    ----------
+    verts : (3m, 3) float64
+        Triangle vertices, three rows per triangle.
+    group : (m,) int64
+        Triangles of different groups (objects) are never merged.
+    eps_abs : float
+        The tree's plane half-thickness.
+
+    Returns
+    -------
+    poly_verts : (V, 3) float64
+    poly_voff : (n+1,) int64
+        Polygon ``p`` is ``poly_verts[poly_voff[p]:poly_voff[p+1]]``.
+    poly_toff : (n+1,) int64
+    poly_tris : (m,) int64
+        Its triangles (rows) ``poly_tris[poly_toff[p]:poly_toff[p+1]]``.
+    """
+    m = len(verts) // 3
+    P, inv = weld(verts)
+    vid = np.ascontiguousarray(inv.reshape(m, 3))
+    group = np.ascontiguousarray(group, dtype=np.int64)
+    # triangles that would be left loose stay single
+    _, _, bad = unreliable(verts, np.arange(0, 3 * m + 1, 3, dtype=np.int64), eps_abs)
+    mergeable = ~bad
+    while True:
+        pv, pvo, pto, ptr, _ = merge_coplanar(P, vid, group, mergeable, MERGE_DIST * eps_abs, MERGE_COS,
+                                                     MERGE_MAX_VERTS)
+        # a merged polygon whose own plane does not hold its vertices within eps/2: un-merge it
+        _, _, badp = unreliable(pv, pvo, eps_abs)
+        badp &= np.diff(pto) > 1
+        if not badp.any():
+            return pv, pvo, pto, ptr
+        counts = np.diff(pto)
+        mergeable[ptr[np.repeat(badp, counts)]] = False

@@ -307,3 +307,94 @@ def fill(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, pri
     for c in prange(nc):
         _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
                O, D, TMIN, TMAX, c, per, FILL, out_t, out_prim, none_t, none_t, none, no_counters, offsets)
+
+
+# The drawing orders of the painter's algorithm: the in-order walk of Fuchs, Kedem and Naylor.
+
+
+@kernel
+def eye_side(planes, node, cam):
+    """``s(eye) = A x + B y + C z + D`` of node ``node``'s plane at the eye ``cam[:3]``."""
+    return planes[node, 0] * cam[0] + planes[node, 1] * cam[1] + planes[node, 2] * cam[2] + planes[node, 3]
+
+
+@inline_kernel
+def push_node(planes, children, node, cam, front_to_back, stack, sp):
+    """Push the in-order visit of ``node`` (Fuchs, Kedem and Naylor): its children and, between them,
+    the entry ``-node - 1`` for its own fragments, so that the farther child (from the eye
+    ``cam[:3]``) pops first, or the nearer one when ``front_to_back``; returns the new stack size."""
+    s = eye_side(planes, node, cam)
+    near = children[node, 0] if s >= 0.0 else children[node, 1]
+    far = children[node, 1] if s >= 0.0 else children[node, 0]
+    first = far if front_to_back else near
+    last = near if front_to_back else far
+    if first >= 0:
+        stack[sp] = first
+        sp += 1
+    stack[sp] = -node - 1
+    sp += 1
+    if last >= 0:
+        stack[sp] = last
+        sp += 1
+    return sp
+
+
+@kernel
+def draw_order(planes, children, node_polys, eye, front_to_back, cull, depth):
+    """Fragment indices in back-to-front (or front-to-back) order for a viewpoint.
+
+    Parameters
+    ----------
+    planes, children, node_polys
+        The tree (see :class:`spacetrees.bsp.BSPLayout`).
+    eye : (3,) float64
+        Viewpoint.
+    front_to_back : bool
+        Nearer child first (and the node's fragments in reverse), else farther child first.
+    cull : bool
+        Leave out fragments facing away from the viewpoint (and all those whose plane contains it).
+    depth : int
+        Tree depth (sizes the explicit stack).
+
+    Returns
+    -------
+    (F',) int64
+    """
+    cam = np.zeros(3)
+    cam[0] = eye[0]
+    cam[1] = eye[1]
+    cam[2] = eye[2]
+    total = 0
+    for node in range(node_polys.shape[0]):
+        total += node_polys[node, 1] + node_polys[node, 2]
+    out = np.empty(total, np.int64)
+    n_out = 0
+    if planes.shape[0] == 0:
+        return out[:0]
+    stack = np.empty(2 * depth + 8, np.int64)
+    sp = 0
+    stack[sp] = 0
+    sp += 1
+    while sp > 0:
+        sp -= 1
+        e = stack[sp]
+        if e < 0:
+            node = -e - 1
+            s = eye_side(planes, node, cam)
+            first = node_polys[node, 0]
+            ns = node_polys[node, 1]
+            no = node_polys[node, 2]
+            cnt = ns + no
+            for q in range(cnt):
+                f = first + (cnt - 1 - q if front_to_back else q)
+                if cull:
+                    if f < first + ns and not s > 0.0:
+                        continue
+                    if f >= first + ns and not s < 0.0:
+                        continue
+                out[n_out] = f
+                n_out += 1
+            continue
+        node = e
+        sp = push_node(planes, children, node, cam, front_to_back, stack, sp)
+    return out[:n_out]

@@ -13,11 +13,11 @@ import numpy as np
 
 def add_commands(sub):
     """Add the ``paint`` and ``flythrough`` subcommands to an argparse subparsers object."""
-    from ..cli import _size
+    from .._cliargs import size_arg
 
     def common(p):
         p.add_argument("scene", help="mesh file or built-in scene name (e.g. building, cornell)")
-        p.add_argument("--size", type=_size, default=(512, 512), help="image size WxH (default 512x512)")
+        p.add_argument("--size", type=size_arg, default=(512, 512), help="image size WxH (default 512x512)")
         p.add_argument("--order", choices=("back_to_front", "front_to_back"), default="back_to_front",
                        help="painter's order, or front to back with span filling")
         p.add_argument("--heuristic", default="fewest_splits",
@@ -48,10 +48,10 @@ def add_commands(sub):
 
 
 def _build(args):
-    from ..cli import _scene_arg
-    from ._tree import BSPTree
+    from .._cliargs import scene_arg
+    from ..bsp import BSPTree
 
-    scene = _scene_arg(args.scene)
+    scene = scene_arg(args.scene)
     t0 = time.perf_counter()
     tree = BSPTree(scene, heuristic=args.heuristic, candidates=args.candidates,
                    area_candidates=args.area_candidates, lookahead=args.lookahead, dtype="float64")
@@ -68,23 +68,14 @@ def _paint_kwargs(args, tree):
     return dict(order=args.order, cull=not args.no_cull, frustum=args.frustum, portals=True if args.portals else None)
 
 
-def _camera(scene, size, fov):
-    from ..camera import Camera
-
-    w, h = size
-    cam = Camera.default_for(scene, w, h)
-    if fov is not None:
-        cam = Camera(cam.eye, cam.target, cam.up, fov, w, h)
-    return cam
-
-
 def _cmd_paint(args):
     from PIL import Image
 
+    from ._path import default_camera
     from ._render import paint
 
     scene, tree = _build(args)
-    cam = _camera(scene, args.size, args.fov)
+    cam = default_camera(scene, args.size, args.fov)
     kw = _paint_kwargs(args, tree)
     first = paint(tree, cam, full=True, **kw)
     t0 = time.perf_counter()
@@ -102,41 +93,11 @@ def _cmd_paint(args):
     print(f"wrote {args.output}")
 
 
-def camera_path(scene, frames, size, fov=None):
-    """Cameras along a fly-through: the scene's ``camera_path`` when it has one (walking through the
-    rooms of the building, looking ahead), else an orbit around the default view's target."""
-    from ..camera import Camera
-
-    w, h = size
-    path = getattr(scene, "camera_path", None)
-    cams = []
-    if path is not None and len(path) >= 2:
-        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-        s = np.concatenate([[0], np.cumsum(seg)])
-        along = np.linspace(0, s[-1], frames, endpoint=False)
-        ahead = 0.25 * float(seg.mean())
-        f = fov if fov is not None else 70.0
-        for a in along:
-            eye = np.array([np.interp(a, s, path[:, k]) for k in range(3)])
-            look = np.array([np.interp(min(a + ahead, s[-1]), s, path[:, k]) for k in range(3)])
-            if np.linalg.norm(look - eye) < 1e-6:
-                look = eye + (path[-1] - path[-2])
-            cams.append(Camera(eye, look, (0, 0, 1), f, w, h))
-        return cams
-    base = _camera(scene, size, fov)
-    rel = base.eye - base.target
-    for k in range(frames):
-        ang = 2 * np.pi * k / frames
-        c, sn = np.cos(ang), np.sin(ang)
-        eye = base.target + np.array([c * rel[0] - sn * rel[1], sn * rel[0] + c * rel[1], rel[2]])
-        cams.append(Camera(eye, base.target, base.up, base.fov, w, h))
-    return cams
-
-
 def _cmd_flythrough(args):
     from PIL import Image
     from tqdm import tqdm
 
+    from ._path import camera_path
     from ._render import paint
 
     if args.frames < 1:

@@ -1,8 +1,9 @@
 """Compiled painter's algorithm over a BSP tree, span filling, view-volume culling, and a z-buffer oracle.
 
-* Drawing order: the in-order traversal of Fuchs, Kedem and Naylor (SIGGRAPH 1980): at each node the
-  sign of ``Ax + By + Cz + D`` at the viewpoint picks the farther child (drawn first, back to front)
-  or the nearer one (front to back). Backface culling uses the same sign.
+* Drawing order: the tree's in-order walk (:func:`spacetrees.bsp._traverse.push_node`, Fuchs, Kedem
+  and Naylor, SIGGRAPH 1980): at each node the sign of ``Ax + By + Cz + D`` at the viewpoint picks
+  the farther child (drawn first, back to front) or the nearer one (front to back). Backface culling
+  uses the same sign.
 * Rasteriser: convex polygons, clipped against the near plane, filled at pixel centres with edge
   functions (Pineda, "A Parallel Algorithm for Polygon Rasterization", SIGGRAPH 1988) and the
   top-left fill rule; each edge function is evaluated from the lexicographically smaller endpoint,
@@ -21,7 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._config import inline_kernel, kernel
+from .._config import kernel
+from ..bsp._traverse import eye_side, push_node
 
 # counters
 C_NODES, C_NODES_CULLED, C_NODES_OCCLUDED, C_POLYS, C_BACKFACE, C_OUTSIDE, C_DRAWN, C_HIDDEN, C_PIXELS, C_FULL = range(10)
@@ -291,93 +293,6 @@ def _box_occluded(box, node, cam, w, h, nxt):
 
 
 @kernel
-def _eye_side(planes, node, cam):
-    return planes[node, 0] * cam[0] + planes[node, 1] * cam[1] + planes[node, 2] * cam[2] + planes[node, 3]
-
-
-@inline_kernel
-def _push_node(planes, children, node, cam, front_to_back, stack, sp):
-    """Push the in-order visit of ``node`` (Fuchs, Kedem and Naylor): its children and, between them,
-    the entry ``-node - 1`` for its own fragments, so that the farther child (from the eye
-    ``cam[:3]``) pops first, or the nearer one when ``front_to_back``; returns the new stack size."""
-    s = _eye_side(planes, node, cam)
-    near = children[node, 0] if s >= 0.0 else children[node, 1]
-    far = children[node, 1] if s >= 0.0 else children[node, 0]
-    first = far if front_to_back else near
-    last = near if front_to_back else far
-    if first >= 0:
-        stack[sp] = first
-        sp += 1
-    stack[sp] = -node - 1
-    sp += 1
-    if last >= 0:
-        stack[sp] = last
-        sp += 1
-    return sp
-
-
-@kernel
-def draw_order(planes, children, node_polys, eye, front_to_back, cull, depth):
-    """Fragment indices in back-to-front (or front-to-back) order for a viewpoint.
-
-    Parameters
-    ----------
-    planes, children, node_polys
-        The tree (see :class:`spacetrees.bsp.BSPLayout`).
-    eye : (3,) float64
-        Viewpoint.
-    front_to_back : bool
-        Nearer child first (and the node's fragments in reverse), else farther child first.
-    cull : bool
-        Leave out fragments facing away from the viewpoint (and all those whose plane contains it).
-    depth : int
-        Tree depth (sizes the explicit stack).
-
-    Returns
-    -------
-    (F',) int64
-    """
-    cam = np.zeros(3)
-    cam[0] = eye[0]
-    cam[1] = eye[1]
-    cam[2] = eye[2]
-    total = 0
-    for node in range(node_polys.shape[0]):
-        total += node_polys[node, 1] + node_polys[node, 2]
-    out = np.empty(total, np.int64)
-    n_out = 0
-    if planes.shape[0] == 0:
-        return out[:0]
-    stack = np.empty(2 * depth + 8, np.int64)
-    sp = 0
-    stack[sp] = 0
-    sp += 1
-    while sp > 0:
-        sp -= 1
-        e = stack[sp]
-        if e < 0:
-            node = -e - 1
-            s = _eye_side(planes, node, cam)
-            first = node_polys[node, 0]
-            ns = node_polys[node, 1]
-            no = node_polys[node, 2]
-            cnt = ns + no
-            for q in range(cnt):
-                f = first + (cnt - 1 - q if front_to_back else q)
-                if cull:
-                    if f < first + ns and not s > 0.0:
-                        continue
-                    if f >= first + ns and not s < 0.0:
-                        continue
-                out[n_out] = f
-                n_out += 1
-            continue
-        node = e
-        sp = _push_node(planes, children, node, cam, front_to_back, stack, sp)
-    return out[:n_out]
-
-
-@kernel
 def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_color, frag_src, poly_toff, poly_tris,
           prim_ids, tris, cam, w, h, kind, cull, use_vol, vol_box, vol_planes, vol_off, depth, max_verts, image, ids,
           counters):
@@ -452,7 +367,7 @@ def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_colo
         e = stack[sp]
         if e < 0:
             node = -e - 1
-            s = _eye_side(planes, node, cam)
+            s = eye_side(planes, node, cam)
             first = node_polys[node, 0]
             ns = node_polys[node, 1]
             cnt = ns + node_polys[node, 2]
@@ -529,7 +444,7 @@ def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_colo
         if kind == SPANS and _box_occluded(sub_box, node, cam, w, h, nxt):
             counters[C_NODES_OCCLUDED] += 1
             continue
-        sp = _push_node(planes, children, node, cam, front_to_back, stack, sp)
+        sp = push_node(planes, children, node, cam, front_to_back, stack, sp)
 
 
 @kernel

@@ -1,0 +1,23 @@
+"""``painter``: drawing a static scene through its BSP tree, with no z-buffer.
+
+* :func:`paint` — back to front (the painter's algorithm) or front to back with span filling;
+  backface culling, view-frustum culling and portals (:class:`Painting` with ``full=True``).
+* :class:`Cells` — the cells and portals of an architectural scene (e.g. the ``"building"`` demo
+  scene), and the culling volumes seen through them (:func:`portal_volumes`, :func:`frustum_planes`).
+* :func:`zbuffer_render` — the z-buffer oracle with the same rasteriser and fill rule.
+* :func:`camera_path` — the views of a fly-through.
+* The command line's ``paint`` and ``flythrough`` (``_cli``, a plugin of :mod:`spacetrees.cli`).
+
+Modules: ``_raster`` (the compiled rasteriser, span filling, volume culling and z-buffer), ``_render``
+(:func:`paint`, :func:`zbuffer_render`), ``_volumes`` (frustum and portal beams), ``_path`` (cameras).
+The tree and its drawing orders are :mod:`spacetrees.bsp`.
+"""
+
+from __future__ import annotations
+
+from ._path import camera_path, default_camera
+from ._render import Painting, paint, zbuffer_render
+from ._volumes import Cells, frustum_planes, portal_volumes
+
+__all__ = ["Cells", "Painting", "camera_path", "default_camera", "frustum_planes", "paint", "portal_volumes",
+           "zbuffer_render"]
