@@ -238,6 +238,75 @@ def _split(fv, fstart, fcount, f, a, b, c, d, eps, fbuf, bbuf):
 
 
 @inline_kernel
+def _cut(f, a, b, c, d, eps, area_min, fv, fstart, fcount, fsrc, farea, nv, nf, lists, counts):
+    """Split fragment ``f`` of a fragment pool by the plane (:func:`_split`) and append each piece
+    whose area is above ``area_min`` to the pool (as fragments ``nf, nf+1``) and to the list
+    ``lists[_FRONT]`` or ``lists[_BACK]`` (``counts`` entries each). Returns ``(kept, fv, fstart,
+    fcount, fsrc, farea, nv, nf)`` (``kept``: pieces appended, 0 to 2; the arrays are the pool, grown
+    where needed)."""
+    nvf = fcount[f]
+    fbuf = np.empty((nvf + 2, 3))
+    bbuf = np.empty((nvf + 2, 3))
+    n1, n2 = _split(fv, fstart, fcount, f, a, b, c, d, eps, fbuf, bbuf)
+    kept = 0
+    for piece in range(2):
+        buf = fbuf if piece == 0 else bbuf
+        cnt = n1 if piece == 0 else n2
+        piece_area = _piece_area(buf, cnt) if cnt >= 3 else 0.0
+        if not piece_area > area_min:
+            continue
+        kept += 1
+        fv, fstart, fcount, fsrc, farea, nv = _append_fragment(buf, cnt, fsrc[f], piece_area, fv, fstart, fcount, fsrc,
+                                                               farea, nv, nf)
+        side = _FRONT if piece == 0 else _BACK
+        lists[side, counts[side]] = nf
+        counts[side] += 1
+        nf += 1
+    return kept, fv, fstart, fcount, fsrc, farea, nv, nf
+
+
+#: No fragment budget (the rollout's scratch pools).
+_NO_BUDGET = 1 << 62
+
+
+@inline_kernel
+def _partition(ids, p, eps, area_min, max_fragments, fv, fstart, fcount, fsrc, farea, nv, nf, src_plane):
+    """Partition the fragments ``ids`` of a pool by the plane of source polygon ``p``: those in front
+    of it, behind it, in it facing the same way (the fragments of ``p`` itself always: progress is
+    guaranteed) or the opposite way, and the two pieces of each one it splits (:func:`_cut`).
+
+    A split that would take the pool past ``max_fragments`` fragments is not made (the fragment goes
+    to the front list and ``over`` is set). Returns ``(front, back, same, opp, splits, dropped,
+    over, fv, fstart, fcount, fsrc, farea, nv, nf)`` (the lists in the order of ``ids``; ``dropped``:
+    pieces of a split not kept, at most two per split; the arrays are the pool, grown where needed).
+    """
+    m = ids.shape[0]
+    a, b, c, d = src_plane[p, 0], src_plane[p, 1], src_plane[p, 2], src_plane[p, 3]
+    # the lists _FRONT, _BACK, _SAME, _OPP
+    lists = np.empty((4, m), np.int64)
+    counts = np.zeros(4, np.int64)
+    splits = 0
+    dropped = 0
+    over = False
+    for q in range(m):
+        f = ids[q]
+        r = _SAME if fsrc[f] == p else _classify(fv, fstart, fcount, f, a, b, c, d, eps, src_plane, fsrc)
+        if r == _SPLIT and not over and nf + 2 <= max_fragments:
+            splits += 1
+            kept, fv, fstart, fcount, fsrc, farea, nv, nf = _cut(f, a, b, c, d, eps, area_min, fv, fstart, fcount,
+                                                                 fsrc, farea, nv, nf, lists, counts)
+            dropped += 2 - kept
+            continue
+        if r == _SPLIT:
+            over = True
+            r = _FRONT
+        lists[r, counts[r]] = f
+        counts[r] += 1
+    return (lists[_FRONT, :counts[_FRONT]], lists[_BACK, :counts[_BACK]], lists[_SAME, :counts[_SAME]],
+            lists[_OPP, :counts[_OPP]], splits, dropped, over, fv, fstart, fcount, fsrc, farea, nv, nf)
+
+
+@inline_kernel
 def _sample(ids, m, k_cand, k_area, n_eval, farea):
     """Candidates and evaluation sample of a subset ``ids`` of ``m`` fragments: every fragment when
     ``m <= k_cand + k_area``, else ``k_area`` drawn with probability proportional to area and
@@ -285,10 +354,7 @@ def _plane_counts(p, ids, evals, n_e, indirect, cutoff, fv, fstart, fcount, eps,
     """Fragments of the sample in front of, behind, split by and in the plane of source polygon ``p``:
     ``(front, back, splits, cop)``, the sample being ``ids[evals[:n_e]]`` (``indirect``) or
     ``evals[:n_e]``; counting stops once ``splits`` exceeds ``cutoff``."""
-    a = src_plane[p, 0]
-    b = src_plane[p, 1]
-    c = src_plane[p, 2]
-    d = src_plane[p, 3]
+    a, b, c, d = src_plane[p, 0], src_plane[p, 1], src_plane[p, 2], src_plane[p, 3]
     front = 0
     back = 0
     splits = 0
@@ -309,6 +375,13 @@ def _plane_counts(p, ids, evals, n_e, indirect, cutoff, fv, fstart, fcount, eps,
         else:
             cop += 1
     return front, back, splits, cop
+
+
+@inline_kernel
+def _fewer_splits(splits, cop, bal, best_splits, best_cop, best_bal):
+    """The fewest-splits order of candidate planes: fewer fragments split, then more fragments in the
+    plane (they leave the problem), then a smaller ``|front - back|``."""
+    return splits < best_splits or (splits == best_splits and (cop > best_cop or (cop == best_cop and bal < best_bal)))
 
 
 @kernel
@@ -350,12 +423,8 @@ def _choose(ids, heuristic, k_cand, k_area, ws, wb, eps, n_eval, fv, fstart, fco
                                                  src_plane, fsrc)
         bal = abs(front - back)
         if heuristic == FEWEST_SPLITS:
-            if splits < best_splits or (splits == best_splits and (
-                    cop > best_cop or (cop == best_cop and bal < best_bal))):
-                best_splits = splits
-                best_cop = cop
-                best_bal = bal
-                best = cand
+            if _fewer_splits(splits, cop, bal, best_splits, best_cop, best_bal):
+                best_splits, best_cop, best_bal, best = splits, cop, bal, cand
         else:
             score = w_split * splits + w_bal * bal
             if score < best_score:
@@ -380,12 +449,8 @@ def _greedy_pick(sub, fv, fstart, fcount, fsrc, src_plane, eps):
         front, back, splits, cop = _plane_counts(p, sub, sub, n, False, best_splits, fv, fstart, fcount, eps,
                                                  src_plane, fsrc)
         bal = abs(front - back)
-        if splits < best_splits or (splits == best_splits and (
-                cop > best_cop or (cop == best_cop and bal < best_bal))):
-            best_splits = splits
-            best_cop = cop
-            best_bal = bal
-            best = ci
+        if _fewer_splits(splits, cop, bal, best_splits, best_cop, best_bal):
+            best_splits, best_cop, best_bal, best = splits, cop, bal, ci
     return best
 
 
@@ -420,55 +485,15 @@ def _scratch_copy(ids, fv, fstart, fcount, fsrc, farea):
 @kernel
 def _scratch_partition(sub, p, lv, ls, lc, lsrc, lar, nv, nf, src_plane, eps, area_min):
     """Partition ``sub`` of a scratch pool by the plane of source ``p`` exactly as
-    :func:`build_tree` does (same child orders, same pieces), appending the pieces to the pool.
+    :func:`build_tree` does (:func:`_partition`: same child orders, same pieces), appending the
+    pieces to the pool.
 
     Returns ``front, back, added, lv, ls, lc, lsrc, lar, nv, nf`` (``added``: pieces kept minus
     fragments cut; the arrays are the pool, grown where needed).
     """
-    n = sub.shape[0]
-    a = src_plane[p, 0]
-    b = src_plane[p, 1]
-    c = src_plane[p, 2]
-    d = src_plane[p, 3]
-    front = np.empty(2 * n, np.int64)
-    back = np.empty(2 * n, np.int64)
-    n_front = 0
-    n_back = 0
-    added = 0
-    for q in range(n):
-        f = sub[q]
-        if lsrc[f] == p:
-            continue
-        r = _classify(lv, ls, lc, f, a, b, c, d, eps, src_plane, lsrc)
-        if r == _FRONT:
-            front[n_front] = f
-            n_front += 1
-        elif r == _BACK:
-            back[n_back] = f
-            n_back += 1
-        elif r == _SPLIT:
-            nvf = lc[f]
-            fbuf = np.empty((nvf + 2, 3))
-            bbuf = np.empty((nvf + 2, 3))
-            n1, n2 = _split(lv, ls, lc, f, a, b, c, d, eps, fbuf, bbuf)
-            added -= 1
-            for piece in range(2):
-                buf = fbuf if piece == 0 else bbuf
-                cnt = n1 if piece == 0 else n2
-                piece_area = _piece_area(buf, cnt) if cnt >= 3 else 0.0
-                if not piece_area > area_min:
-                    continue
-                added += 1
-                lv, ls, lc, lsrc, lar, nv = _append_fragment(buf, cnt, lsrc[f], piece_area, lv, ls, lc, lsrc, lar,
-                                                             nv, nf)
-                if piece == 0:
-                    front[n_front] = nf
-                    n_front += 1
-                else:
-                    back[n_back] = nf
-                    n_back += 1
-                nf += 1
-    return front[:n_front].copy(), back[:n_back].copy(), added, lv, ls, lc, lsrc, lar, nv, nf
+    front, back, _, _, splits, dropped, _, lv, ls, lc, lsrc, lar, nv, nf = _partition(
+        sub, p, eps, area_min, _NO_BUDGET, lv, ls, lc, lsrc, lar, nv, nf, src_plane)
+    return front.copy(), back.copy(), splits - dropped, lv, ls, lc, lsrc, lar, nv, nf
 
 
 @kernel
@@ -679,10 +704,6 @@ def build_tree(in_verts, in_off, src_plane, src_area, heuristic, k_cand, k_area,
             cidx = _choose(ids, heuristic, k_cand, k_area, ws, wb, eps, n_eval, fv, fstart, fcount, fsrc, farea,
                            src_plane)
         p = fsrc[ids[cidx]]
-        a = src_plane[p, 0]
-        b = src_plane[p, 1]
-        c = src_plane[p, 2]
-        d = src_plane[p, 3]
         if k == planes.shape[0]:
             cap = 2 * k
             planes = _grow2(planes, cap)
@@ -693,69 +714,20 @@ def build_tree(in_verts, in_off, src_plane, src_area, heuristic, k_cand, k_area,
             depth = _grow1(depth, cap)
         node = k
         k += 1
-        planes[node, 0] = a
-        planes[node, 1] = b
-        planes[node, 2] = c
-        planes[node, 3] = d
+        planes[node] = src_plane[p]
         depth[node] = dep
         max_depth = max(max_depth, dep)
         if parent >= 0:
             children[parent, side] = node
-        front = np.empty(m, np.int64)
-        back = np.empty(m, np.int64)
-        same = np.empty(m, np.int64)
-        opp = np.empty(m, np.int64)
-        n_front = 0
-        n_back = 0
-        n_same = 0
-        n_opp = 0
-        for q in range(m):
-            f = ids[q]
-            if fsrc[f] == p:
-                # the splitter's own polygon always stays at the node: progress is guaranteed
-                r = _SAME
-            else:
-                r = _classify(fv, fstart, fcount, f, a, b, c, d, eps, src_plane, fsrc)
-            if r == _FRONT:
-                front[n_front] = f
-                n_front += 1
-            elif r == _BACK:
-                back[n_back] = f
-                n_back += 1
-            elif r == _SAME:
-                same[n_same] = f
-                n_same += 1
-            elif r == _OPP:
-                opp[n_opp] = f
-                n_opp += 1
-            else:
-                if status != 0 or nf + 2 > max_fragments:
-                    # over budget: stop splitting (the build is reported as failed)
-                    status = 1
-                    front[n_front] = f
-                    n_front += 1
-                    continue
-                splits += 1
-                nvf = fcount[f]
-                fbuf = np.empty((nvf + 2, 3))
-                bbuf = np.empty((nvf + 2, 3))
-                n1, n2 = _split(fv, fstart, fcount, f, a, b, c, d, eps, fbuf, bbuf)
-                for piece in range(2):
-                    buf = fbuf if piece == 0 else bbuf
-                    cnt = n1 if piece == 0 else n2
-                    piece_area = _piece_area(buf, cnt) if cnt >= 3 else 0.0
-                    if not piece_area > area_min:
-                        dropped += 1
-                        continue
-                    fv, fstart, fcount, fsrc, farea, nv = _append_fragment(buf, cnt, fsrc[f], piece_area, fv, fstart,
-                                                                           fcount, fsrc, farea, nv, nf)
-                    if piece == 0:
-                        front[n_front] = nf
-                        n_front += 1
-                    else:
-                        back[n_back] = nf
-                        n_back += 1
-                    nf += 1
+        front, back, same, opp, n_split, n_dropped, over, fv, fstart, fcount, fsrc, farea, nv, nf = _partition(
+            ids, p, eps, area_min, max_fragments, fv, fstart, fcount, fsrc, farea, nv, nf, src_plane)
+        splits += n_split
+        dropped += n_dropped
+        if over:
+            # over budget: the build is reported as failed
+            status = 1
+        n_same = same.shape[0]
+        n_opp = opp.shape[0]
         if n_order + n_same + n_opp > order.shape[0]:
             order = _grow1(order, 2 * (n_order + n_same + n_opp))
         node_polys[node, 0] = n_order
@@ -770,11 +742,11 @@ def build_tree(in_verts, in_off, src_plane, src_area, heuristic, k_cand, k_area,
         if status != 0:
             # stop refining: the rest of the budgeted build is abandoned
             break
-        stack_ids.append(back[:n_back].copy())
+        stack_ids.append(back.copy())
         stack_parent.append(node)
         stack_side.append(1)
         stack_depth.append(dep + 1)
-        stack_ids.append(front[:n_front].copy())
+        stack_ids.append(front.copy())
         stack_parent.append(node)
         stack_side.append(0)
         stack_depth.append(dep + 1)
@@ -803,42 +775,39 @@ def gather_fragments(order, fv, fstart, fcount, fsrc):
     return off, verts, src
 
 
+@inline_kernel
+def empty_box(box, row):
+    """Set ``box[row]`` (``lo, hi``) to the empty box (``+inf, -inf``)."""
+    for k in range(3):
+        box[row, k] = np.inf
+        box[row, 3 + k] = -np.inf
+
+
+@inline_kernel
+def grow_box(box, row, pts, start, end):
+    """Grow ``box[row]`` (``lo, hi``) to hold the points ``pts[start:end]``."""
+    for q in range(start, end):
+        for k in range(3):
+            box[row, k] = min(box[row, k], pts[q, k])
+            box[row, 3 + k] = max(box[row, 3 + k], pts[q, k])
+
+
 @kernel
 def subtree_boxes(children, node_polys, frag_off, frag_verts):
     """(k, 6) bounding box of every subtree's fragments (children come after their parents)."""
     k = children.shape[0]
     box = np.empty((k, 6))
     for node in range(k - 1, -1, -1):
-        lo0 = np.inf
-        lo1 = np.inf
-        lo2 = np.inf
-        hi0 = -np.inf
-        hi1 = -np.inf
-        hi2 = -np.inf
+        empty_box(box, node)
         first = node_polys[node, 0]
         for f in range(first, first + node_polys[node, 1] + node_polys[node, 2]):
-            for q in range(frag_off[f], frag_off[f + 1]):
-                lo0 = min(lo0, frag_verts[q, 0])
-                lo1 = min(lo1, frag_verts[q, 1])
-                lo2 = min(lo2, frag_verts[q, 2])
-                hi0 = max(hi0, frag_verts[q, 0])
-                hi1 = max(hi1, frag_verts[q, 1])
-                hi2 = max(hi2, frag_verts[q, 2])
+            grow_box(box, node, frag_verts, frag_off[f], frag_off[f + 1])
         for side in range(2):
             ch = children[node, side]
             if ch >= 0:
-                lo0 = min(lo0, box[ch, 0])
-                lo1 = min(lo1, box[ch, 1])
-                lo2 = min(lo2, box[ch, 2])
-                hi0 = max(hi0, box[ch, 3])
-                hi1 = max(hi1, box[ch, 4])
-                hi2 = max(hi2, box[ch, 5])
-        box[node, 0] = lo0
-        box[node, 1] = lo1
-        box[node, 2] = lo2
-        box[node, 3] = hi0
-        box[node, 4] = hi1
-        box[node, 5] = hi2
+                for j in range(3):
+                    box[node, j] = min(box[node, j], box[ch, j])
+                    box[node, 3 + j] = max(box[node, 3 + j], box[ch, 3 + j])
     return box
 
 
