@@ -261,52 +261,48 @@ def _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, p
             counters[i, 2] = skp
 
 
-# The four kernels of the Accelerator interface: a parallel loop over chunks of rays (few, large
-# chunks: each allocates a mailbox of one stamp per polygon), each chunk run by :func:`_chunk`.
-
-
 @parallel_kernel
-def closest(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-            O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
+def _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, out_count, counters, offsets):
+    """A parallel loop over chunks of rays (few, large chunks: each allocates a mailbox of one stamp
+    per polygon), each chunk run by :func:`_chunk` for ``mode``."""
     nc, per = _chunks(O.shape[0])
-    none = np.empty(0, np.int64)
     for c in prange(nc):
         _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-               O, D, TMIN, TMAX, c, per, CLOSEST, out_t, out_prim, out_u, out_v, none, counters, none)
+               O, D, TMIN, TMAX, c, per, mode, out_t, out_prim, out_u, out_v, out_count, counters, offsets)
 
 
-@parallel_kernel
-def any_hit(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-            O, D, TMIN, TMAX, out_prim, counters):
-    nc, per = _chunks(O.shape[0])
-    none = np.empty(0, np.int64)
-    none_t = np.empty(0)
-    for c in prange(nc):
-        _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-               O, D, TMIN, TMAX, c, per, ANY, none_t, out_prim, none_t, none_t, none, counters, none)
+# The four kernels of the Accelerator interface, each called with the tree's arrays
+# (``BSPTree._kernel_args``), the rays ``O, D, TMIN, TMAX`` and its outputs: one compiled
+# :func:`_query`, with empty arrays for the outputs a mode does not write.
+_NO_T = np.empty(0)
+_NO_I = np.empty(0, np.int64)
+_NO_COUNTERS = np.empty((0, 3), np.int64)
 
 
-@parallel_kernel
-def count(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-          O, D, TMIN, TMAX, out_count, counters):
-    nc, per = _chunks(O.shape[0])
-    none = np.empty(0, np.int64)
-    none_t = np.empty(0)
-    for c in prange(nc):
-        _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-               O, D, TMIN, TMAX, c, per, COUNT, none_t, none, none_t, none_t, out_count, counters, none)
+def closest(*args):
+    """``(*tree, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters)``: the closest hit."""
+    *tree, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters = args
+    _query(*tree, O, D, TMIN, TMAX, CLOSEST, out_t, out_prim, out_u, out_v, _NO_I, counters, _NO_I)
 
 
-@parallel_kernel
-def fill(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-         O, D, TMIN, TMAX, offsets, out_prim, out_t):
-    nc, per = _chunks(O.shape[0])
-    none = np.empty(0, np.int64)
-    none_t = np.empty(0)
-    no_counters = np.empty((0, 3), np.int64)
-    for c in prange(nc):
-        _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-               O, D, TMIN, TMAX, c, per, FILL, out_t, out_prim, none_t, none_t, none, no_counters, offsets)
+def any_hit(*args):
+    """``(*tree, O, D, TMIN, TMAX, out_prim, counters)``: a hit (its prim), or -1."""
+    *tree, O, D, TMIN, TMAX, out_prim, counters = args
+    _query(*tree, O, D, TMIN, TMAX, ANY, _NO_T, out_prim, _NO_T, _NO_T, _NO_I, counters, _NO_I)
+
+
+def count(*args):
+    """``(*tree, O, D, TMIN, TMAX, out_count, counters)``: the number of distinct prims hit."""
+    *tree, O, D, TMIN, TMAX, out_count, counters = args
+    _query(*tree, O, D, TMIN, TMAX, COUNT, _NO_T, _NO_I, _NO_T, _NO_T, out_count, counters, _NO_I)
+
+
+def fill(*args):
+    """``(*tree, O, D, TMIN, TMAX, offsets, out_prim, out_t)``: every hit of ray ``i`` into
+    ``out_prim, out_t[offsets[i]:offsets[i+1]]``, sorted."""
+    *tree, O, D, TMIN, TMAX, offsets, out_prim, out_t = args
+    _query(*tree, O, D, TMIN, TMAX, FILL, out_t, out_prim, _NO_T, _NO_T, _NO_I, _NO_COUNTERS, offsets)
 
 
 # The drawing orders of the painter's algorithm: the in-order walk of Fuchs, Kedem and Naylor.
@@ -319,11 +315,11 @@ def eye_side(planes, node, cam):
 
 
 @inline_kernel
-def push_node(planes, children, node, cam, front_to_back, stack, sp):
+def push_node(children, node, s, front_to_back, stack, sp):
     """Push the in-order visit of ``node`` (Fuchs, Kedem and Naylor): its children and, between them,
-    the entry ``-node - 1`` for its own fragments, so that the farther child (from the eye
-    ``cam[:3]``) pops first, or the nearer one when ``front_to_back``; returns the new stack size."""
-    s = eye_side(planes, node, cam)
+    the entry ``-node - 1`` for its own fragments, so that the farther child from the eye (on the
+    side of the node's plane opposite to ``s``, the node's :func:`eye_side`) pops first, or the
+    nearer one when ``front_to_back``; returns the new stack size."""
     near = children[node, 0] if s >= 0.0 else children[node, 1]
     far = children[node, 1] if s >= 0.0 else children[node, 0]
     first = far if front_to_back else near
@@ -337,6 +333,39 @@ def push_node(planes, children, node, cam, front_to_back, stack, sp):
         stack[sp] = last
         sp += 1
     return sp
+
+
+@inline_kernel
+def walk_stack(depth):
+    """The explicit stack of the in-order walk of a tree of ``depth`` levels, holding the root:
+    ``(stack, size)``."""
+    stack = np.empty(2 * depth + 8, np.int64)
+    stack[0] = 0
+    return stack, 1
+
+
+@inline_kernel
+def walk_pop(planes, cam, stack, sp):
+    """Pop the walk's next entry: ``(node, own, s, sp)``, ``own`` True for the node's own fragments
+    (entry ``-node - 1``, see :func:`push_node`), False for its subtree, and ``s`` the node's
+    :func:`eye_side`."""
+    sp -= 1
+    e = stack[sp]
+    node = -e - 1 if e < 0 else e
+    return node, e < 0, eye_side(planes, node, cam), sp
+
+
+@inline_kernel
+def node_fragment(node_polys, node, q, s, front_to_back):
+    """The ``q``-th fragment of ``node`` in drawing order (reversed when ``front_to_back``) and whether
+    it faces the eye, ``s`` being :func:`eye_side` (fragments facing like the plane's normal face an
+    eye with ``s > 0``, the others an eye with ``s < 0``): ``(f, facing)``."""
+    first = node_polys[node, 0]
+    ns = node_polys[node, 1]
+    cnt = ns + node_polys[node, 2]
+    f = first + (cnt - 1 - q if front_to_back else q)
+    facing = s > 0.0 if f < first + ns else s < 0.0
+    return f, facing
 
 
 @kernel
@@ -371,30 +400,16 @@ def draw_order(planes, children, node_polys, eye, front_to_back, cull, depth):
     n_out = 0
     if planes.shape[0] == 0:
         return out[:0]
-    stack = np.empty(2 * depth + 8, np.int64)
-    sp = 0
-    stack[sp] = 0
-    sp += 1
+    stack, sp = walk_stack(depth)
     while sp > 0:
-        sp -= 1
-        e = stack[sp]
-        if e < 0:
-            node = -e - 1
-            s = eye_side(planes, node, cam)
-            first = node_polys[node, 0]
-            ns = node_polys[node, 1]
-            no = node_polys[node, 2]
-            cnt = ns + no
-            for q in range(cnt):
-                f = first + (cnt - 1 - q if front_to_back else q)
-                if cull:
-                    if f < first + ns and not s > 0.0:
-                        continue
-                    if f >= first + ns and not s < 0.0:
-                        continue
+        node, own, s, sp = walk_pop(planes, cam, stack, sp)
+        if own:
+            for q in range(node_polys[node, 1] + node_polys[node, 2]):
+                f, facing = node_fragment(node_polys, node, q, s, front_to_back)
+                if cull and not facing:
+                    continue
                 out[n_out] = f
                 n_out += 1
             continue
-        node = e
-        sp = push_node(planes, children, node, cam, front_to_back, stack, sp)
+        sp = push_node(children, node, s, front_to_back, stack, sp)
     return out[:n_out]

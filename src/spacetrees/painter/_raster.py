@@ -1,6 +1,6 @@
 """Compiled painter's algorithm over a BSP tree, span filling, view-volume culling, and a z-buffer oracle.
 
-* Drawing order: the tree's in-order walk (:func:`spacetrees.bsp._traverse.push_node`, Fuchs, Kedem
+* Drawing order: the tree's in-order walk (:mod:`spacetrees.bsp._traverse`, Fuchs, Kedem
   and Naylor, SIGGRAPH 1980): at each node the sign of ``Ax + By + Cz + D`` at the viewpoint picks
   the farther child (drawn first, back to front) or the nearer one (front to back). Backface culling
   uses the same sign.
@@ -23,7 +23,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._config import kernel
-from ..bsp._traverse import eye_side, push_node
+from ..bsp._build import empty_box, grow_box
+from ..bsp._traverse import node_fragment, push_node, walk_pop, walk_stack
 
 # counters
 C_NODES, C_NODES_CULLED, C_NODES_OCCLUDED, C_POLYS, C_BACKFACE, C_OUTSIDE, C_DRAWN, C_HIDDEN, C_PIXELS, C_FULL = range(10)
@@ -229,6 +230,16 @@ def _raster(sxs, sys_, m, txs, tys, mt, w, h, kind, image, ids, cr, cg, cb, tid,
 
 
 @kernel
+def _scratch(size):
+    """Scratch arrays of the rasteriser for polygons of fewer than ``size`` vertices (near-clipping adds
+    one): camera-space ``qx, qy`` (``size``), and ``qz``, screen ``sxs, sys_`` and the edge functions
+    ``ebx, eby, eex, eey, ek, einc`` of two polygons (``2 * size`` each)."""
+    return (np.empty(size), np.empty(size), np.empty(2 * size), np.empty(2 * size), np.empty(2 * size),
+            np.empty(2 * size), np.empty(2 * size), np.empty(2 * size), np.empty(2 * size), np.empty(2 * size),
+            np.empty(2 * size, np.bool_))
+
+
+@kernel
 def _box_in_volumes(lo0, lo1, lo2, hi0, hi1, hi2, vol_box, vol_planes, vol_off):
     """True when the box meets (conservatively) at least one culling volume."""
     for v in range(vol_box.shape[0]):
@@ -332,18 +343,8 @@ def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_colo
     k = planes.shape[0]
     if k == 0:
         return
-    size = max_verts + 4
-    qx = np.empty(size)
-    qy = np.empty(size)
-    qz = np.empty(2 * size)
-    sxs = np.empty(2 * size)
-    sys_ = np.empty(2 * size)
-    ebx = np.empty(2 * size)
-    eby = np.empty(2 * size)
-    eex = np.empty(2 * size)
-    eey = np.empty(2 * size)
-    ek = np.empty(2 * size)
-    einc = np.empty(2 * size, np.bool_)
+    qx, qy, qz, sxs, sys_, ebx, eby, eex, eey, ek, einc = _scratch(max_verts + 4)
+    frag_box = np.empty((1, 6))
     txs = np.empty(8)
     tys = np.empty(8)
     tv = np.empty((3, 3))
@@ -357,44 +358,24 @@ def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_colo
             row_open[r] = w
         open_total = w * h
     zbuf = np.empty((1, 1))
-    stack = np.empty(2 * depth + 8, np.int64)
     front_to_back = kind == SPANS
-    sp = 0
-    stack[sp] = 0
-    sp += 1
+    stack, sp = walk_stack(depth)
     while sp > 0:
-        sp -= 1
-        e = stack[sp]
-        if e < 0:
-            node = -e - 1
-            s = eye_side(planes, node, cam)
-            first = node_polys[node, 0]
-            ns = node_polys[node, 1]
-            cnt = ns + node_polys[node, 2]
-            for q in range(cnt):
-                f = first + (cnt - 1 - q if front_to_back else q)
+        node, own, s, sp = walk_pop(planes, cam, stack, sp)
+        if own:
+            for q in range(node_polys[node, 1] + node_polys[node, 2]):
+                f, facing = node_fragment(node_polys, node, q, s, front_to_back)
                 counters[C_POLYS] += 1
-                facing = s > 0.0 if f < first + ns else s < 0.0
                 if cull and not facing:
                     counters[C_BACKFACE] += 1
                     continue
                 a = frag_off[f]
                 nv = frag_off[f + 1] - a
                 if use_vol:
-                    lo0 = np.inf
-                    lo1 = np.inf
-                    lo2 = np.inf
-                    hi0 = -np.inf
-                    hi1 = -np.inf
-                    hi2 = -np.inf
-                    for t in range(a, a + nv):
-                        lo0 = min(lo0, frag_verts[t, 0])
-                        lo1 = min(lo1, frag_verts[t, 1])
-                        lo2 = min(lo2, frag_verts[t, 2])
-                        hi0 = max(hi0, frag_verts[t, 0])
-                        hi1 = max(hi1, frag_verts[t, 1])
-                        hi2 = max(hi2, frag_verts[t, 2])
-                    if not _box_in_volumes(lo0, lo1, lo2, hi0, hi1, hi2, vol_box, vol_planes, vol_off):
+                    empty_box(frag_box, 0)
+                    grow_box(frag_box, 0, frag_verts, a, a + nv)
+                    if not _box_in_volumes(frag_box[0, 0], frag_box[0, 1], frag_box[0, 2], frag_box[0, 3],
+                                           frag_box[0, 4], frag_box[0, 5], vol_box, vol_planes, vol_off):
                         counters[C_OUTSIDE] += 1
                         continue
                 m = _prepare(frag_verts, a, nv, cam, w, h, qx, qy, qz, sxs, sys_)
@@ -435,7 +416,6 @@ def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_colo
                 else:
                     counters[C_HIDDEN] += 1
             continue
-        node = e
         counters[C_NODES] += 1
         if use_vol and not _box_in_volumes(sub_box[node, 0], sub_box[node, 1], sub_box[node, 2], sub_box[node, 3],
                                            sub_box[node, 4], sub_box[node, 5], vol_box, vol_planes, vol_off):
@@ -444,7 +424,7 @@ def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_colo
         if kind == SPANS and _box_occluded(sub_box, node, cam, w, h, nxt):
             counters[C_NODES_OCCLUDED] += 1
             continue
-        sp = push_node(planes, children, node, cam, front_to_back, stack, sp)
+        sp = push_node(children, node, s, front_to_back, stack, sp)
 
 
 @kernel
@@ -456,17 +436,7 @@ def zbuffer(tris, tri_ids, colors, cam, w, h, cull, image, ids):
     Backface culling (``cull``) uses each triangle's own plane.
     """
     zb = np.full((h, w), np.inf)
-    qx = np.empty(8)
-    qy = np.empty(8)
-    qz = np.empty(16)
-    sxs = np.empty(16)
-    sys_ = np.empty(16)
-    ebx = np.empty(16)
-    eby = np.empty(16)
-    eex = np.empty(16)
-    eey = np.empty(16)
-    ek = np.empty(16)
-    einc = np.empty(16, np.bool_)
+    qx, qy, qz, sxs, sys_, ebx, eby, eex, eey, ek, einc = _scratch(8)
     nxt = np.empty((1, 1), np.int64)
     row_open = np.zeros(1, np.int64)
     verts = np.empty((3, 3))
