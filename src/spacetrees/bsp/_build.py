@@ -16,6 +16,10 @@ explicit work stack (no recursion). Termination: a fragment always lies (within 
 every fragment of ``P`` in that subset to the node: a source plane is used at most once on any path,
 so the depth is at most the number of input polygons and the build always ends. ``max_fragments``
 bounds the memory on top of that.
+
+From Python, :func:`build_layout` runs the build and returns the arrays of a
+:class:`spacetrees.bsp.BSPLayout`; :func:`unreliable` marks the polygons kept out of the tree (also
+used by the coplanar merge, :mod:`spacetrees.bsp._merge`).
 """
 
 from __future__ import annotations

@@ -15,6 +15,11 @@ interval, so ``t, u, v`` equal brute's exactly; a polygon split into several fra
 per ray (a per-chunk mailbox of one stamp per polygon, stamped with the ray index). Testing all of a
 polygon's triangles at any of its fragments only finds real hits earlier, so the front-to-back stop
 rule stays exact.
+
+The drawing orders (:func:`draw_order`) are the in-order walk of Fuchs, Kedem and Naylor: at each
+node the eye's side of the plane picks the farther child first (back to front) or the nearer one
+(front to back). Its steps (:func:`walk_stack`, :func:`walk_pop`, :func:`push_node`,
+:func:`node_fragment`) are also the walk of the painter (:mod:`spacetrees.painter`).
 """
 
 from __future__ import annotations
