@@ -266,48 +266,51 @@ def _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, p
             counters[i, 2] = skp
 
 
-@parallel_kernel
+@inline_kernel
 def _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
            TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, out_count, counters, offsets):
-    """A parallel loop over chunks of rays (few, large chunks: each allocates a mailbox of one stamp
-    per polygon), each chunk run by :func:`_chunk` for ``mode``."""
+    """The loop of every query: in parallel over chunks of rays (few, large chunks: each allocates a
+    mailbox of one stamp per polygon), each chunk run by :func:`_chunk` for ``mode``. Inlined into
+    each entry point below, so that ``mode`` is a constant there (the query's own compiled kernel)."""
     nc, per = _chunks(O.shape[0])
     for c in prange(nc):
         _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
                O, D, TMIN, TMAX, c, per, mode, out_t, out_prim, out_u, out_v, out_count, counters, offsets)
 
 
-# The four kernels of the Accelerator interface, each called with the tree's arrays
-# (``BSPTree._kernel_args``), the rays ``O, D, TMIN, TMAX`` and its outputs: one compiled
-# :func:`_query`, with empty arrays for the outputs a mode does not write.
-_NO_T = np.empty(0)
-_NO_I = np.empty(0, np.int64)
-_NO_COUNTERS = np.empty((0, 3), np.int64)
+# The four kernels of the Accelerator interface: :func:`_query` for one mode, with empty arrays for the
+# outputs the mode does not write.
 
 
-def closest(*args):
-    """``(*tree, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters)``: the closest hit."""
-    *tree, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters = args
-    _query(*tree, O, D, TMIN, TMAX, CLOSEST, out_t, out_prim, out_u, out_v, _NO_I, counters, _NO_I)
+@parallel_kernel
+def closest(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+            O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
+    _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, CLOSEST, out_t, out_prim, out_u, out_v, np.empty(0, np.int64), counters, np.empty(0, np.int64))
 
 
-def any_hit(*args):
-    """``(*tree, O, D, TMIN, TMAX, out_prim, counters)``: a hit (its prim), or -1."""
-    *tree, O, D, TMIN, TMAX, out_prim, counters = args
-    _query(*tree, O, D, TMIN, TMAX, ANY, _NO_T, out_prim, _NO_T, _NO_T, _NO_I, counters, _NO_I)
+@parallel_kernel
+def any_hit(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+            O, D, TMIN, TMAX, out_prim, counters):
+    none = np.empty(0)
+    _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, ANY, none, out_prim, none, none, np.empty(0, np.int64), counters, np.empty(0, np.int64))
 
 
-def count(*args):
-    """``(*tree, O, D, TMIN, TMAX, out_count, counters)``: the number of distinct prims hit."""
-    *tree, O, D, TMIN, TMAX, out_count, counters = args
-    _query(*tree, O, D, TMIN, TMAX, COUNT, _NO_T, _NO_I, _NO_T, _NO_T, out_count, counters, _NO_I)
+@parallel_kernel
+def count(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+          O, D, TMIN, TMAX, out_count, counters):
+    none = np.empty(0)
+    _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, COUNT, none, np.empty(0, np.int64), none, none, out_count, counters, np.empty(0, np.int64))
 
 
-def fill(*args):
-    """``(*tree, O, D, TMIN, TMAX, offsets, out_prim, out_t)``: every hit of ray ``i`` into
-    ``out_prim, out_t[offsets[i]:offsets[i+1]]``, sorted."""
-    *tree, O, D, TMIN, TMAX, offsets, out_prim, out_t = args
-    _query(*tree, O, D, TMIN, TMAX, FILL, out_t, out_prim, _NO_T, _NO_T, _NO_I, _NO_COUNTERS, offsets)
+@parallel_kernel
+def fill(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+         O, D, TMIN, TMAX, offsets, out_prim, out_t):
+    none = np.empty(0)
+    _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, FILL, out_t, out_prim, none, none, np.empty(0, np.int64), np.empty((0, 3), np.int64), offsets)
 
 
 # The drawing orders of the painter's algorithm: the in-order walk of Fuchs, Kedem and Naylor.
