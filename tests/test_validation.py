@@ -77,7 +77,7 @@ def test_ray_validation():
 def test_prepare_rays_broadcasting_and_dtypes():
     """The fused ray set-up: every broadcast form and input dtype gives the float64 rows one would
     get by broadcasting by hand; invalid rays get an empty interval; a bad interval shape is refused."""
-    from spacetrees._validate import prepare_rays
+    from spacetrees._kernels.rays import prepare_rays
 
     rng = np.random.default_rng(3)
     o = rng.normal(size=(4, 1, 3))

@@ -21,11 +21,12 @@ True
 from .accel import (
     RAY_QUERIES, STRUCTURES, AllHits, Accelerator, Hits, RayStats, build, load_structure, structure_class, structures,
 )
-from .bsp import BSPTree, paint
+from .bsp import BSPTree
 from .camera import Camera
 from .demo import demo_scene, demo_scenes
 from .render import default_lights, render
 from .scene import Scene, load
+from .painter import paint
 
 __version__ = "0.1.0"
 

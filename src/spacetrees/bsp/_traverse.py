@@ -15,6 +15,11 @@ interval, so ``t, u, v`` equal brute's exactly; a polygon split into several fra
 per ray (a per-chunk mailbox of one stamp per polygon, stamped with the ray index). Testing all of a
 polygon's triangles at any of its fragments only finds real hits earlier, so the front-to-back stop
 rule stays exact.
+
+The drawing orders (:func:`draw_order`) are the in-order walk of Fuchs, Kedem and Naylor: at each
+node the eye's side of the plane picks the farther child first (back to front) or the nearer one
+(front to back). Its steps (:func:`walk_stack`, :func:`walk_pop`, :func:`push_node`,
+:func:`node_fragment`) are also the walk of the painter (:mod:`spacetrees.painter`).
 """
 
 from __future__ import annotations
@@ -25,11 +30,11 @@ from numba import prange
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._kernels.floats import EPS as _EPS, GAMMA3, INF, widen
 from .._kernels.hits import closer, sort_hits
+from .._kernels.queries import ANY, CLOSEST, COUNT, FILL, count_work, record
 from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
 from .._kernels.volumes import ray_interval_box
 
-CLOSEST, ANY, COUNT, FILL = 0, 1, 2, 3
 #: At most this many parallel chunks per query (each allocates a mailbox of one stamp per polygon).
 MAX_CHUNKS = 32
 
@@ -226,7 +231,6 @@ def _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, p
     ``out_prim`` (``ANY``), ``out_count`` (``COUNT``), or every hit of ray ``i`` into
     ``out_prim, out_t[offsets[i]:offsets[i+1]]``, sorted (``FILL``); ``counters`` when non-empty."""
     n = O.shape[0]
-    want = counters.shape[0] > 0
     size = int(params[2]) + 2
     stack_n = np.empty(size, np.int64)
     stack_a = np.empty(size)
@@ -246,64 +250,179 @@ def _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, p
         if mode == FILL:
             sort_hits(out_t, out_prim, off, offsets[i + 1])
             continue
-        if mode == CLOSEST:
-            out_t[i] = t
-            out_prim[i] = p
-            out_u[i] = u
-            out_v[i] = v
-        elif mode == ANY:
-            out_prim[i] = p
-        else:
-            out_count[i] = h
-        if want:
-            counters[i, 0] = vis
-            counters[i, 1] = tst
-            counters[i, 2] = skp
+        record(mode, i, t, p, u, v, h, out_t, out_count if mode == COUNT else out_prim, out_u, out_v)
+        count_work(counters, i, vis, tst, skp)
 
 
-# The four kernels of the Accelerator interface: a parallel loop over chunks of rays (few, large
-# chunks: each allocates a mailbox of one stamp per polygon), each chunk run by :func:`_chunk`.
+@inline_kernel
+def _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, out_count, counters, offsets):
+    """The loop of every query: in parallel over chunks of rays (few, large chunks: each allocates a
+    mailbox of one stamp per polygon), each chunk run by :func:`_chunk` for ``mode``. Inlined into
+    each entry point below, so that ``mode`` is a constant there (the query's own compiled kernel)."""
+    nc, per = _chunks(O.shape[0])
+    for c in prange(nc):
+        _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+               O, D, TMIN, TMAX, c, per, mode, out_t, out_prim, out_u, out_v, out_count, counters, offsets)
+
+
+# The four kernels of the Accelerator interface: :func:`_query` for one mode, with empty arrays for the
+# outputs the mode does not write.
 
 
 @parallel_kernel
 def closest(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
             O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
-    nc, per = _chunks(O.shape[0])
-    none = np.empty(0, np.int64)
-    for c in prange(nc):
-        _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-               O, D, TMIN, TMAX, c, per, CLOSEST, out_t, out_prim, out_u, out_v, none, counters, none)
+    _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, CLOSEST, out_t, out_prim, out_u, out_v, np.empty(0, np.int64), counters, np.empty(0, np.int64))
 
 
 @parallel_kernel
 def any_hit(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
             O, D, TMIN, TMAX, out_prim, counters):
-    nc, per = _chunks(O.shape[0])
-    none = np.empty(0, np.int64)
-    none_t = np.empty(0)
-    for c in prange(nc):
-        _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-               O, D, TMIN, TMAX, c, per, ANY, none_t, out_prim, none_t, none_t, none, counters, none)
+    none = np.empty(0)
+    _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, ANY, none, out_prim, none, none, np.empty(0, np.int64), counters, np.empty(0, np.int64))
 
 
 @parallel_kernel
 def count(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
           O, D, TMIN, TMAX, out_count, counters):
-    nc, per = _chunks(O.shape[0])
-    none = np.empty(0, np.int64)
-    none_t = np.empty(0)
-    for c in prange(nc):
-        _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-               O, D, TMIN, TMAX, c, per, COUNT, none_t, none, none_t, none_t, out_count, counters, none)
+    none = np.empty(0)
+    _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, COUNT, none, np.empty(0, np.int64), none, none, out_count, counters, np.empty(0, np.int64))
 
 
 @parallel_kernel
 def fill(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
          O, D, TMIN, TMAX, offsets, out_prim, out_t):
-    nc, per = _chunks(O.shape[0])
-    none = np.empty(0, np.int64)
-    none_t = np.empty(0)
-    no_counters = np.empty((0, 3), np.int64)
-    for c in prange(nc):
-        _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-               O, D, TMIN, TMAX, c, per, FILL, out_t, out_prim, none_t, none_t, none, no_counters, offsets)
+    none = np.empty(0)
+    _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, FILL, out_t, out_prim, none, none, np.empty(0, np.int64), np.empty((0, 3), np.int64), offsets)
+
+
+def query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+          O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, offsets, counters):
+    """The :mod:`spacetrees._kernels.queries` entry point: the kernel compiled for ``mode`` (for the BSP
+    walk a compile-time mode measured faster: a run-time one made any-hit ~10% and count/fill ~5%
+    slower on the teapot, one thread)."""
+    L = (planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+         O, D, TMIN, TMAX)
+    if mode == CLOSEST:
+        closest(*L, out_t, out_prim, out_u, out_v, counters)
+    elif mode == ANY:
+        any_hit(*L, out_prim, counters)
+    elif mode == COUNT:
+        count(*L, out_prim, counters)
+    else:
+        fill(*L, offsets, out_prim, out_t)
+
+
+# The drawing orders of the painter's algorithm: the in-order walk of Fuchs, Kedem and Naylor.
+
+
+@kernel
+def eye_side(planes, node, cam):
+    """``s(eye) = A x + B y + C z + D`` of node ``node``'s plane at the eye ``cam[:3]``."""
+    return planes[node, 0] * cam[0] + planes[node, 1] * cam[1] + planes[node, 2] * cam[2] + planes[node, 3]
+
+
+@inline_kernel
+def push_node(children, node, s, front_to_back, stack, sp):
+    """Push the in-order visit of ``node`` (Fuchs, Kedem and Naylor): its children and, between them,
+    the entry ``-node - 1`` for its own fragments, so that the farther child from the eye (on the
+    side of the node's plane opposite to ``s``, the node's :func:`eye_side`) pops first, or the
+    nearer one when ``front_to_back``; returns the new stack size."""
+    near = children[node, 0] if s >= 0.0 else children[node, 1]
+    far = children[node, 1] if s >= 0.0 else children[node, 0]
+    first = far if front_to_back else near
+    last = near if front_to_back else far
+    if first >= 0:
+        stack[sp] = first
+        sp += 1
+    stack[sp] = -node - 1
+    sp += 1
+    if last >= 0:
+        stack[sp] = last
+        sp += 1
+    return sp
+
+
+@inline_kernel
+def walk_stack(depth):
+    """The explicit stack of the in-order walk of a tree of ``depth`` levels, holding the root:
+    ``(stack, size)``."""
+    stack = np.empty(2 * depth + 8, np.int64)
+    stack[0] = 0
+    return stack, 1
+
+
+@inline_kernel
+def walk_pop(planes, cam, stack, sp):
+    """Pop the walk's next entry: ``(node, own, s, sp)``, ``own`` True for the node's own fragments
+    (entry ``-node - 1``, see :func:`push_node`), False for its subtree, and ``s`` the node's
+    :func:`eye_side`."""
+    sp -= 1
+    e = stack[sp]
+    node = -e - 1 if e < 0 else e
+    return node, e < 0, eye_side(planes, node, cam), sp
+
+
+@inline_kernel
+def node_fragment(node_polys, node, q, s, front_to_back):
+    """The ``q``-th fragment of ``node`` in drawing order (reversed when ``front_to_back``) and whether
+    it faces the eye, ``s`` being :func:`eye_side` (fragments facing like the plane's normal face an
+    eye with ``s > 0``, the others an eye with ``s < 0``): ``(f, facing)``."""
+    first = node_polys[node, 0]
+    ns = node_polys[node, 1]
+    cnt = ns + node_polys[node, 2]
+    f = first + (cnt - 1 - q if front_to_back else q)
+    facing = s > 0.0 if f < first + ns else s < 0.0
+    return f, facing
+
+
+@kernel
+def draw_order(planes, children, node_polys, eye, front_to_back, cull, depth):
+    """Fragment indices in back-to-front (or front-to-back) order for a viewpoint.
+
+    Parameters
+    ----------
+    planes, children, node_polys
+        The tree (see :class:`spacetrees.bsp.BSPLayout`).
+    eye : (3,) float64
+        Viewpoint.
+    front_to_back : bool
+        Nearer child first (and the node's fragments in reverse), else farther child first.
+    cull : bool
+        Leave out fragments facing away from the viewpoint (and all those whose plane contains it).
+    depth : int
+        Tree depth (sizes the explicit stack).
+
+    Returns
+    -------
+    (F',) int64
+    """
+    cam = np.zeros(3)
+    cam[0] = eye[0]
+    cam[1] = eye[1]
+    cam[2] = eye[2]
+    total = 0
+    for node in range(node_polys.shape[0]):
+        total += node_polys[node, 1] + node_polys[node, 2]
+    out = np.empty(total, np.int64)
+    n_out = 0
+    if planes.shape[0] == 0:
+        return out[:0]
+    stack, sp = walk_stack(depth)
+    while sp > 0:
+        node, own, s, sp = walk_pop(planes, cam, stack, sp)
+        if own:
+            for q in range(node_polys[node, 1] + node_polys[node, 2]):
+                f, facing = node_fragment(node_polys, node, q, s, front_to_back)
+                if cull and not facing:
+                    continue
+                out[n_out] = f
+                n_out += 1
+            continue
+        sp = push_node(children, node, s, front_to_back, stack, sp)
+    return out[:n_out]
