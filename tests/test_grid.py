@@ -218,8 +218,8 @@ def test_nested_root_is_sized_from_the_scattered_triangles():
     """The nested grid's root counts only triangles outside dense clusters: on the teapot in a stadium
     it is far coarser than the uniform grid (the teapot gets its own grids, capped at max_sub_cells);
     on an evenly spread scene nothing is a cluster."""
-    from spacetrees._common import triangle_arrays
-    from spacetrees.grid import spread_triangles
+    from spacetrees._kernels.triangles import triangle_arrays
+    from spacetrees.grid._build import spread_triangles
 
     stadium = st.demo_scene("stadium")  # the full-size one: ~200k triangles, 98% in the teapot
     tris, _ = triangle_arrays(stadium, np.float64)

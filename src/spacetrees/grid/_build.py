@@ -1,14 +1,20 @@
-"""Grid builders: exact triangle/cell binning into flat CSR arrays, in parallel over triangles.
+"""Grid builder: the resolution rules, exact triangle/cell binning into flat CSR arrays (in parallel
+over triangles), the levels of a nested grid, and the assembly of the layout arrays.
 
-Each triangle is tested against every cell of its bounding box's cell range with the separating-axis
-test of Akenine-Möller ("Fast 3D Triangle-Box Overlap Testing", JGT 6(1), 2001), against cell boxes
-enlarged by :func:`cell_pad` so that no triangle touching a cell (up to the rounding of the traversal)
-is left out. Two parallel passes over (grid, triangle) tasks, count then fill, produce the
-(cell, triangle) pairs; a stable counting sort by cell turns them into CSR arrays whose triangle lists
-are in ascending row order.
+Resolution: :func:`auto_resolution` turns a wanted number of cells into (nearly) cubic cells; the
+uniform grid wants ``density * N`` cells, the nested grid ``density`` times the triangles that are
+not in dense clusters (:func:`spread_triangles`).
 
-The same kernels bin the root grid and every level of a nested grid: a level is a batch of grids
-(the children of the previous level's crowded cells), each task a triangle of the parent cell.
+Binning: each triangle is tested against every cell of its bounding box's cell range with the
+separating-axis test of Akenine-Möller ("Fast 3D Triangle-Box Overlap Testing", JGT 6(1), 2001),
+against cell boxes enlarged by :func:`cell_pad` so that no triangle touching a cell (up to the
+rounding of the traversal) is left out. Two parallel passes over (grid, triangle) tasks, count
+then fill, produce the (cell, triangle) pairs; a stable counting sort by cell
+turns them into CSR arrays whose triangle lists are in ascending row order.
+
+Levels: the same kernels bin the root grid and every level of a nested grid (:func:`build_grids`): a
+level is a batch of grids (the children of the previous level's crowded cells), each task a triangle
+of the parent cell. :func:`build` assembles the arrays of :class:`~spacetrees.grid.GridLayout`.
 """
 
 from __future__ import annotations
@@ -18,11 +24,21 @@ from numba import prange
 
 from .._config import inline_kernel, kernel, parallel_kernel
 from .._kernels.triangles import tri_box_overlap
+from ._traverse import CHILD0, EMPTY
 
 #: Cell boxes are enlarged by this fraction of the cell size...
 REL_PAD = 1e-6
 #: ...plus this fraction of the scene's scale (largest absolute coordinate of the root box).
 ABS_PAD = 1e-9
+#: Triangle references allowed per allowed cell (the pair arrays cost 12 bytes per reference).
+REFS_PER_CELL = 4
+#: Minimum thickness of a grid along a flat axis, relative to its largest extent.
+MIN_THICKNESS = 1e-3
+#: Probe grid of the nested grid's root rule: about this many triangles per probe cell...
+PROBE_TRIANGLES_PER_CELL = 16
+#: ...and a probe cell holding more than this many times the mean count of the non-empty probe cells
+#: is a cluster, whose triangles the root resolution leaves to finer levels.
+CLUSTER_FACTOR = 8.0
 
 
 @inline_kernel
@@ -225,3 +241,240 @@ def first_reference_order(items, m):
     for q in range(items.shape[0]):
         out[q] = new[items[q]]
     return perm, out
+
+
+# ---------------------------------------------------------------------- resolution rules
+
+
+def auto_resolution(extent, cells):
+    """Resolutions with (nearly) cubic cells and about ``cells`` cells per box.
+
+    Parameters
+    ----------
+    extent : (k, 3) float
+        Box extents (all positive).
+    cells : (k,) float
+        Wanted number of cells of each box.
+
+    Returns
+    -------
+    (k, 3) int64
+        ``n_a = max(1, round(extent_a / s))`` for the cube side ``s`` that gives ``cells`` cells when
+        every axis is at least one cell thick (axes thinner than ``s`` get one cell and the side is
+        recomputed over the others, so flat boxes get square cells).
+    """
+    ext = np.asarray(extent, np.float64).reshape(-1, 3)
+    want = np.maximum(np.asarray(cells, np.float64).reshape(-1), 1.0)
+    active = np.ones(ext.shape, bool)
+    for _ in range(3):
+        k = active.sum(axis=1)
+        vol = np.prod(np.where(active, ext, 1.0), axis=1)
+        side = (vol / want) ** (1.0 / np.maximum(k, 1))
+        newly = active & (ext < side[:, None])
+        if not newly.any():
+            break
+        active &= ~newly
+    res = np.where(active, np.rint(ext / side[:, None]), 1.0)
+    return np.clip(res, 1, 1 << 20).astype(np.int64)
+
+
+def spread_triangles(tris, lo, hi):
+    """Number of triangles that are not in dense clusters (the root rule of :class:`~spacetrees.grid.NestedGrid`).
+
+    Triangle centroids are counted in a probe grid of about ``m / PROBE_TRIANGLES_PER_CELL`` cubic
+    cells; the triangles of probe cells holding more than ``CLUSTER_FACTOR`` times the mean count of
+    the non-empty probe cells are left out. A uniform scene keeps (nearly) all of its triangles; the
+    teapot in a stadium keeps only the stadium's, so the root grid is sized for the sparse part of
+    the scene and the clusters get their own finer grids (the hierarchy of uniform grids of Jevans
+    and Wyvill 1989 and Cazals, Drettakis and Puech 1995).
+
+    Returns
+    -------
+    int
+        At least 1.
+    """
+    m = len(tris)
+    res = auto_resolution((hi - lo)[None], [max(1.0, m / PROBE_TRIANGLES_PER_CELL)])[0]
+    c = tris.astype(np.float64).reshape(m, 3, 3).mean(axis=1)
+    idx = np.clip(((c - lo) / (hi - lo) * res).astype(np.int64), 0, res - 1)
+    flat = (idx[:, 2] * res[1] + idx[:, 1]) * res[0] + idx[:, 0]
+    counts = np.bincount(flat, minlength=int(np.prod(res)))
+    nonempty = counts[counts > 0]
+    mean = m / max(1, len(nonempty))
+    return max(1, int(nonempty[nonempty <= CLUSTER_FACTOR * mean].sum()))
+
+
+def root_box(tris):
+    """Bounds of the triangles, with a minimum thickness on flat axes and a tiny margin."""
+    t = tris.astype(np.float64).reshape(-1, 3)
+    lo, hi = t.min(axis=0), t.max(axis=0)
+    ext = hi - lo
+    big = max(float(ext.max()), 1e-300)
+    thin = np.maximum(MIN_THICKNESS * big - ext, 0.0) * 0.5
+    margin = 1e-6 * big + 1e-12 * np.abs(np.concatenate([lo, hi])).max()
+    return lo - thin - margin, hi + thin + margin
+
+
+def check_cells(total, max_cells, what):
+    """``ValueError`` when ``what`` needs more than ``max_cells`` cells."""
+    if total > max_cells:
+        raise ValueError(
+            f"{what} needs {int(total):,} cells, more than max_cells={max_cells:,}; "
+            "lower the resolution/density or raise max_cells"
+        )
+
+
+# ---------------------------------------------------------------------- levels and layout
+
+
+def build(tris, ids, resolution, density, spread, nesting, max_cells, mailbox):
+    """The arrays of a (nested) grid over ``tris``, in the field order of :class:`~spacetrees.grid.GridLayout`.
+
+    Parameters
+    ----------
+    tris, ids : (m, 9) float, (m,) int64
+        Non-degenerate triangles and their scene indices (:func:`~spacetrees._kernels.triangles.valid_triangles`).
+    resolution : (3,) int or None
+        Root resolution; ``None``: ``density`` cells per triangle counted by the root rule, every
+        triangle or, when ``spread``, those outside dense clusters (:func:`spread_triangles`).
+    nesting : tuple
+        ``(sub_density, threshold, max_depth, max_sub_cells)`` of :func:`build_grids`.
+    max_cells, mailbox : int
+        Checked options.
+    """
+    if len(tris) == 0:
+        e = np.zeros
+        return (e((0, 6)), e((0, 4), np.int64), e(0, np.int32), e(0, np.uint8), e(1, np.int32), e((0, 6)),
+                e(0, np.int32), tris, ids, np.array([mailbox, 0], np.int64))
+    if resolution is None:
+        lo, hi = root_box(tris)
+        want = density * (spread_triangles(tris, lo, hi) if spread else len(tris))
+        what = f"density {density} over {len(tris):,} triangles"
+        check_cells(want, max_cells, what)
+        resolution = auto_resolution((hi - lo)[None], [want])[0]
+        check_cells(int(np.prod(resolution)), max_cells, what)
+    sub_density, threshold, max_depth, max_sub_cells = nesting
+    grid_box, grid_dims, cells, list_start, list_box, items, levels = build_grids(
+        tris, resolution, sub_density, threshold, max_depth, max_cells, max_sub_cells)
+    perm, items = first_reference_order(items, len(tris))  # a cell's triangles: nearby rows
+    occupied = np.packbits(cells != EMPTY, bitorder="little")
+    return (grid_box, grid_dims, cells, occupied, list_start, list_box, items,
+            np.ascontiguousarray(tris[perm]), ids[perm], np.array([mailbox, levels], np.int64))
+
+
+def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, max_sub_cells=None):
+    """Bin ``tris`` into a root grid of ``resolution`` and, while ``max_depth`` allows, a finer grid in
+    every cell listing more than ``threshold`` triangles (``sub_density`` cells per triangle of it).
+
+    Returns the layout arrays ``grid_box, grid_dims, cells, list_start, list_box, items`` (see
+    :class:`~spacetrees.grid.GridLayout`; triangle rows as in ``tris``) and the number of levels built.
+    """
+    m = len(tris)
+    lo, hi = root_box(tris)
+    scale = float(np.abs(np.concatenate([lo, hi])).max())
+    res = np.asarray(resolution, np.int64)
+    total = int(np.prod(res))
+    check_cells(total, max_cells, f"a {res[0]}x{res[1]}x{res[2]} grid")
+    boxes = [np.concatenate([lo, hi])[None, :]]
+    dims = [np.array([[res[0], res[1], res[2], 0]], np.int64)]
+    task_tri = np.arange(m, dtype=np.int32)
+    task_grid = np.zeros(m, np.int64)
+    level_grids = np.array([0], np.int64)  # grids of the level being binned
+    level_cells = (0, total)  # its cell range
+    per_level = []  # (counts, items, child) per level
+    levels = 0
+    while True:
+        levels += 1
+        grid_box = np.ascontiguousarray(np.concatenate(boxes))
+        grid_dims = np.ascontiguousarray(np.concatenate(dims))
+        counts = np.empty(len(task_tri), np.int64)
+        count_pass(tris, task_tri, task_grid, grid_box, grid_dims, scale, counts)
+        offsets = np.zeros(len(task_tri) + 1, np.int64)
+        np.cumsum(counts, out=offsets[1:])
+        refs = int(offsets[-1])
+        if refs > REFS_PER_CELL * max_cells:
+            raise ValueError(
+                f"the grid would hold {refs:,} triangle references, more than {REFS_PER_CELL} per allowed "
+                f"cell (max_cells={max_cells:,}); lower the resolution/density or raise max_cells"
+            )
+        pair_cell = np.empty(refs, np.int64)
+        pair_tri = np.empty(refs, np.int32)
+        fill_pass(tris, task_tri, task_grid, grid_box, grid_dims, scale, offsets, pair_cell, pair_tri)
+        c0, c1 = level_cells
+        cell_counts, items = sort_pairs(pair_cell, pair_tri, c0, c1 - c0)
+        del pair_cell, pair_tri
+        child = np.full(c1 - c0, -1, np.int32)
+        crowded = np.flatnonzero(cell_counts > threshold) if levels <= max_depth else np.zeros(0, np.int64)
+        per_level.append([cell_counts, items, child])
+        if len(crowded) == 0:
+            break
+        # the crowded cells' boxes become the next level's grids
+        firsts = grid_dims[level_grids, 3]
+        owner = level_grids[np.searchsorted(firsts, crowded + c0, side="right") - 1]
+        local = crowded + c0 - grid_dims[owner, 3]
+        n = grid_dims[owner, :3]
+        idx = np.stack([local % n[:, 0], (local // n[:, 0]) % n[:, 1], local // (n[:, 0] * n[:, 1])], 1)
+        glo = grid_box[owner, :3]
+        cs = (grid_box[owner, 3:] - glo) / n
+        clo = glo + idx * cs
+        chi = glo + (idx + 1) * cs
+        want = sub_density * cell_counts[crowded]
+        if max_sub_cells is not None:
+            want = np.minimum(want, max_sub_cells)
+        sub = auto_resolution(chi - clo, want)
+        n_sub = np.prod(sub, axis=1)
+        check_cells(total + int(n_sub.sum()), max_cells, f"a nested grid of {levels + 1} levels")
+        first_grid = len(grid_dims)
+        new_ids = first_grid + np.arange(len(crowded), dtype=np.int64)
+        child[crowded] = new_ids
+        sub_first = total + np.concatenate([[0], np.cumsum(n_sub)[:-1]])
+        boxes.append(np.concatenate([clo, chi], axis=1))
+        dims.append(np.concatenate([sub, sub_first[:, None]], axis=1).astype(np.int64))
+        # tasks: the triangles of each crowded cell, binned into its child grid
+        starts = np.concatenate([[0], np.cumsum(cell_counts)[:-1]])[crowded]
+        cnt = cell_counts[crowded]
+        run = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+        pos = np.repeat(starts - run, cnt) + np.arange(int(cnt.sum()))
+        task_tri = np.ascontiguousarray(items[pos])
+        task_grid = np.repeat(new_ids, cnt)
+        level_grids = new_ids
+        level_cells = (total, total + int(n_sub.sum()))
+        total = level_cells[1]
+    # assemble: crowded cells give their lists to their child grids
+    all_counts, all_items, all_child = [], [], []
+    for cell_counts, items, child in per_level:
+        keep = child < 0
+        all_items.append(items[np.repeat(keep, cell_counts)])
+        all_counts.append(np.where(keep, cell_counts, 0))
+        all_child.append(child)
+    counts = np.concatenate(all_counts)
+    child = np.concatenate(all_child).astype(np.int64)
+    items = np.ascontiguousarray(np.concatenate(all_items))
+    if len(items) >= 2**31:
+        raise ValueError("the grid would hold 2**31 or more triangle references; lower the resolution/density")
+    grid_box = np.ascontiguousarray(np.concatenate(boxes))
+    grid_dims = np.ascontiguousarray(np.concatenate(dims))
+    listed = np.flatnonzero(counts > 0)  # child cells have count 0
+    cells = np.full(len(counts), EMPTY, np.int32)
+    cells[listed] = np.arange(len(listed), dtype=np.int32)
+    nested = child >= 0
+    cells[nested] = (CHILD0 - child[nested]).astype(np.int32)
+    list_start = np.zeros(len(listed) + 1, np.int32)
+    np.cumsum(counts[listed], out=list_start[1:])
+    list_box = np.empty((len(listed), 6))
+    if len(listed):
+        list_boxes(tris, items, list_start, _padded_cell_boxes(grid_box, grid_dims, listed, scale), list_box)
+    return grid_box, grid_dims, cells, list_start, list_box, items, levels
+
+
+def _padded_cell_boxes(grid_box, grid_dims, cells, scale):
+    """Boxes ``(k, 6)`` of global cells ``cells``, enlarged on every side by twice the binning pad
+    (:func:`cell_pad`), so that they hold every point a cell's list was binned for."""
+    owner = np.searchsorted(grid_dims[:, 3], cells, side="right") - 1
+    n = grid_dims[owner, :3]
+    local = cells - grid_dims[owner, 3]
+    idx = np.stack([local % n[:, 0], (local // n[:, 0]) % n[:, 1], local // (n[:, 0] * n[:, 1])], 1)
+    lo = grid_box[owner, :3]
+    cs = (grid_box[owner, 3:] - lo) / n
+    pad = 2.0 * (REL_PAD * cs + ABS_PAD * scale)
+    return np.ascontiguousarray(np.concatenate([lo + idx * cs - pad, lo + (idx + 1) * cs + pad], axis=1))
