@@ -31,12 +31,15 @@ works with rays in parallel and costs no memory per triangle. Entries are keyed 
 row)``, so nothing is reset between rays; rows of a cell are (nearly) consecutive, so their low bits
 rarely collide.
 
-Compilation: the walk is one serial kernel, :func:`_trace_chunk`, that traces a chunk of rays in any
-of the three modes; the four parallel kernels only split the rays into chunks and call it. The walk
-is thus compiled once per storage dtype (the mode is passed as a plain ``int64``, not a literal, so
-that Numba does not specialise it per query kind; the mode tests sit off the per-cell path), not
-through the parallel lowering, which is slow on a large loop body, and costs one call per chunk of
-:data:`RAY_CHUNK` rays.
+Compilation: the walk is written once, in one serial kernel, :func:`_trace_chunk`, that traces a
+chunk of rays in any of the three modes; one parallel kernel, :func:`_trace`, splits the rays into
+chunks and calls it, and the four entry points (:func:`closest`, :func:`any_hit`, :func:`count`,
+:func:`fill`) are plain functions that call :func:`_trace` with their mode and empty arrays for the
+outputs they do not write. The mode is a plain ``int64``, not a literal, so that Numba does not
+specialise the walk per query kind (the mode tests sit off the per-cell path): the walk and the
+parallel lowering are compiled once per storage dtype for all four queries, and the walk not
+through the parallel lowering, which is slow on a large loop body (one call per chunk of
+:data:`RAY_CHUNK` rays).
 """
 
 from __future__ import annotations
@@ -169,21 +172,17 @@ def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, ite
             continue
         tmin = TMIN[i]
         tmax = TMAX[i]
-        best_t = INF
-        best_p = -1
-        bu = 0.0
-        bv = 0.0
-        visits = 0
-        tests = 0
-        skips = 0
-        nh = 0
-        while have_grid and tmin <= tmax:  # one walk (again only when the ALL buffers overflowed)
+        while True:  # one walk (again only when the ALL buffers overflowed)
             best_t = INF
             best_p = -1
+            bu = 0.0
+            bv = 0.0
             visits = 0
             tests = 0
             skips = 0
             nh = 0
+            if not (have_grid and tmin <= tmax):
+                break
             _, _, ox, oy, oz, dx, dy, dz, ivx, ivy, ivz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
             _, t0, t1 = ray_interval_box((grid_box[0, 0], grid_box[0, 1], grid_box[0, 2]),
                                          (grid_box[0, 3], grid_box[0, 4], grid_box[0, 5]),
@@ -401,61 +400,47 @@ def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, ite
 
 
 @parallel_kernel
+def _trace(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
+           O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, counters, offsets, fill_prim, fill_t):
+    """Trace every ray in ``mode``, chunks of :data:`RAY_CHUNK` rays in parallel (see :func:`_trace_chunk`)."""
+    n = O.shape[0]
+    scale = _scale(grid_box)
+    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
+        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
+                     scale, O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), mode,
+                     out_t, out_prim, out_u, out_v, counters, offsets, fill_prim, fill_t)
+
+
+# The entry points (the Accelerator convention): the query's mode and empty arrays for the outputs it
+# does not write, all of the types of the real ones, so that the four share one compiled _trace.
+_NO_I = np.zeros(0, np.int64)
+_NO_F = np.zeros(0)
+_NO_COUNTERS = np.zeros((0, 3), np.int64)
+
+
 def closest(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
             O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
-    n = O.shape[0]
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    scale = _scale(grid_box)
-    no_i = np.zeros(0, np.int64)
-    no_f = np.zeros(0)
-    for c in prange(n_chunks):
-        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
-                     scale,
-                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), np.int64(CLOSEST),
-                     out_t, out_prim, out_u, out_v, counters, no_i, no_i, no_f)
+    """Closest hit of every ray: ``out_t, out_prim, out_u, out_v`` (and ``counters``)."""
+    _trace(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
+           O, D, TMIN, TMAX, CLOSEST, out_t, out_prim, out_u, out_v, counters, _NO_I, _NO_I, _NO_F)
 
 
-@parallel_kernel
 def any_hit(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
             O, D, TMIN, TMAX, out_prim, counters):
-    n = O.shape[0]
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    scale = _scale(grid_box)
-    no_i = np.zeros(0, np.int64)
-    no_f = np.zeros(0)
-    for c in prange(n_chunks):
-        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
-                     scale,
-                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), np.int64(ANY),
-                     no_f, out_prim, no_f, no_f, counters, no_i, no_i, no_f)
+    """Some hit of every ray in ``[tmin, tmax]`` (the first one the walk finds) or -1: ``out_prim``."""
+    _trace(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
+           O, D, TMIN, TMAX, ANY, _NO_F, out_prim, _NO_F, _NO_F, counters, _NO_I, _NO_I, _NO_F)
 
 
-@parallel_kernel
 def count(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
           O, D, TMIN, TMAX, out_count, counters):
-    n = O.shape[0]
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    scale = _scale(grid_box)
-    no_i = np.zeros(0, np.int64)
-    no_f = np.zeros(0)
-    for c in prange(n_chunks):
-        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
-                     scale,
-                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), np.int64(ALL),
-                     no_f, out_count, no_f, no_f, counters, no_i, no_i, no_f)
+    """Number of distinct triangles every ray meets in ``[tmin, tmax]``: ``out_count``."""
+    _trace(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
+           O, D, TMIN, TMAX, ALL, _NO_F, out_count, _NO_F, _NO_F, counters, _NO_I, _NO_I, _NO_F)
 
 
-@parallel_kernel
 def fill(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
          O, D, TMIN, TMAX, offsets, out_prim, out_t):
-    n = O.shape[0]
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    scale = _scale(grid_box)
-    no_i = np.zeros(0, np.int64)
-    no_f = np.zeros(0)
-    no_c = np.zeros((0, 3), np.int64)
-    for c in prange(n_chunks):
-        _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
-                     scale,
-                     O, D, TMIN, TMAX, c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK), np.int64(ALL),
-                     no_f, no_i, no_f, no_f, no_c, offsets, out_prim, out_t)
+    """The hits of ray ``i`` (sorted by ``t``, then prim) in ``out_prim/out_t[offsets[i]:offsets[i+1]]``."""
+    _trace(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
+           O, D, TMIN, TMAX, ALL, _NO_F, _NO_I, _NO_F, _NO_F, _NO_COUNTERS, offsets, out_prim, out_t)
