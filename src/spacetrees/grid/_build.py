@@ -8,8 +8,8 @@ not in dense clusters (:func:`spread_triangles`).
 Binning: each triangle is tested against every cell of its bounding box's cell range with the
 separating-axis test of Akenine-Möller ("Fast 3D Triangle-Box Overlap Testing", JGT 6(1), 2001),
 against cell boxes enlarged by :func:`cell_pad` so that no triangle touching a cell (up to the
-rounding of the traversal) is left out. Two parallel passes over (grid, triangle) tasks, count
-then fill, produce the (cell, triangle) pairs; a stable counting sort by cell
+rounding of the traversal) is left out. Two parallel passes of :func:`bin_tasks` over (grid,
+triangle) tasks, count then fill, produce the (cell, triangle) pairs; a stable counting sort by cell
 turns them into CSR arrays whose triangle lists are in ascending row order.
 
 Levels: the same kernels bin the root grid and every level of a nested grid (:func:`build_grids`): a
@@ -48,6 +48,15 @@ def cell_pad(cs, scale):
 
 
 @inline_kernel
+def _extent(tris, j, a):
+    """Bounds ``lo, hi`` of triangle row ``j`` along axis ``a`` (float64)."""
+    p = np.float64(tris[j, a])
+    q = np.float64(tris[j, a + 3])
+    r = np.float64(tris[j, a + 6])
+    return min(p, min(q, r)), max(p, max(q, r))
+
+
+@inline_kernel
 def _range(lo, hi, glo, cs, n, e):
     """Cell index range ``[i0, i1]`` (clamped) of the interval ``[lo, hi]`` grown by ``e``."""
     a = np.floor((lo - e - glo) / cs)
@@ -75,13 +84,9 @@ def _bin(tris, j, grid_box, grid_dims, g, scale, write, out_cell, out_tri, start
     ex = cell_pad(csx, scale)
     ey = cell_pad(csy, scale)
     ez = cell_pad(csz, scale)
-    t = tris
-    x0 = min(np.float64(t[j, 0]), min(np.float64(t[j, 3]), np.float64(t[j, 6])))
-    x1 = max(np.float64(t[j, 0]), max(np.float64(t[j, 3]), np.float64(t[j, 6])))
-    y0 = min(np.float64(t[j, 1]), min(np.float64(t[j, 4]), np.float64(t[j, 7])))
-    y1 = max(np.float64(t[j, 1]), max(np.float64(t[j, 4]), np.float64(t[j, 7])))
-    z0 = min(np.float64(t[j, 2]), min(np.float64(t[j, 5]), np.float64(t[j, 8])))
-    z1 = max(np.float64(t[j, 2]), max(np.float64(t[j, 5]), np.float64(t[j, 8])))
+    x0, x1 = _extent(tris, j, 0)
+    y0, y1 = _extent(tris, j, 1)
+    z0, z1 = _extent(tris, j, 2)
     ix0, ix1, sx = _range(x0, x1, glx, csx, nx, ex)
     iy0, iy1, sy = _range(y0, y1, gly, csy, ny, ey)
     iz0, iz1, sz = _range(z0, z1, glz, csz, nz, ez)
@@ -105,19 +110,16 @@ def _bin(tris, j, grid_box, grid_dims, g, scale, write, out_cell, out_tri, start
 
 
 @parallel_kernel
-def count_pass(tris, task_tri, task_grid, grid_box, grid_dims, scale, counts):
-    """Pass 1: ``counts[k]`` = number of cells of grid ``task_grid[k]`` that ``task_tri[k]`` overlaps."""
-    dummy_c = np.empty(0, np.int64)
-    dummy_t = np.empty(0, np.int32)
+def bin_tasks(tris, task_tri, task_grid, grid_box, grid_dims, scale, write, offsets, out_cell, out_tri):
+    """Both passes over the tasks (triangle row ``task_tri[k]`` into grid ``task_grid[k]``), one kernel so
+    that it and :func:`_bin` compile once: ``write`` False counts the cells task ``k`` overlaps into
+    ``offsets[k + 1]``; ``write`` True stores its (global cell, triangle row) pairs in
+    ``out_cell, out_tri[offsets[k]:offsets[k+1]]`` (``offsets`` holding the running sums by then)."""
     for k in prange(task_tri.shape[0]):
-        counts[k] = _bin(tris, task_tri[k], grid_box, grid_dims, task_grid[k], scale, False, dummy_c, dummy_t, 0)
-
-
-@parallel_kernel
-def fill_pass(tris, task_tri, task_grid, grid_box, grid_dims, scale, offsets, out_cell, out_tri):
-    """Pass 2: the (global cell, triangle row) pairs of task ``k`` go to ``offsets[k]:offsets[k+1]``."""
-    for k in prange(task_tri.shape[0]):
-        _bin(tris, task_tri[k], grid_box, grid_dims, task_grid[k], scale, True, out_cell, out_tri, offsets[k])
+        start = offsets[k] if write else 0
+        c = _bin(tris, task_tri[k], grid_box, grid_dims, task_grid[k], scale, write, out_cell, out_tri, start)
+        if not write:
+            offsets[k + 1] = c
 
 
 @kernel
@@ -181,35 +183,18 @@ def list_boxes(tris, items, list_start, cell_box, out):
     so it holds every point of those triangles inside the (padded) cell box. A list whose clipped
     boxes come out empty (only possible through rounding) gets the whole cell box."""
     for r in prange(out.shape[0]):
-        lx = np.inf
-        ly = np.inf
-        lz = np.inf
-        hx = -np.inf
-        hy = -np.inf
-        hz = -np.inf
+        for a in range(3):
+            out[r, a] = np.inf
+            out[r, a + 3] = -np.inf
         for q in range(list_start[r], list_start[r + 1]):
             j = items[q]
-            x0 = min(np.float64(tris[j, 0]), min(np.float64(tris[j, 3]), np.float64(tris[j, 6])))
-            x1 = max(np.float64(tris[j, 0]), max(np.float64(tris[j, 3]), np.float64(tris[j, 6])))
-            y0 = min(np.float64(tris[j, 1]), min(np.float64(tris[j, 4]), np.float64(tris[j, 7])))
-            y1 = max(np.float64(tris[j, 1]), max(np.float64(tris[j, 4]), np.float64(tris[j, 7])))
-            z0 = min(np.float64(tris[j, 2]), min(np.float64(tris[j, 5]), np.float64(tris[j, 8])))
-            z1 = max(np.float64(tris[j, 2]), max(np.float64(tris[j, 5]), np.float64(tris[j, 8])))
-            lx = min(lx, max(x0, cell_box[r, 0]))
-            ly = min(ly, max(y0, cell_box[r, 1]))
-            lz = min(lz, max(z0, cell_box[r, 2]))
-            hx = max(hx, min(x1, cell_box[r, 3]))
-            hy = max(hy, min(y1, cell_box[r, 4]))
-            hz = max(hz, min(z1, cell_box[r, 5]))
-        if not (lx <= hx and ly <= hy and lz <= hz):
-            lx, ly, lz = cell_box[r, 0], cell_box[r, 1], cell_box[r, 2]
-            hx, hy, hz = cell_box[r, 3], cell_box[r, 4], cell_box[r, 5]
-        out[r, 0] = lx
-        out[r, 1] = ly
-        out[r, 2] = lz
-        out[r, 3] = hx
-        out[r, 4] = hy
-        out[r, 5] = hz
+            for a in range(3):
+                lo, hi = _extent(tris, j, a)
+                out[r, a] = min(out[r, a], max(lo, cell_box[r, a]))
+                out[r, a + 3] = max(out[r, a + 3], min(hi, cell_box[r, a + 3]))
+        if not (out[r, 0] <= out[r, 3] and out[r, 1] <= out[r, 4] and out[r, 2] <= out[r, 5]):
+            for a in range(6):
+                out[r, a] = cell_box[r, a]
 
 
 @kernel
@@ -362,6 +347,10 @@ def build(tris, ids, resolution, density, spread, nesting, max_cells, mailbox):
             np.ascontiguousarray(tris[perm]), ids[perm], np.array([mailbox, levels], np.int64))
 
 
+_NO_CELLS = np.zeros(0, np.int64)  # the pair arrays of the counting pass (never written)
+_NO_ROWS = np.zeros(0, np.int32)
+
+
 def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, max_sub_cells=None):
     """Bin ``tris`` into a root grid of ``resolution`` and, while ``max_depth`` allows, a finer grid in
     every cell listing more than ``threshold`` triangles (``sub_density`` cells per triangle of it).
@@ -387,10 +376,9 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, 
         levels += 1
         grid_box = np.ascontiguousarray(np.concatenate(boxes))
         grid_dims = np.ascontiguousarray(np.concatenate(dims))
-        counts = np.empty(len(task_tri), np.int64)
-        count_pass(tris, task_tri, task_grid, grid_box, grid_dims, scale, counts)
         offsets = np.zeros(len(task_tri) + 1, np.int64)
-        np.cumsum(counts, out=offsets[1:])
+        bin_tasks(tris, task_tri, task_grid, grid_box, grid_dims, scale, False, offsets, _NO_CELLS, _NO_ROWS)
+        np.cumsum(offsets, out=offsets)
         refs = int(offsets[-1])
         if refs > REFS_PER_CELL * max_cells:
             raise ValueError(
@@ -399,7 +387,7 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, 
             )
         pair_cell = np.empty(refs, np.int64)
         pair_tri = np.empty(refs, np.int32)
-        fill_pass(tris, task_tri, task_grid, grid_box, grid_dims, scale, offsets, pair_cell, pair_tri)
+        bin_tasks(tris, task_tri, task_grid, grid_box, grid_dims, scale, True, offsets, pair_cell, pair_tri)
         c0, c1 = level_cells
         cell_counts, items = sort_pairs(pair_cell, pair_tri, c0, c1 - c0)
         del pair_cell, pair_tri
