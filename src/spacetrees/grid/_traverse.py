@@ -37,9 +37,9 @@ chunks and calls it, and the four entry points (:func:`closest`, :func:`any_hit`
 :func:`fill`) are plain functions that call :func:`_trace` with their mode and empty arrays for the
 outputs they do not write. The mode is a plain ``int64``, not a literal, so that Numba does not
 specialise the walk per query kind (the mode tests sit off the per-cell path): the walk and the
-parallel lowering are compiled once per storage dtype for all four queries, and the walk not
-through the parallel lowering, which is slow on a large loop body (one call per chunk of
-:data:`RAY_CHUNK` rays).
+parallel lowering are compiled once per storage dtype for all four queries. The walk itself stays
+out of the parallel lowering, which is slow on a large loop body; it costs one call per chunk of
+:data:`RAY_CHUNK` rays.
 """
 
 from __future__ import annotations
