@@ -47,9 +47,11 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
+from .._kernels import queries
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._kernels.floats import INF, widen
 from .._kernels.hits import closer, sort_hits
+from .._kernels.queries import count_work, record
 from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
 from .._kernels.volumes import ray_interval_box, slab
@@ -61,7 +63,7 @@ EMPTY = -1
 CHILD0 = -2
 CLOSEST = 0
 ANY = 1
-ALL = 2
+ALL = 2  # == spacetrees._kernels.queries.COUNT (record() writes the count for it)
 
 
 @inline_kernel
@@ -157,7 +159,6 @@ def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, ite
     layout arrays makes Numba reference-count each of them on every call (two atomic operations per
     array per ray, about as long as the whole walk of a ray that crosses a few empty cells).
     """
-    want = counters.shape[0] > 0
     filling = offsets.shape[0] > 0
     mb = params[0]
     mbox = np.full(max(mb, 1), -1, np.int64)
@@ -377,26 +378,16 @@ def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, ite
             buf_p = np.empty(2 * buf_p.shape[0], np.int64)
             buf_t = np.empty(2 * buf_t.shape[0])
             mbox[:] = -1
-        if mode == CLOSEST:
-            out_t[i] = best_t
-            out_prim[i] = best_p
-            out_u[i] = bu
-            out_v[i] = bv
-        elif mode == ANY:
-            out_prim[i] = best_p
-        elif not filling:
-            out_prim[i] = nh
-        else:
+        if filling:
             start = offsets[i]
             k = min(nh, offsets[i + 1] - start)
             for q in range(k):
                 fill_prim[start + q] = buf_p[q]
                 fill_t[start + q] = buf_t[q]
             sort_hits(fill_t, fill_prim, start, start + k)
-        if want:
-            counters[i, 0] = visits
-            counters[i, 1] = tests
-            counters[i, 2] = skips
+        else:  # (the walk's ALL is the queries' COUNT)
+            record(mode, i, best_t, best_p, bu, bv, nh, out_t, out_prim, out_u, out_v)
+        count_work(counters, i, visits, tests, skips)
 
 
 @parallel_kernel
@@ -418,29 +409,16 @@ _NO_F = np.zeros(0)
 _NO_COUNTERS = np.zeros((0, 3), np.int64)
 
 
-def closest(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
-            O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
-    """Closest hit of every ray: ``out_t, out_prim, out_u, out_v`` (and ``counters``)."""
-    _trace(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
-           O, D, TMIN, TMAX, CLOSEST, out_t, out_prim, out_u, out_v, counters, _NO_I, _NO_I, _NO_F)
-
-
-def any_hit(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
-            O, D, TMIN, TMAX, out_prim, counters):
-    """Some hit of every ray in ``[tmin, tmax]`` (the first one the walk finds) or -1: ``out_prim``."""
-    _trace(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
-           O, D, TMIN, TMAX, ANY, _NO_F, out_prim, _NO_F, _NO_F, counters, _NO_I, _NO_I, _NO_F)
-
-
-def count(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
-          O, D, TMIN, TMAX, out_count, counters):
-    """Number of distinct triangles every ray meets in ``[tmin, tmax]``: ``out_count``."""
-    _trace(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
-           O, D, TMIN, TMAX, ALL, _NO_F, out_count, _NO_F, _NO_F, counters, _NO_I, _NO_I, _NO_F)
-
-
-def fill(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
-         O, D, TMIN, TMAX, offsets, out_prim, out_t):
-    """The hits of ray ``i`` (sorted by ``t``, then prim) in ``out_prim/out_t[offsets[i]:offsets[i+1]]``."""
-    _trace(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
-           O, D, TMIN, TMAX, ALL, _NO_F, _NO_I, _NO_F, _NO_F, _NO_COUNTERS, offsets, out_prim, out_t)
+def query(grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
+          O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, offsets, counters):
+    """The :mod:`spacetrees._kernels.queries` entry point: :func:`_trace` in the walk's own mode
+    (``COUNT`` and ``FILL`` are both its ``ALL`` walk, which fills when given ``offsets``)."""
+    L = (grid_box, grid_dims, cells, occupied, list_start, list_box, items, tris, prim_ids, params, grid_cs,
+         O, D, TMIN, TMAX)
+    if mode == queries.FILL:
+        _trace(*L, ALL, _NO_F, _NO_I, _NO_F, _NO_F, _NO_COUNTERS, offsets, out_prim, out_t)
+    elif mode == queries.COUNT:
+        _trace(*L, ALL, _NO_F, out_prim, _NO_F, _NO_F, counters, _NO_I, _NO_I, _NO_F)
+    else:
+        _trace(*L, CLOSEST if mode == queries.CLOSEST else ANY, out_t, out_prim, out_u, out_v, counters, _NO_I, _NO_I,
+               _NO_F)
