@@ -28,6 +28,13 @@ def closer(t, prim, best_t, best_prim):
 
 
 @inline_kernel
+def no_hit():
+    """The state of a walk before its first hit: ``(best_t, best_p, u, v, hits, visits, tests, skips)``
+    = ``(inf, -1, 0, 0, 0, 0, 0, 0)``."""
+    return INF, np.int64(-1), 0.0, 0.0, np.int64(0), np.int64(0), np.int64(0), np.int64(0)
+
+
+@inline_kernel
 def take_closer(t, p, u, v, best_t, best_p, bu, bv, tmax):
     """The closest-hit update of a traversal: ``(t, p, u, v)`` replaces ``(best_t, best_p, bu, bv)``
     and shrinks ``tmax`` to ``t`` when :func:`closer`; returns ``(best_t, best_p, bu, bv, tmax)``."""

@@ -29,7 +29,7 @@ from numba import prange
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._kernels.floats import EPS as _EPS, GAMMA3, INF, widen
-from .._kernels.hits import closer, sort_hits
+from .._kernels.hits import closer, no_hit, sort_hits
 from .._kernels.queries import ANY, CLOSEST, COUNT, FILL, count_work, record
 from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
@@ -83,14 +83,7 @@ def _take(t, u, v, p, mode, best_t, best_p, bu, bv, tmax, hits, out_prim, out_t,
 def _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
           TMIN, TMAX, i, mode, stack_n, stack_a, stack_b, mail, out_prim, out_t, offset):
     """One ray through the tree. Returns ``(best_t, best_p, u, v, hits, visits, tests, skips)``."""
-    best_t = INF
-    best_p = -1
-    bu = 0.0
-    bv = 0.0
-    hits = 0
-    visits = 0
-    tests = 0
-    skips = 0
+    best_t, best_p, bu, bv, hits, visits, tests, skips = no_hit()
     scale = params[1]
     tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
     if bounds.shape[0] == 0 or not (tmin <= tmax):

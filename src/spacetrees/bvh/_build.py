@@ -25,10 +25,38 @@ def _area(b0, b1, b2, b3, b4, b5):
 
 
 @inline_kernel
-def _grow(b0, b1, b2, b3, b4, b5, boxes, a, b):
-    """The box ``(b0..b5)`` grown to hold bin ``boxes[a, b]`` (lower corner, then upper)."""
-    return (min(b0, boxes[a, b, 0]), min(b1, boxes[a, b, 1]), min(b2, boxes[a, b, 2]),
-            max(b3, boxes[a, b, 3]), max(b4, boxes[a, b, 4]), max(b5, boxes[a, b, 5]))
+def _grow(b0, b1, b2, b3, b4, b5, lo, hi, p):
+    """The box ``(b0..b5)`` grown to hold the box ``lo[p], hi[p]`` (rows of 3 coordinates)."""
+    return (min(b0, lo[p, 0]), min(b1, lo[p, 1]), min(b2, lo[p, 2]),
+            max(b3, hi[p, 0]), max(b4, hi[p, 1]), max(b5, hi[p, 2]))
+
+
+@inline_kernel
+def _partition(order, cent, start, end, mid, a, by_bin, cmin, scale, nbins, best_bin, split):
+    """Partition ``order[start:end]`` in place: centroids left of the split first. The split is the
+    SAH's (``by_bin``: centroid bin ``<= best_bin``, bins of ``1/scale`` from ``cmin`` on axis ``a``) or
+    the spatial median's (``cent[., a] < split``). Returns the first index of the right side, or
+    ``mid`` when one side is empty."""
+    i = start
+    j = end - 1
+    while i <= j:
+        p = order[i]
+        if by_bin:
+            b = int((cent[p, a] - cmin) * scale)
+            if b >= nbins:
+                b = nbins - 1
+            left = b <= best_bin
+        else:
+            left = cent[p, a] < split
+        if left:
+            i += 1
+        else:
+            order[i] = order[j]
+            order[j] = p
+            j -= 1
+    if i > start and i < end:
+        return i
+    return mid
 
 
 @kernel
@@ -88,24 +116,10 @@ def _build_range(lo, hi, cent, order, bounds, meta, root, start0, end0, depth0, 
         c3 = c4 = c5 = -np.inf
         for k in range(start, end):
             p = order[k]
-            b0 = min(b0, lo[p, 0])
-            b1 = min(b1, lo[p, 1])
-            b2 = min(b2, lo[p, 2])
-            b3 = max(b3, hi[p, 0])
-            b4 = max(b4, hi[p, 1])
-            b5 = max(b5, hi[p, 2])
-            c0 = min(c0, cent[p, 0])
-            c1 = min(c1, cent[p, 1])
-            c2 = min(c2, cent[p, 2])
-            c3 = max(c3, cent[p, 0])
-            c4 = max(c4, cent[p, 1])
-            c5 = max(c5, cent[p, 2])
-        bounds[node, 0] = b0
-        bounds[node, 1] = b1
-        bounds[node, 2] = b2
-        bounds[node, 3] = b3
-        bounds[node, 4] = b4
-        bounds[node, 5] = b5
+            b0, b1, b2, b3, b4, b5 = _grow(b0, b1, b2, b3, b4, b5, lo, hi, p)
+            c0, c1, c2, c3, c4, c5 = _grow(c0, c1, c2, c3, c4, c5, cent, cent, p)
+        for q, value in enumerate((b0, b1, b2, b3, b4, b5)):
+            bounds[node, q] = value
         if depth > deepest:
             deepest = depth
         if n <= 1 or depth >= max_depth:
@@ -154,12 +168,14 @@ def _build_range(lo, hi, cent, order, bounds, meta, root, start0, end0, depth0, 
                         if hi[p, q] > bin_box[a, b, 3 + q]:
                             bin_box[a, b, 3 + q] = hi[p, q]
                 # sweep from the right
+                blo = bin_box[a, :, :3]
+                bhi = bin_box[a, :, 3:]
                 r0 = r1 = r2 = np.inf
                 r3 = r4 = r5 = -np.inf
                 rc = 0
                 for b in range(nbins - 1, 0, -1):
                     rc += bin_count[a, b]
-                    r0, r1, r2, r3, r4, r5 = _grow(r0, r1, r2, r3, r4, r5, bin_box, a, b)
+                    r0, r1, r2, r3, r4, r5 = _grow(r0, r1, r2, r3, r4, r5, blo, bhi, b)
                     right_count[b] = rc
                     right_area[b] = _area(r0, r1, r2, r3, r4, r5)
                 l0 = l1 = l2 = np.inf
@@ -167,7 +183,7 @@ def _build_range(lo, hi, cent, order, bounds, meta, root, start0, end0, depth0, 
                 lc = 0
                 for b in range(0, nbins - 1):
                     lc += bin_count[a, b]
-                    l0, l1, l2, l3, l4, l5 = _grow(l0, l1, l2, l3, l4, l5, bin_box, a, b)
+                    l0, l1, l2, l3, l4, l5 = _grow(l0, l1, l2, l3, l4, l5, blo, bhi, b)
                     rcount = right_count[b + 1]
                     if lc == 0 or rcount == 0:
                         continue
@@ -188,22 +204,7 @@ def _build_range(lo, hi, cent, order, bounds, meta, root, start0, end0, depth0, 
             if best_axis >= 0:
                 cmin = c0 if best_axis == 0 else (c1 if best_axis == 1 else c2)
                 ext = ext0 if best_axis == 0 else (ext1 if best_axis == 1 else ext2)
-                scale = nbins / ext
-                i = start
-                j = end - 1
-                while i <= j:
-                    p = order[i]
-                    b = int((cent[p, best_axis] - cmin) * scale)
-                    if b >= nbins:
-                        b = nbins - 1
-                    if b <= best_bin:
-                        i += 1
-                    else:
-                        order[i] = order[j]
-                        order[j] = p
-                        j -= 1
-                if i > start and i < end:
-                    mid = i
+                mid = _partition(order, cent, start, end, mid, best_axis, True, cmin, nbins / ext, nbins, best_bin, 0.0)
         else:
             if n <= max_leaf:
                 meta[node, 0] = start
@@ -216,18 +217,7 @@ def _build_range(lo, hi, cent, order, bounds, meta, root, start0, end0, depth0, 
             elif ext2 > ext0 and ext2 > ext1:
                 a = 2
             split = 0.5 * ((c0 if a == 0 else (c1 if a == 1 else c2)) + (c3 if a == 0 else (c4 if a == 1 else c5)))
-            i = start
-            j = end - 1
-            while i <= j:
-                p = order[i]
-                if cent[p, a] < split:
-                    i += 1
-                else:
-                    order[i] = order[j]
-                    order[j] = p
-                    j -= 1
-            if i > start and i < end:
-                mid = i
+            mid = _partition(order, cent, start, end, mid, a, False, 0.0, 0.0, 0, 0, split)
         left = n_nodes
         n_nodes += 2
         meta[node, 0] = left

@@ -21,7 +21,7 @@ from numba import prange
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._kernels.floats import INF, SLAB_SCALE, widen
-from .._kernels.hits import sort_hits, take_closer
+from .._kernels.hits import no_hit, sort_hits, take_closer
 from .._kernels.queries import ANY, CLOSEST, FILL, count_work, record
 from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
@@ -132,13 +132,7 @@ def _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, 
     ``out_prim, out_t`` from ``offset``. Returns ``(t, prim, u, v, hits, nodes visited, tests)``.
     """
     W = WIDTH
-    best_t = INF
-    best_p = -1
-    bu = 0.0
-    bv = 0.0
-    hits = 0
-    visits = 0
-    tests = 0
+    best_t, best_p, bu, bv, hits, visits, tests, _ = no_hit()
     (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack,
      kx, ky, kz, sx, sy, sz, okx, oky, okz) = _ray_start(root, O, D, TMIN, TMAX, i, scale, empty)
     if tmin <= tmax and not empty:

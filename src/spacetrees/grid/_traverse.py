@@ -50,7 +50,7 @@ from numba import prange
 from .._kernels import queries
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._kernels.floats import INF, widen
-from .._kernels.hits import closer, sort_hits
+from .._kernels.hits import closer, no_hit, sort_hits
 from .._kernels.queries import count_work, record
 from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
@@ -174,14 +174,7 @@ def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, ite
         tmin = TMIN[i]
         tmax = TMAX[i]
         while True:  # one walk (again only when the ALL buffers overflowed)
-            best_t = INF
-            best_p = -1
-            bu = 0.0
-            bv = 0.0
-            visits = 0
-            tests = 0
-            skips = 0
-            nh = 0
+            best_t, best_p, bu, bv, nh, visits, tests, skips = no_hit()
             if not (have_grid and tmin <= tmax):
                 break
             _, _, ox, oy, oz, dx, dy, dz, ivx, ivy, ivz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
