@@ -50,7 +50,7 @@ from numba import prange
 from .._kernels import queries
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._kernels.floats import INF, widen
-from .._kernels.hits import closer, no_hit, sort_hits
+from .._kernels.hits import no_hit, sort_hits, take_closer
 from .._kernels.queries import count_work, record
 from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
@@ -299,13 +299,9 @@ def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, ite
                                 if t < INF:
                                     p = prim_ids[j]
                                     if mode == CLOSEST:
-                                        if closer(t, p, best_t, best_p):
-                                            best_t = t
-                                            best_p = p
-                                            bu = u
-                                            bv = v
-                                            cur_tmax = t
-                                            limit = widen(t, slack)
+                                        best_t, best_p, bu, bv, cur_tmax = take_closer(t, p, u, v, best_t, best_p, bu,
+                                                                                       bv, cur_tmax)
+                                        limit = widen(cur_tmax, slack)
                                     elif mode == ANY:
                                         best_t = t
                                         best_p = p
