@@ -108,152 +108,88 @@ def _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz, ix
         level += 1
 
 
-@parallel_kernel
-def closest(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
-            counters):
-    n = O.shape[0]
-    want = counters.shape[0] > 0
-    empty = nodes.shape[0] == 0
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    scale = _scale(cube)
-    for c in prange(n_chunks):
-        st_i = np.empty((STACK_SIZE, 3), np.int64)
-        st_f = np.empty((STACK_SIZE, 6))
-        mbox = np.empty(MAILBOX, np.int64)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            best_t = INF
-            best_p = -1
-            bu = 0.0
-            bv = 0.0
-            visits = 0
-            tests = 0
-            skips = 0
-            tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
-            ok = (tmin <= tmax) and not empty
-            tn = 0.0
-            tf = 0.0
-            if ok:
-                ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-            if ok:
-                kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
-                mbox[:] = -1
-                node = 0
-                level = 0
-                bits = 0
-                cx = cube[0]
-                cy = cube[1]
-                cz = cube[2]
-                h = cube[3]
-                sp = 0
-                while True:
-                    node, tn, tf, sp, vis, live = _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz, ix, iy,
-                                                           iz, tn, tf, slack, st_i, st_f, sp)
-                    visits += vis
-                    if live:
-                        cnt = nodes[node, 1]
-                        first = nodes[node, 0]
-                        for q in range(first, first + cnt):
-                            j = leaf_ids[q]
-                            if mailbox_seen(mbox, j):
-                                skips += 1
-                                continue
-                            tests += 1
-                            t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
-                            if t < INF:
-                                p = prim_ids[j]
-                                if closer(t, p, best_t, best_p):
-                                    best_t = t
-                                    best_p = p
-                                    bu = u
-                                    bv = v
-                                    tmax = t
-                    # resume at the nearest pending node that may hold a closer hit: once the best
-                    # hit lies (safely) inside the current leaf's interval, every pending node starts
-                    # beyond it and the walk stops. (Not tested against the leaf's own interval:
-                    # a ray lying in a splitting plane visits both sides over the same interval.)
-                    found = False
-                    wt = widen(best_t, slack)
-                    while sp > 0:
-                        sp -= 1
-                        if st_f[sp, 4] <= wt:
-                            node = st_i[sp, 0]
-                            level = st_i[sp, 1]
-                            bits = st_i[sp, 2]
-                            cx = st_f[sp, 0]
-                            cy = st_f[sp, 1]
-                            cz = st_f[sp, 2]
-                            h = st_f[sp, 3]
-                            tn = st_f[sp, 4]
-                            tf = st_f[sp, 5]
-                            found = True
-                            break
-                    if not found:
-                        break
-            out_t[i] = best_t
-            out_prim[i] = best_p
-            out_u[i] = bu
-            out_v[i] = bv
-            if want:
-                counters[i, 0] = visits
-                counters[i, 1] = tests
-                counters[i, 2] = skips
+#: Walk modes: what a leaf does and how the walk is pruned (a constant at each call site of
+#: :func:`_walk`, folded after inlining).
+CLOSEST, ANY, COUNT, FILL = 0, 1, 2, 3
 
 
-@parallel_kernel
-def any_hit(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
-    n = O.shape[0]
-    want = counters.shape[0] > 0
-    empty = nodes.shape[0] == 0
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    scale = _scale(cube)
-    for c in prange(n_chunks):
-        st_i = np.empty((STACK_SIZE, 3), np.int64)
-        st_f = np.empty((STACK_SIZE, 6))
-        mbox = np.empty(MAILBOX, np.int64)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            found_p = -1
-            visits = 0
-            tests = 0
-            skips = 0
-            tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
-            ok = (tmin <= tmax) and not empty
-            tn = 0.0
-            tf = 0.0
-            if ok:
-                ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-            if ok:
-                kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
-                mbox[:] = -1
-                node = 0
-                level = 0
-                bits = 0
-                cx = cube[0]
-                cy = cube[1]
-                cz = cube[2]
-                h = cube[3]
-                sp = 0
-                while True:
-                    node, tn, tf, sp, vis, live = _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz, ix, iy,
-                                                           iz, tn, tf, slack, st_i, st_f, sp)
-                    visits += vis
-                    if live:
-                        cnt = nodes[node, 1]
-                        first = nodes[node, 0]
-                        for q in range(first, first + cnt):
-                            j = leaf_ids[q]
-                            if mailbox_seen(mbox, j):
-                                skips += 1
-                                continue
-                            tests += 1
-                            t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
-                            if t < INF:
-                                found_p = prim_ids[j]
-                                break
-                        if found_p >= 0:
+@inline_kernel
+def _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, mode, st_i, st_f, mbox,
+          buf_p, buf_t):
+    """Ordered walk of ray ``i`` through the octree (inlined, ``mode`` a constant at each call site).
+
+    ``CLOSEST`` shrinks ``tmax`` to each nearer hit and resumes only at pushed cells that start no
+    later than the best hit (widened by the ray's slack); ``ANY`` stops at the first hit; ``COUNT`` and
+    ``FILL`` collect every hit in the growable buffers ``buf_p, buf_t`` and de-duplicate them (sorted by
+    ``(t, prim)``). Returns ``(t, prim, u, v, hits, buf_p, buf_t, visits, tests, skips)`` (the buffers
+    may have been reallocated).
+    """
+    best_t = INF
+    best_p = -1
+    bu = 0.0
+    bv = 0.0
+    nh = 0
+    visits = 0
+    tests = 0
+    skips = 0
+    tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
+    ok = (tmin <= tmax) and not empty
+    tn = 0.0
+    tf = 0.0
+    if ok:
+        ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+    if ok:
+        kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
+        mbox[:] = -1
+        node = 0
+        level = 0
+        bits = 0
+        cx = cube[0]
+        cy = cube[1]
+        cz = cube[2]
+        h = cube[3]
+        sp = 0
+        while True:
+            node, tn, tf, sp, vis, live = _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz,
+                                                   ix, iy, iz, tn, tf, slack, st_i, st_f, sp)
+            visits += vis
+            if live:
+                cnt = nodes[node, 1]
+                first = nodes[node, 0]
+                for q in range(first, first + cnt):
+                    j = leaf_ids[q]
+                    if mailbox_seen(mbox, j):
+                        skips += 1
+                        continue
+                    tests += 1
+                    t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+                    if t < INF:
+                        p = prim_ids[j]
+                        if mode == CLOSEST:
+                            if closer(t, p, best_t, best_p):
+                                best_t = t
+                                best_p = p
+                                bu = u
+                                bv = v
+                                tmax = t
+                        elif mode == ANY:
+                            best_t = t
+                            best_p = p
                             break
-                    if sp == 0:
-                        break
-                    sp -= 1
+                        else:
+                            buf_p, buf_t = push_hit(buf_p, buf_t, nh, p, t)
+                            nh += 1
+                if mode == ANY and best_p >= 0:
+                    break
+            # resume at the nearest pending cell; for CLOSEST only one that may hold a closer hit: once
+            # the best hit lies (safely) inside the current leaf's interval, every pending cell starts
+            # beyond it and the walk stops. (Not tested against the leaf's own interval: a ray lying in
+            # a splitting plane visits both sides over the same interval.)
+            found = False
+            wt = widen(best_t, slack)
+            while sp > 0:
+                sp -= 1
+                if mode != CLOSEST or st_f[sp, 4] <= wt:
                     node = st_i[sp, 0]
                     level = st_i[sp, 1]
                     bits = st_i[sp, 2]
@@ -263,113 +199,92 @@ def any_hit(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, c
                     h = st_f[sp, 3]
                     tn = st_f[sp, 4]
                     tf = st_f[sp, 5]
-            out_prim[i] = found_p
-            if want:
-                counters[i, 0] = visits
-                counters[i, 1] = tests
-                counters[i, 2] = skips
+                    found = True
+                    break
+            if not found:
+                break
+        if mode == COUNT or mode == FILL:
+            nh = unique_hits(buf_p, buf_t, nh)
+    return best_t, best_p, bu, bv, nh, buf_p, buf_t, visits, tests, skips
 
 
-@kernel
-def _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale, st_i, st_f,
-              mbox, buf_p, buf_t):
-    """Every hit of ray ``i`` in ``[tmin, tmax]``, de-duplicated and sorted by ``(t, prim)`` in the buffers.
+@inline_kernel
+def _chunk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, mode, out_t, out_prim, out_u, out_v,
+           out_count, offsets, counters):
+    """Rays of chunk ``c`` in one mode, with the chunk's scratch (stack, mailbox, hit buffers), writing
+    the mode's outputs and, when ``counters`` has rows, the three counters (inlined into each entry point)."""
+    n = O.shape[0]
+    want = counters.shape[0] > 0
+    empty = nodes.shape[0] == 0
+    scale = _scale(cube)
+    st_i = np.empty((STACK_SIZE, 3), np.int64)
+    st_f = np.empty((STACK_SIZE, 6))
+    mbox = np.empty(MAILBOX, np.int64)
+    buf_p = np.empty(64 if mode >= COUNT else 0, np.int64)
+    buf_t = np.empty(64 if mode >= COUNT else 0)
+    for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+        if mode == FILL and offsets[i + 1] <= offsets[i]:
+            continue
+        t, p, u, v, nh, buf_p, buf_t, visits, tests, skips = _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D,
+                                                                    TMIN, TMAX, i, scale, empty, mode, st_i, st_f,
+                                                                    mbox, buf_p, buf_t)
+        if mode == CLOSEST:
+            out_t[i] = t
+            out_prim[i] = p
+            out_u[i] = u
+            out_v[i] = v
+        elif mode == ANY:
+            out_prim[i] = p
+        elif mode == COUNT:
+            out_count[i] = nh
+        else:
+            k = min(nh, offsets[i + 1] - offsets[i])
+            for q in range(k):
+                out_prim[offsets[i] + q] = buf_p[q]
+                out_t[offsets[i] + q] = buf_t[q]
+        if want:
+            counters[i, 0] = visits
+            counters[i, 1] = tests
+            counters[i, 2] = skips
 
-    Returns ``(nh, buf_p, buf_t, visits, tests, skips)`` (the buffers may have been reallocated).
-    """
-    visits = 0
-    tests = 0
-    skips = 0
-    nh = 0
-    tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
-    if nodes.shape[0] == 0 or not (tmin <= tmax):
-        return 0, buf_p, buf_t, 0, 0, 0
-    ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-    if not ok:
-        return 0, buf_p, buf_t, 0, 0, 0
-    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
-    mbox[:] = -1
-    node = 0
-    level = 0
-    bits = 0
-    cx = cube[0]
-    cy = cube[1]
-    cz = cube[2]
-    h = cube[3]
-    sp = 0
-    while True:
-        node, tn, tf, sp, vis, live = _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf,
-                                               slack, st_i, st_f, sp)
-        visits += vis
-        if live:
-            cnt = nodes[node, 1]
-            first = nodes[node, 0]
-            for q in range(first, first + cnt):
-                j = leaf_ids[q]
-                if mailbox_seen(mbox, j):
-                    skips += 1
-                    continue
-                tests += 1
-                t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
-                if t < INF:
-                    buf_p, buf_t = push_hit(buf_p, buf_t, nh, prim_ids[j], t)
-                    nh += 1
-        if sp == 0:
-            break
-        sp -= 1
-        node = st_i[sp, 0]
-        level = st_i[sp, 1]
-        bits = st_i[sp, 2]
-        cx = st_f[sp, 0]
-        cy = st_f[sp, 1]
-        cz = st_f[sp, 2]
-        h = st_f[sp, 3]
-        tn = st_f[sp, 4]
-        tf = st_f[sp, 5]
-    nh = unique_hits(buf_p, buf_t, nh)
-    return nh, buf_p, buf_t, visits, tests, skips
+
+@inline_kernel
+def _n_chunks(O):
+    return (O.shape[0] + RAY_CHUNK - 1) // RAY_CHUNK
+
+
+# The entry points: one parallel loop over ray chunks each, the unused outputs of _chunk as empty arrays.
+
+@parallel_kernel
+def closest(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
+    none = np.empty(0, np.int64)
+    for c in prange(_n_chunks(O)):
+        _chunk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, CLOSEST, out_t, out_prim, out_u, out_v,
+               none, none, counters)
+
+
+@parallel_kernel
+def any_hit(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
+    none = np.empty(0, np.int64)
+    no_t = np.empty(0)
+    for c in prange(_n_chunks(O)):
+        _chunk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, ANY, no_t, out_prim, no_t, no_t,
+               none, none, counters)
 
 
 @parallel_kernel
 def count(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
-    n = O.shape[0]
-    want = counters.shape[0] > 0
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    scale = _scale(cube)
-    for c in prange(n_chunks):
-        st_i = np.empty((STACK_SIZE, 3), np.int64)
-        st_f = np.empty((STACK_SIZE, 6))
-        mbox = np.empty(MAILBOX, np.int64)
-        buf_p = np.empty(64, np.int64)
-        buf_t = np.empty(64)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            nh, buf_p, buf_t, vis, tests, skips = _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN,
-                                                            TMAX, i, scale, st_i, st_f, mbox,
-                                                            buf_p, buf_t)
-            out_count[i] = nh
-            if want:
-                counters[i, 0] = vis
-                counters[i, 1] = tests
-                counters[i, 2] = skips
+    none = np.empty(0, np.int64)
+    no_t = np.empty(0)
+    for c in prange(_n_chunks(O)):
+        _chunk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, COUNT, no_t, none, no_t, no_t,
+               out_count, none, counters)
 
 
 @parallel_kernel
 def fill(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
-    n = O.shape[0]
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    scale = _scale(cube)
-    for c in prange(n_chunks):
-        st_i = np.empty((STACK_SIZE, 3), np.int64)
-        st_f = np.empty((STACK_SIZE, 6))
-        mbox = np.empty(MAILBOX, np.int64)
-        buf_p = np.empty(64, np.int64)
-        buf_t = np.empty(64)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            if offsets[i + 1] > offsets[i]:
-                nh, buf_p, buf_t, vis, tests, skips = _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D,
-                                                                TMIN, TMAX, i, scale, st_i, st_f,
-                                                                mbox, buf_p, buf_t)
-                k = min(nh, offsets[i + 1] - offsets[i])
-                for q in range(k):
-                    out_prim[offsets[i] + q] = buf_p[q]
-                    out_t[offsets[i] + q] = buf_t[q]
+    none = np.empty(0, np.int64)
+    no_counters = np.empty((0, 3), np.int64)
+    for c in prange(_n_chunks(O)):
+        _chunk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, FILL, out_t, out_prim, out_t, out_t,
+               none, offsets, no_counters)
