@@ -208,83 +208,92 @@ def _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale, emp
     return best_t, best_p, bu, bv, nh, buf_p, buf_t, visits, tests, skips
 
 
+@kernel
+def _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, st_i, st_f, mbox, buf_p,
+              buf_t):
+    """:func:`_walk` in mode ``COUNT`` as one compiled function, shared by ``count`` and ``fill``.
+
+    Returns ``(hits, buf_p, buf_t, visits, tests, skips)``.
+    """
+    _, _, _, _, nh, buf_p, buf_t, visits, tests, skips = _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX,
+                                                               i, scale, empty, COUNT, st_i, st_f, mbox, buf_p, buf_t)
+    return nh, buf_p, buf_t, visits, tests, skips
+
+
 @inline_kernel
-def _chunk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, mode, out_t, out_prim, out_u, out_v,
-           out_count, offsets, counters):
-    """Rays of chunk ``c`` in one mode, with the chunk's scratch (stack, mailbox, hit buffers), writing
-    the mode's outputs and, when ``counters`` has rows, the three counters (inlined into each entry point)."""
+def _start(cube, nodes, O, counters):
+    """Per-call set-up of an entry point: ``(rays, chunks, scale, empty tree, counters wanted)``."""
     n = O.shape[0]
-    want = counters.shape[0] > 0
-    empty = nodes.shape[0] == 0
-    scale = _scale(cube)
-    st_i = np.empty((STACK_SIZE, 3), np.int64)
-    st_f = np.empty((STACK_SIZE, 6))
-    mbox = np.empty(MAILBOX, np.int64)
-    buf_p = np.empty(64 if mode >= COUNT else 0, np.int64)
-    buf_t = np.empty(64 if mode >= COUNT else 0)
-    for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-        if mode == FILL and offsets[i + 1] <= offsets[i]:
-            continue
-        t, p, u, v, nh, buf_p, buf_t, visits, tests, skips = _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D,
-                                                                    TMIN, TMAX, i, scale, empty, mode, st_i, st_f,
-                                                                    mbox, buf_p, buf_t)
-        if mode == CLOSEST:
+    return n, (n + RAY_CHUNK - 1) // RAY_CHUNK, _scale(cube), nodes.shape[0] == 0, counters.shape[0] > 0
+
+
+@inline_kernel
+def _scratch(hits):
+    """Per-chunk scratch: the stack (ints, floats), the mailbox and hit buffers of ``hits`` entries."""
+    return (np.empty((STACK_SIZE, 3), np.int64), np.empty((STACK_SIZE, 6)), np.empty(MAILBOX, np.int64),
+            np.empty(hits, np.int64), np.empty(hits))
+
+
+@inline_kernel
+def _count_work(counters, i, visits, tests, skips):
+    counters[i, 0] = visits
+    counters[i, 1] = tests
+    counters[i, 2] = skips
+
+
+# The entry points: a parallel loop over chunks of RAY_CHUNK rays, each with its own scratch.
+
+@parallel_kernel
+def closest(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
+    n, chunks, scale, empty, want = _start(cube, nodes, O, counters)
+    for c in prange(chunks):
+        st_i, st_f, mbox, buf_p, buf_t = _scratch(0)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            t, p, u, v, _, _, _, visits, tests, skips = _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i,
+                                                              scale, empty, CLOSEST, st_i, st_f, mbox, buf_p, buf_t)
             out_t[i] = t
             out_prim[i] = p
             out_u[i] = u
             out_v[i] = v
-        elif mode == ANY:
-            out_prim[i] = p
-        elif mode == COUNT:
-            out_count[i] = nh
-        else:
-            k = min(nh, offsets[i + 1] - offsets[i])
-            for q in range(k):
-                out_prim[offsets[i] + q] = buf_p[q]
-                out_t[offsets[i] + q] = buf_t[q]
-        if want:
-            counters[i, 0] = visits
-            counters[i, 1] = tests
-            counters[i, 2] = skips
-
-
-@inline_kernel
-def _n_chunks(O):
-    return (O.shape[0] + RAY_CHUNK - 1) // RAY_CHUNK
-
-
-# The entry points: one parallel loop over ray chunks each, the unused outputs of _chunk as empty arrays.
-
-@parallel_kernel
-def closest(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
-    none = np.empty(0, np.int64)
-    for c in prange(_n_chunks(O)):
-        _chunk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, CLOSEST, out_t, out_prim, out_u, out_v,
-               none, none, counters)
+            if want:
+                _count_work(counters, i, visits, tests, skips)
 
 
 @parallel_kernel
 def any_hit(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
-    none = np.empty(0, np.int64)
-    no_t = np.empty(0)
-    for c in prange(_n_chunks(O)):
-        _chunk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, ANY, no_t, out_prim, no_t, no_t,
-               none, none, counters)
+    n, chunks, scale, empty, want = _start(cube, nodes, O, counters)
+    for c in prange(chunks):
+        st_i, st_f, mbox, buf_p, buf_t = _scratch(0)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            _, p, _, _, _, _, _, visits, tests, skips = _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i,
+                                                              scale, empty, ANY, st_i, st_f, mbox, buf_p, buf_t)
+            out_prim[i] = p
+            if want:
+                _count_work(counters, i, visits, tests, skips)
 
 
 @parallel_kernel
 def count(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
-    none = np.empty(0, np.int64)
-    no_t = np.empty(0)
-    for c in prange(_n_chunks(O)):
-        _chunk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, COUNT, no_t, none, no_t, no_t,
-               out_count, none, counters)
+    n, chunks, scale, empty, want = _start(cube, nodes, O, counters)
+    for c in prange(chunks):
+        st_i, st_f, mbox, buf_p, buf_t = _scratch(64)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            nh, buf_p, buf_t, visits, tests, skips = _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX,
+                                                               i, scale, empty, st_i, st_f, mbox, buf_p, buf_t)
+            out_count[i] = nh
+            if want:
+                _count_work(counters, i, visits, tests, skips)
 
 
 @parallel_kernel
 def fill(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
-    none = np.empty(0, np.int64)
-    no_counters = np.empty((0, 3), np.int64)
-    for c in prange(_n_chunks(O)):
-        _chunk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, FILL, out_t, out_prim, out_t, out_t,
-               none, offsets, no_counters)
+    n, chunks, scale, empty, _ = _start(cube, nodes, O, offsets)
+    for c in prange(chunks):
+        st_i, st_f, mbox, buf_p, buf_t = _scratch(64)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            if offsets[i + 1] > offsets[i]:
+                nh, buf_p, buf_t, _, _, _ = _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale,
+                                                      empty, st_i, st_f, mbox, buf_p, buf_t)
+                for q in range(min(nh, offsets[i + 1] - offsets[i])):
+                    out_prim[offsets[i] + q] = buf_p[q]
+                    out_t[offsets[i] + q] = buf_t[q]
