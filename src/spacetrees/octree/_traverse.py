@@ -9,12 +9,21 @@ Parametric Algorithm for Octree Traversal", WSCG 2000, but with robust handling 
 direction components and of origins on mid-planes. Closest hit resumes only at pushed cells that
 start no later than the best hit (widened by the ray's slack), so it stops at the first leaf holding a
 hit safely inside that leaf's interval (a ray lying in a mid-plane visits both sides over the same
-interval, so the leaf's own interval is not the test); a direct-mapped per-ray mailbox avoids re-testing triangles that
-lie in several leaves (skips counted in ``counters[:, 2]``); ``count``/``intersect_all`` de-duplicate
-hits exactly.
+interval, so the leaf's own interval is not the test); a direct-mapped per-ray mailbox avoids
+re-testing triangles that lie in several leaves (skips counted in ``counters[:, 2]``);
+``count``/``intersect_all`` de-duplicate hits exactly.
 
-The per-cell walk (:func:`_descend`) and the root clip are inlined into each query kernel (a call per
-leaf had cost 3-28% of the time: 0.72-0.97x the ns per ray on stadium and bunny rays, same hits).
+The walk is written once (:func:`_walk`, a chunk of rays at a time) and parametrised by a mode constant
+(``CLOSEST``, ``ANY``, ``ALL``) that decides what a leaf does and how the walk is pruned. It is inlined
+into the ``closest`` and ``any_hit`` kernels, so that the other modes' branches are pruned and the walk
+runs inside the parallel loop's body; ``count`` and ``fill`` share one compiled ``ALL`` walk
+(:func:`_walk_all`), as their ray/triangle work is the same and only what is written differs. The per-cell
+walk (:func:`_descend`) and the root clip are inlined into the walk (a call per leaf had cost 3-28% of
+the time: 0.72-0.97x the ns per ray on stadium and bunny rays, same hits). Measured and not taken: the
+walk as one compiled function with the mode as a run-time argument (one compile for all four kernels)
+ran 1.35-2.2x the ns per ray of closest and any hit, and a compiled (not inlined) per-chunk function with
+the mode as a literal 1.15-2.2x; an extra inlined level between the kernel and the walk cost 6-10 s more
+CPU time to compile per kernel (Numba's inlining pass), for the same machine code.
 
 The stack holds at most three entries per level (one per mid-plane), so ``STACK_SIZE >= 3 * max_depth
 + 1`` (checked at build and on load) means it never overflows. ``counters[:, 0]`` counts cells entered.
@@ -108,192 +117,180 @@ def _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz, ix
         level += 1
 
 
-#: Walk modes: what a leaf does and how the walk is pruned (a constant at each call site of
-#: :func:`_walk`, folded after inlining).
-CLOSEST, ANY, COUNT, FILL = 0, 1, 2, 3
+#: Walk modes: what a leaf does and how the walk is pruned (a constant at each call site of the inlined
+#: :func:`_walk`, so the other modes' branches are pruned before typing).
+CLOSEST, ANY, ALL = 0, 1, 2
 
 
 @inline_kernel
-def _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, mode, st_i, st_f, mbox,
-          buf_p, buf_t):
-    """Ordered walk of ray ``i`` through the octree (inlined, ``mode`` a constant at each call site).
+def _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, mode, out_t, out_prim, out_u, out_v,
+          out_count, offsets, counters):
+    """Ordered walk of the rays of chunk ``c`` through the octree, with the chunk's scratch (stack,
+    mailbox, hit buffers), writing the mode's outputs (inlined, ``mode`` a constant at each call site).
 
     ``CLOSEST`` shrinks ``tmax`` to each nearer hit and resumes only at pushed cells that start no
-    later than the best hit (widened by the ray's slack); ``ANY`` stops at the first hit; ``COUNT`` and
-    ``FILL`` collect every hit in the growable buffers ``buf_p, buf_t`` and de-duplicate them (sorted by
-    ``(t, prim)``). Returns ``(t, prim, u, v, hits, buf_p, buf_t, visits, tests, skips)`` (the buffers
-    may have been reallocated).
+    later than the best hit (widened by the ray's slack), writing ``out_t, out_prim, out_u, out_v``;
+    ``ANY`` stops at the first hit, writing ``out_prim``; ``ALL`` collects every hit in growable buffers
+    and de-duplicates them (sorted by ``(t, prim)``), then writes their number to ``out_count`` or, when
+    ``offsets`` has rows (``fill``), the hits to ``out_prim, out_t`` from ``offsets[i]`` (rays with no
+    room are skipped). The three counters go to ``counters`` when it has rows.
     """
-    best_t = INF
-    best_p = -1
-    bu = 0.0
-    bv = 0.0
-    nh = 0
-    visits = 0
-    tests = 0
-    skips = 0
-    tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
-    ok = (tmin <= tmax) and not empty
-    tn = 0.0
-    tf = 0.0
-    if ok:
-        ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
-    if ok:
-        kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
-        mbox[:] = -1
-        node = 0
-        level = 0
-        bits = 0
-        cx = cube[0]
-        cy = cube[1]
-        cz = cube[2]
-        h = cube[3]
-        sp = 0
-        while True:
-            node, tn, tf, sp, vis, live = _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz,
-                                                   ix, iy, iz, tn, tf, slack, st_i, st_f, sp)
-            visits += vis
-            if live:
-                cnt = nodes[node, 1]
-                first = nodes[node, 0]
-                for q in range(first, first + cnt):
-                    j = leaf_ids[q]
-                    if mailbox_seen(mbox, j):
-                        skips += 1
-                        continue
-                    tests += 1
-                    t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
-                    if t < INF:
-                        p = prim_ids[j]
-                        if mode == CLOSEST:
-                            if closer(t, p, best_t, best_p):
-                                best_t = t
+    n = O.shape[0]
+    want = counters.shape[0] > 0
+    empty = nodes.shape[0] == 0
+    fill = offsets.shape[0] > 0
+    scale = _scale(cube)
+    st_i = np.empty((STACK_SIZE, 3), np.int64)
+    st_f = np.empty((STACK_SIZE, 6))
+    mbox = np.empty(MAILBOX, np.int64)
+    buf_p = np.empty(64 if mode == ALL else 0, np.int64)
+    buf_t = np.empty(64 if mode == ALL else 0)
+    for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+        if mode == ALL and fill and offsets[i + 1] <= offsets[i]:
+            continue
+        best_t = INF
+        best_p = -1
+        bu = 0.0
+        bv = 0.0
+        nh = 0
+        visits = 0
+        tests = 0
+        skips = 0
+        tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
+        ok = (tmin <= tmax) and not empty
+        tn = 0.0
+        tf = 0.0
+        if ok:
+            ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+        if ok:
+            kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
+            mbox[:] = -1
+            node = 0
+            level = 0
+            bits = 0
+            cx = cube[0]
+            cy = cube[1]
+            cz = cube[2]
+            h = cube[3]
+            sp = 0
+            while True:
+                node, tn, tf, sp, vis, live = _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy,
+                                                       dz, ix, iy, iz, tn, tf, slack, st_i, st_f, sp)
+                visits += vis
+                if live:
+                    cnt = nodes[node, 1]
+                    first = nodes[node, 0]
+                    for q in range(first, first + cnt):
+                        j = leaf_ids[q]
+                        if mailbox_seen(mbox, j):
+                            skips += 1
+                            continue
+                        tests += 1
+                        t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
+                        if t < INF:
+                            p = prim_ids[j]
+                            if mode == CLOSEST:
+                                if closer(t, p, best_t, best_p):
+                                    best_t = t
+                                    best_p = p
+                                    bu = u
+                                    bv = v
+                                    tmax = t
+                            elif mode == ANY:
                                 best_p = p
-                                bu = u
-                                bv = v
-                                tmax = t
-                        elif mode == ANY:
-                            best_t = t
-                            best_p = p
-                            break
-                        else:
-                            buf_p, buf_t = push_hit(buf_p, buf_t, nh, p, t)
-                            nh += 1
-                if mode == ANY and best_p >= 0:
+                                break
+                            else:
+                                buf_p, buf_t = push_hit(buf_p, buf_t, nh, p, t)
+                                nh += 1
+                    if mode == ANY and best_p >= 0:
+                        break
+                # resume at the nearest pending cell; for CLOSEST only at one that may hold a closer hit:
+                # once the best hit lies (safely) inside the current leaf's interval, every pending cell
+                # starts beyond it and the walk stops. (Not tested against the leaf's own interval: a ray
+                # lying in a splitting plane visits both sides over the same interval.)
+                found = False
+                wt = widen(best_t, slack)
+                while sp > 0:
+                    sp -= 1
+                    if mode != CLOSEST or st_f[sp, 4] <= wt:
+                        node = st_i[sp, 0]
+                        level = st_i[sp, 1]
+                        bits = st_i[sp, 2]
+                        cx = st_f[sp, 0]
+                        cy = st_f[sp, 1]
+                        cz = st_f[sp, 2]
+                        h = st_f[sp, 3]
+                        tn = st_f[sp, 4]
+                        tf = st_f[sp, 5]
+                        found = True
+                        break
+                if not found:
                     break
-            # resume at the nearest pending cell; for CLOSEST only one that may hold a closer hit: once
-            # the best hit lies (safely) inside the current leaf's interval, every pending cell starts
-            # beyond it and the walk stops. (Not tested against the leaf's own interval: a ray lying in
-            # a splitting plane visits both sides over the same interval.)
-            found = False
-            wt = widen(best_t, slack)
-            while sp > 0:
-                sp -= 1
-                if mode != CLOSEST or st_f[sp, 4] <= wt:
-                    node = st_i[sp, 0]
-                    level = st_i[sp, 1]
-                    bits = st_i[sp, 2]
-                    cx = st_f[sp, 0]
-                    cy = st_f[sp, 1]
-                    cz = st_f[sp, 2]
-                    h = st_f[sp, 3]
-                    tn = st_f[sp, 4]
-                    tf = st_f[sp, 5]
-                    found = True
-                    break
-            if not found:
-                break
-        if mode == COUNT or mode == FILL:
+        if mode == CLOSEST:
+            out_t[i] = best_t
+            out_prim[i] = best_p
+            out_u[i] = bu
+            out_v[i] = bv
+        elif mode == ANY:
+            out_prim[i] = best_p
+        else:
             nh = unique_hits(buf_p, buf_t, nh)
-    return best_t, best_p, bu, bv, nh, buf_p, buf_t, visits, tests, skips
+            if fill:
+                for q in range(min(nh, offsets[i + 1] - offsets[i])):
+                    out_prim[offsets[i] + q] = buf_p[q]
+                    out_t[offsets[i] + q] = buf_t[q]
+            else:
+                out_count[i] = nh
+        if want:
+            counters[i, 0] = visits
+            counters[i, 1] = tests
+            counters[i, 2] = skips
 
 
 @kernel
-def _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, st_i, st_f, mbox, buf_p,
-              buf_t):
-    """:func:`_walk` in mode ``COUNT`` as one compiled function, shared by ``count`` and ``fill``.
-
-    Returns ``(hits, buf_p, buf_t, visits, tests, skips)``.
-    """
-    _, _, _, _, nh, buf_p, buf_t, visits, tests, skips = _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX,
-                                                               i, scale, empty, COUNT, st_i, st_f, mbox, buf_p, buf_t)
-    return nh, buf_p, buf_t, visits, tests, skips
+def _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, out_count, offsets, out_prim, out_t,
+              counters):
+    """:func:`_walk` of chunk ``c`` in mode ``ALL``, compiled once for ``count`` and ``fill``."""
+    _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, ALL, out_t, out_prim, out_t, out_t, out_count,
+          offsets, counters)
 
 
 @inline_kernel
-def _start(cube, nodes, O, counters):
-    """Per-call set-up of an entry point: ``(rays, chunks, scale, empty tree, counters wanted)``."""
-    n = O.shape[0]
-    return n, (n + RAY_CHUNK - 1) // RAY_CHUNK, _scale(cube), nodes.shape[0] == 0, counters.shape[0] > 0
+def _chunks(O):
+    return (O.shape[0] + RAY_CHUNK - 1) // RAY_CHUNK
 
 
-@inline_kernel
-def _scratch(hits):
-    """Per-chunk scratch: the stack (ints, floats), the mailbox and hit buffers of ``hits`` entries."""
-    return (np.empty((STACK_SIZE, 3), np.int64), np.empty((STACK_SIZE, 6)), np.empty(MAILBOX, np.int64),
-            np.empty(hits, np.int64), np.empty(hits))
-
-
-@inline_kernel
-def _count_work(counters, i, visits, tests, skips):
-    counters[i, 0] = visits
-    counters[i, 1] = tests
-    counters[i, 2] = skips
-
-
-# The entry points: a parallel loop over chunks of RAY_CHUNK rays, each with its own scratch.
+# The entry points: a parallel loop over chunks of RAY_CHUNK rays; the outputs a mode does not write are
+# empty arrays.
 
 @parallel_kernel
 def closest(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
-    n, chunks, scale, empty, want = _start(cube, nodes, O, counters)
-    for c in prange(chunks):
-        st_i, st_f, mbox, buf_p, buf_t = _scratch(0)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            t, p, u, v, _, _, _, visits, tests, skips = _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i,
-                                                              scale, empty, CLOSEST, st_i, st_f, mbox, buf_p, buf_t)
-            out_t[i] = t
-            out_prim[i] = p
-            out_u[i] = u
-            out_v[i] = v
-            if want:
-                _count_work(counters, i, visits, tests, skips)
+    none = np.empty(0, np.int64)
+    for c in prange(_chunks(O)):
+        _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, CLOSEST, out_t, out_prim, out_u, out_v,
+              none, none, counters)
 
 
 @parallel_kernel
 def any_hit(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
-    n, chunks, scale, empty, want = _start(cube, nodes, O, counters)
-    for c in prange(chunks):
-        st_i, st_f, mbox, buf_p, buf_t = _scratch(0)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            _, p, _, _, _, _, _, visits, tests, skips = _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i,
-                                                              scale, empty, ANY, st_i, st_f, mbox, buf_p, buf_t)
-            out_prim[i] = p
-            if want:
-                _count_work(counters, i, visits, tests, skips)
+    none = np.empty(0, np.int64)
+    no_t = np.empty(0)
+    for c in prange(_chunks(O)):
+        _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, ANY, no_t, out_prim, no_t, no_t, none,
+              none, counters)
 
 
 @parallel_kernel
 def count(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
-    n, chunks, scale, empty, want = _start(cube, nodes, O, counters)
-    for c in prange(chunks):
-        st_i, st_f, mbox, buf_p, buf_t = _scratch(64)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            nh, buf_p, buf_t, visits, tests, skips = _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX,
-                                                               i, scale, empty, st_i, st_f, mbox, buf_p, buf_t)
-            out_count[i] = nh
-            if want:
-                _count_work(counters, i, visits, tests, skips)
+    none = np.empty(0, np.int64)
+    for c in prange(_chunks(O)):
+        _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, np.int64(c), out_count, none, none,
+                  np.empty(0), counters)
 
 
 @parallel_kernel
 def fill(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
-    n, chunks, scale, empty, _ = _start(cube, nodes, O, offsets)
-    for c in prange(chunks):
-        st_i, st_f, mbox, buf_p, buf_t = _scratch(64)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            if offsets[i + 1] > offsets[i]:
-                nh, buf_p, buf_t, _, _, _ = _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, i, scale,
-                                                      empty, st_i, st_f, mbox, buf_p, buf_t)
-                for q in range(min(nh, offsets[i + 1] - offsets[i])):
-                    out_prim[offsets[i] + q] = buf_p[q]
-                    out_t[offsets[i] + q] = buf_t[q]
+    none = np.empty(0, np.int64)
+    for c in prange(_chunks(O)):
+        _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, np.int64(c), none, offsets, out_prim,
+                  out_t, np.empty((0, 3), np.int64))
