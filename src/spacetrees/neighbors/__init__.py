@@ -19,6 +19,7 @@ on Computational Geometry, 1999 (sliding midpoint splits, as scipy uses with ``b
 from __future__ import annotations
 
 from ._kdtree import KDTree, KDTreeLayout, cKDTree
+from ._grid import PointGrid, PointGridLayout
 
 
-__all__ = ["KDTree", "cKDTree", "KDTreeLayout"]
+__all__ = ["KDTree", "cKDTree", "KDTreeLayout", "PointGrid", "PointGridLayout"]
