@@ -65,9 +65,9 @@ def test_query_matches_scipy(clouds, m, p):
     data, tree, ref, x = clouds[m]
     for k in (1, 6, [1, 3, 7], [2]):
         assert_knn(tree.query(x, k=k, p=p), ref.query(x, k=k, p=p), data, x, p)
-    # a single point gives Python scalars for k = 1, arrays otherwise
+    # a single point gives scalars for k = 1, arrays otherwise
     d, i = tree.query(x[0], p=p)
-    assert type(d) is float and type(i) is int
+    assert isinstance(d, float) and isinstance(i, np.intp)
     assert_knn(tree.query(x[0], k=3, p=p), ref.query(x[0], k=3, p=p), data, x[0], p)
 
 
@@ -304,3 +304,45 @@ def test_point_grid_matches_scipy(kind):
     assert_lists(g.query_ball_point(lattice, 1.0), cKD(lattice).query_ball_point(lattice, 1.0))
     empty = PointGrid(np.zeros((0, 2)))
     assert empty.query([0.0, 0.0]) == (np.inf, 0)
+
+
+def test_examples_run_as_doctests():
+    import doctest
+
+    from spacetrees.neighbors import _grid, _kdtree
+
+    for module in (_kdtree, _grid):
+        result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
+        assert result.failed == 0 and result.attempted > 0
+
+
+def test_postoffice_command_writes_the_map(tmp_path, capsys):
+    import argparse
+
+    from PIL import Image
+
+    from spacetrees.neighbors import _cli
+
+    parser = argparse.ArgumentParser()
+    _cli.add_commands(parser.add_subparsers(dest="command"))
+    out = tmp_path / "map.png"
+    args = parser.parse_args(["postoffice", "--points", "50", "--distribution", "clustered", "--size", "64x48",
+                              "-o", str(out)])
+    assert args.func(args) == 0
+    assert Image.open(out).size == (64, 48)
+    assert "queries/s" in capsys.readouterr().out
+    offices = np.array([[0.25, 0.5], [0.75, 0.5]])
+    nearest, stats = _cli.post_office_map(offices, (8, 2))
+    assert nearest.tolist() == [[0] * 4 + [1] * 4] * 2 and stats["queries_per_s"] > 0
+
+
+def test_bench_neighbors_rows_agree_with_scipy():
+    from spacetrees.bench.neighbors import format_report, run_neighbors
+
+    res = run_neighbors(points=2000, queries=1000, dims=(3,), distributions=("clustered",), ks=(1, 4), threads=1,
+                        repeats=1, progress=lambda s: None)
+    libs = {r["library"] for r in res["rows"]}
+    assert {"spacetrees.KDTree", "spacetrees.PointGrid", "scipy.cKDTree"} <= libs
+    assert all(r["agrees"] is not False for r in res["rows"])
+    assert all(r["agrees"] for r in res["rows"] if r["library"].startswith("spacetrees"))
+    assert "KDTree / scipy.cKDTree" in format_report(res)

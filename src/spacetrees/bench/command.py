@@ -55,6 +55,8 @@ def add_arguments(p):
                    help="measure Embree in one thread only (no multi-process figure)")
     p.add_argument("--no-plot", action="store_true")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--neighbors", action="store_true",
+                   help="benchmark the k-nearest-point query instead (spacetrees.neighbors against scipy, pykdtree, Open3D)")
     p.add_argument("--quick", action="store_true",
                    help="smoke configuration: 256x256 camera, 65536 random rays, small scenes, 1 repeat")
 
@@ -82,6 +84,10 @@ def config_from_args(args):
 def _cmd_bench(args):
     if args.threads < 1:
         raise ValueError("--threads must be >= 1")
+    if getattr(args, "neighbors", False):
+        from .neighbors import main_from_args
+
+        return main_from_args(args)
     for name in ("repeats", "random_rays", "stats_rays"):
         value = getattr(args, name)
         if value is not None and value < 1:

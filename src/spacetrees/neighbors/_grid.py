@@ -162,7 +162,7 @@ class PointGrid:
         out_i = out_i.astype(np.intp, copy=False)
         if single and kmax == 1:
             if shape == ():
-                return float(out_d[0, 0]), int(out_i[0, 0])
+                return np.float64(out_d[0, 0]), np.intp(out_i[0, 0])
             return out_d[:, 0].reshape(shape), out_i[:, 0].reshape(shape)
         sel = ks - 1
         return out_d[:, sel].reshape(shape + (len(ks),)), out_i[:, sel].reshape(shape + (len(ks),))

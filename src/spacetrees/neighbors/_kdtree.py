@@ -324,7 +324,7 @@ class KDTree:
         -------
         d : float or (...,) or (..., k) or (..., len(k)) float64
             Distances, ascending; ``inf`` for missing neighbours. A single query point with ``k = 1``
-            gives Python scalars; ``k = 1`` drops the last axis, a list ``k`` keeps it.
+            gives scalars (``np.float64``, ``np.intp``); ``k = 1`` drops the last axis, a list ``k`` keeps it.
         i : int or ndarray of intp
             Data indices of the neighbours, ``n`` for missing neighbours.
 
@@ -334,10 +334,9 @@ class KDTree:
             On a wrong shape, non-finite ``x``, ``k < 1``, ``p < 1``, ``eps < 0``, a negative
             ``distance_upper_bound`` or ``workers`` not ``-1`` or positive.
         """
-        shape, xs = self._queries(x)
         if np.ndim(k) == 0:
             if k is None or isinstance(k, bool) or not float(k) == int(k):
-                raise ValueError(f"k must be a positive integer or a sequence of them, got {k!r}")
+                raise ValueError(f"k must be an integer or a sequence of integers (>= 1), got {k!r}")
             kk = int(k)
             if kk < 1:
                 raise ValueError(f"k must be >= 1, got {kk}")
@@ -351,6 +350,7 @@ class KDTree:
                 raise ValueError(f"k must be >= 1, got {k!r}")
             ks = ks.astype(np.int64)
             single_k = False
+        shape, xs = self._queries(x)
         pmode, pp = _pmode(p)
         epsfac = _epsfac(eps, pmode, pp)
         dub = float(distance_upper_bound)
@@ -371,7 +371,7 @@ class KDTree:
             d = out_d[:, 0].reshape(shape)
             i = out_i[:, 0].reshape(shape)
             if shape == ():
-                return float(d), int(i)
+                return np.float64(d), np.intp(i)
             return d, i
         sel = ks - 1
         d = out_d[:, sel].reshape(shape + (len(ks),))

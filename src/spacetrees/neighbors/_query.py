@@ -364,7 +364,9 @@ def ball(pts, perm, lo, hi, start, end, child, depth, xs, order, radius, pmode, 
         ``p``-th power of each query's radius (the largest bin for :data:`HIST`).
     epsfac : float
         ``1 / (1 + eps)**p``: nodes nearer than ``radius * epsfac`` are searched, nodes entirely within
-        ``radius / epsfac`` are taken whole (not periodic, :data:`COUNT` and :data:`FILL` only).
+        ``radius / epsfac`` are taken whole (not periodic, :data:`COUNT` and :data:`FILL` only), and a
+        point within ``radius / epsfac`` is accepted (every point within ``radius * epsfac`` is found,
+        none beyond ``radius / epsfac`` is returned).
     mode : int
         :data:`COUNT` writes ``counts[q]``; :data:`FILL` writes the indices of query ``q`` at
         ``out_i[offsets[q]:offsets[q + 1]]`` (in tree order); :data:`FILL_DIST` also writes
@@ -401,6 +403,7 @@ def ball(pts, perm, lo, hi, start, end, child, depth, xs, order, radius, pmode, 
                 if mode == COUNT:
                     counts[q] = 0
                 continue
+            rin = r / epsfac
             cnt = 0
             w = offsets[q] if (mode == FILL or mode == FILL_DIST) else 0
             top = 1
@@ -427,8 +430,8 @@ def ball(pts, perm, lo, hi, start, end, child, depth, xs, order, radius, pmode, 
                     top += 2
                     continue
                 for j in range(s, e):
-                    d = _point(x, pts, j, m, pmode, p, box, periodic, r)
-                    if d <= r:
+                    d = _point(x, pts, j, m, pmode, p, box, periodic, rin)
+                    if d <= rin:
                         if mode == COUNT:
                             cnt += 1
                         elif mode == FILL:
