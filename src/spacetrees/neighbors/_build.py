@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+import numba
 from numba import prange
 
 from .._config import inline_kernel, kernel, parallel_kernel
@@ -23,10 +24,21 @@ from .._config import inline_kernel, kernel, parallel_kernel
 
 @inline_kernel
 def _swap_rows(pts, perm, i, j):
-    for c in range(pts.shape[1]):
-        t = pts[i, c]
-        pts[i, c] = pts[j, c]
-        pts[j, c] = t
+    if pts.shape[1] == 3:
+        a0 = pts[i, 0]
+        a1 = pts[i, 1]
+        a2 = pts[i, 2]
+        pts[i, 0] = pts[j, 0]
+        pts[i, 1] = pts[j, 1]
+        pts[i, 2] = pts[j, 2]
+        pts[j, 0] = a0
+        pts[j, 1] = a1
+        pts[j, 2] = a2
+    else:
+        for c in range(pts.shape[1]):
+            t = pts[i, c]
+            pts[i, c] = pts[j, c]
+            pts[j, c] = t
     t2 = perm[i]
     perm[i] = perm[j]
     perm[j] = t2
@@ -232,15 +244,18 @@ def _grow_all(pts, perm, lo, hi, start, end, child, split_dim, split, level, roo
 
 #: Trees over at least this many points build their lower subtrees in parallel.
 PARALLEL_BUILD = 65536
-#: ...from this many subtrees (about 8 per thread on 2 threads).
-SUBTREES = 16
+#: Subtrees per thread left to the parallel phase: median splits give subtrees of equal size, so one
+#: per thread balances the work; sliding midpoint subtrees vary, so more are made.
+SUBTREES_BALANCED = 1
+SUBTREES_SLIDING = 8
 
 
 def build_tree(pts, perm, leafsize, balanced, compact):
     """Build the tree over ``pts`` ((n, m), reordered in place together with ``perm``).
 
-    The top levels are split serially until about :data:`SUBTREES` subtrees remain, which are then
-    built in parallel (they own disjoint rows and node ranges).
+    The top levels are split serially until about :data:`SUBTREES_BALANCED` (or
+    :data:`SUBTREES_SLIDING`) subtrees per thread remain, which are then built in parallel (they own
+    disjoint rows and node ranges).
 
     Parameters
     ----------
@@ -280,8 +295,10 @@ def build_tree(pts, perm, leafsize, balanced, compact):
         return (np.zeros((cap, m)), np.zeros((cap, m)), np.zeros(cap, np.int64), np.zeros(cap, np.int64),
                 np.full(cap, -1, np.int64), np.full(cap, -1, np.int64), np.zeros(cap), np.ones(cap, np.int64))
 
-    stop = max(leafsize, n // SUBTREES) if n >= PARALLEL_BUILD else 0
-    cap = 2 * (n // per_leaf) + 1 if stop == 0 else 4 * SUBTREES * (1 + leafsize) + 1
+    threads = numba.get_num_threads()
+    subtrees = threads * (SUBTREES_BALANCED if balanced else SUBTREES_SLIDING)
+    stop = max(leafsize, n // subtrees) if n >= PARALLEL_BUILD and threads > 1 else 0
+    cap = 2 * (n // per_leaf) + 1 if stop == 0 else 4 * subtrees * (1 + leafsize) + 1
     arrays = alloc(cap)
     lo, hi, start, end = arrays[:4]
     end[0] = n
