@@ -32,10 +32,7 @@ if not PATH.exists():  # pragma: no cover - scipy installed without its tests
 
 #: Tests that read scipy-private internals or differ by design: name prefix -> reason.
 EXPECTED_FAILURES = {
-    "test_kdtree_comparisons": "uses KDTree.node, scipy's Python node class (internals)",
-    "test_kdtree_tree_access": "walks KDTree.tree / KDTree.innernode / leafnode node objects (scipy internals)",
-    "test_ckdtree_view": "walks cKDTree.tree, scipy's cKDTreeNode objects (internals)",
-    "test_kdtree_duplicated_inputs": "reads kdtree.tree.lesser / greater node objects (internals)",
+    "test_ckdtree_view": "checks isinstance(node, scipy.spatial._ckdtree.cKDTreeNode), scipy's own C++ node class",
     "test_kdtree_attributes": "expects scipy KDTree's default leafsize 10; spacetrees' KDTree is cKDTree (16)",
     # scipy's KDTree returns a NumPy integer for one query point and k = 1, its cKDTree a Python int;
     # one class cannot do both: spacetrees returns np.intp (KDTree's behaviour)

@@ -115,6 +115,102 @@ def _epsfac(eps, pmode, p):
     return 1.0 / (1.0 + eps) ** p
 
 
+class _TreeNode:
+    """A read-only view of one node of a :class:`KDTree` (``KDTree.tree`` is the root's), with the
+    attributes of both of scipy's node views: ``cKDTreeNode`` (``split_dim``, ``split``, ``children``,
+    ``level``, ``start_idx``, ``end_idx``, ``indices``, ``data_points``, ``lesser``, ``greater``) and
+    ``KDTree.node`` (``_node``, ``less``, ``greater``, ``idx``). Nodes compare by identity, as scipy's.
+    """
+
+    def __init__(self, tree=None, index=0):
+        self._tree = tree
+        self._index = int(index)
+
+    @staticmethod
+    def _create(tree, index):
+        leaf = tree.layout.child[index] < 0
+        return (KDTree.leafnode if leaf else KDTree.innernode)(tree, index)
+
+    def __lt__(self, other):
+        return id(self) < id(other)
+
+    def __gt__(self, other):
+        return id(self) > id(other)
+
+    def __le__(self, other):
+        return id(self) <= id(other)
+
+    def __ge__(self, other):
+        return id(self) >= id(other)
+
+    def __eq__(self, other):
+        return id(self) == id(other)
+
+    __hash__ = object.__hash__
+
+    @property
+    def _node(self):
+        return self
+
+    @property
+    def _L(self):
+        return self._tree.layout
+
+    @property
+    def split_dim(self):
+        return int(self._L.split_dim[self._index]) if self._tree is not None else -1
+
+    @property
+    def split(self):
+        return float(self._L.split[self._index]) if self._tree is not None else 0.0
+
+    @property
+    def start_idx(self):
+        return int(self._L.start[self._index]) if self._tree is not None else 0
+
+    @property
+    def end_idx(self):
+        return int(self._L.end[self._index]) if self._tree is not None else 0
+
+    @property
+    def children(self):
+        return self.end_idx - self.start_idx
+
+    @property
+    def indices(self):
+        """Data indices of the node's points, ``(children,) intp``."""
+        if self._tree is None:
+            return np.zeros(0, np.intp)
+        return self._tree.indices[self.start_idx:self.end_idx]
+
+    idx = indices
+
+    @property
+    def data_points(self):
+        """The node's points, ``(children, m)``, as in ``data``."""
+        return self._tree.data[self.indices]
+
+    @property
+    def lesser(self):
+        c = int(self._L.child[self._index]) if self._tree is not None else -1
+        return None if c < 0 else _TreeNode._create(self._tree, c)
+
+    @property
+    def greater(self):
+        c = int(self._L.child[self._index]) if self._tree is not None else -1
+        return None if c < 0 else _TreeNode._create(self._tree, c + 1)
+
+    less = lesser
+
+
+class _LeafNode(_TreeNode):
+    """A leaf (``split_dim == -1``)."""
+
+
+class _InnerNode(_TreeNode):
+    """An inner node: ``lesser`` (``less``) holds the points with the smaller ``split_dim`` coordinates."""
+
+
 class KDTree:
     """k-d tree over ``n`` points of dimension ``m`` for nearest-neighbour and range queries; a drop-in
     for ``scipy.spatial.KDTree`` and ``scipy.spatial.cKDTree``.
@@ -157,6 +253,8 @@ class KDTree:
     boxsize : (m,) float64 or None
     layout : KDTreeLayout
         The flat arrays of the tree.
+    tree : KDTree.node
+        View of the root node (``KDTree.innernode`` or ``KDTree.leafnode``).
 
     Raises
     ------
@@ -176,6 +274,14 @@ class KDTree:
     >>> tree.query_ball_point([0.0, 0.0], r=1.0)
     [0, 1]
     """
+
+    node = _TreeNode
+    leafnode = _LeafNode
+    innernode = _InnerNode
+
+    @property
+    def tree(self):
+        return _TreeNode._create(self, 0)
 
     def __init__(self, data, leafsize=16, compact_nodes=True, copy_data=False, balanced_tree=True, boxsize=None):
         arr = _as_points(data, "data")
