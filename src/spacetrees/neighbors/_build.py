@@ -44,24 +44,47 @@ def _swap_rows(pts, perm, i, j):
     perm[j] = t2
 
 
+#: Ranges of more than this many rows take the selection's pivot from a sample (below: median of 3).
+SAMPLE_ABOVE = 512
+#: Size of that sample.
+SAMPLE = 31
+
+
 @kernel
 def _select(pts, perm, d, s, e, k):
     """Reorder rows ``s:e`` so that row ``k`` holds the ``k - s``-th smallest coordinate ``d`` and rows
-    before (after) it are not larger (smaller): Hoare's selection with a median-of-three pivot."""
+    before (after) it are not larger (smaller): Hoare's selection (FIND), whose pivot on large ranges is
+    the element of an evenly spaced sample at the rank of ``k`` in the range (as in Floyd and Rivest's
+    SELECT), so that each partition pass leaves only a small range around ``k``; median of three on
+    small ranges. Expected O(e - s)."""
     lo = s
     hi = e - 1
+    samp = np.empty(SAMPLE)
     while hi > lo:
-        mid = (lo + hi) >> 1
-        a = pts[lo, d]
-        b = pts[mid, d]
-        c = pts[hi, d]
-        if a > b:
-            a, b = b, a
-        if b > c:
-            b = c
-        if a > b:
-            b = a
-        pivot = b
+        size = hi - lo + 1
+        if size > SAMPLE_ABOVE:
+            step = size // SAMPLE
+            for t in range(SAMPLE):
+                v = pts[lo + t * step + step // 2, d]
+                u = t
+                while u > 0 and samp[u - 1] > v:
+                    samp[u] = samp[u - 1]
+                    u -= 1
+                samp[u] = v
+            r = ((k - lo) * SAMPLE) // size
+            pivot = samp[min(max(r, 0), SAMPLE - 1)]
+        else:
+            mid = (lo + hi) >> 1
+            a = pts[lo, d]
+            b = pts[mid, d]
+            c = pts[hi, d]
+            if a > b:
+                a, b = b, a
+            if b > c:
+                b = c
+            if a > b:
+                b = a
+            pivot = b
         i = lo
         j = hi
         while i <= j:
