@@ -339,15 +339,42 @@ def build_tree(pts, perm, leafsize, balanced, compact):
         arrays = full
         used = np.zeros(len(roots), np.int64)
         _grow_all(pts, perm, *arrays, roots, bases, leafsize, balanced, compact, used)
-        keep = np.concatenate([np.arange(count)] + [np.arange(b, b + u) for b, u in zip(bases, used)])
-        new = np.full(len(arrays[0]), -1, np.int64)
-        new[keep] = np.arange(len(keep))
-        arrays = [a[keep] for a in arrays]
+        # close the gaps between the subtrees' node ranges (contiguous pieces: slices, not gathers)
+        pieces = [(0, count)] + [(int(b), int(b + u)) for b, u in zip(bases, used)]
+        newbase = np.cumsum([0] + [b - a for a, b in pieces])
         c = arrays[4]
-        arrays[4] = np.where(c >= 0, new[np.maximum(c, 0)], -1)
-        count = len(keep)
+        shifted = c.copy()
+        for (a, b), nb in zip(pieces[1:], newbase[1:-1]):
+            inside = (c >= a) & (c < b)
+            shifted[inside] = c[inside] - a + nb
+        arrays = [np.concatenate([x[a:b] for a, b in pieces]) for x in arrays[:4]] + \
+                 [np.concatenate([shifted[a:b] for a, b in pieces])] + \
+                 [np.concatenate([x[a:b] for a, b in pieces]) for x in arrays[5:]]
+        lo, hi, start, end, child, split_dim, split, level = arrays
+        return lo, hi, start, end, child, split_dim, split, int(level.max())
     lo, hi, start, end, child, split_dim, split, level = (a[:count].copy() for a in arrays)
     return lo, hi, start, end, child, split_dim, split, int(level.max())
+
+
+@kernel
+def all_finite(values):
+    """Whether every entry of ``values`` ((k,) float) is finite (one pass, no temporary array)."""
+    for i in range(values.shape[0]):
+        v = values[i]
+        if not (v - v == 0.0):  # NaN and +-inf give NaN
+            return False
+    return True
+
+
+def data_bounds(arr):
+    """``(maxes, mins)`` ((m,) float64) of the points ``arr`` ((n, m)); zeros when ``n == 0``."""
+    n, m = arr.shape
+    if n == 0:
+        return np.zeros(m), np.zeros(m)
+    lo = np.empty((1, m))
+    hi = np.empty((1, m))
+    _bounds(np.ascontiguousarray(arr), 0, n, lo, hi, 0)
+    return hi[0], lo[0]
 
 
 def morton_order(x, lo, hi):

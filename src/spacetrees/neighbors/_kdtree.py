@@ -287,7 +287,7 @@ class KDTree:
         arr = _as_points(data, "data")
         if arr.ndim != 2:
             raise ValueError("data must be of shape (n, m), where there are n points of dimension m")
-        if arr.size and not np.isfinite(arr).all():
+        if arr.size and not _build.all_finite(arr.reshape(-1)):
             raise ValueError("data must be finite, check for nan or inf values")
         if isinstance(leafsize, bool) or not isinstance(leafsize, (int, np.integer)):
             raise TypeError(f"leafsize must be an int, got {type(leafsize).__name__}")
@@ -300,12 +300,7 @@ class KDTree:
         self.leafsize = int(leafsize)
         self.compact_nodes = bool(compact_nodes)
         self.balanced_tree = bool(balanced_tree)
-        if self.n:
-            self.maxes = np.amax(arr, axis=0).astype(np.float64)
-            self.mins = np.amin(arr, axis=0).astype(np.float64)
-        else:
-            self.maxes = np.zeros(self.m)
-            self.mins = np.zeros(self.m)
+        self.maxes, self.mins = _build.data_bounds(arr)
         if boxsize is None:
             self.boxsize = None
             self._box = np.zeros(self.m)
@@ -332,7 +327,7 @@ class KDTree:
         self.layout = KDTreeLayout(pts, perm, lo, hi, start, end, child, split_dim, split,
                                    np.array([depth], np.int64))
         self.size = int(len(child))
-        self.indices = perm.astype(np.intp)
+        self.indices = perm.astype(np.intp, copy=False)
 
     # ------------------------------------------------------------------ helpers
     def _queries(self, x, name="x"):
