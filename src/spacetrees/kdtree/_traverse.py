@@ -17,7 +17,10 @@ rays over bunny, dragon and sphere, single-threaded).
 
 Closest-hit queries walk incoherent rays two at a time per thread, with branch-free steps, so that
 the core overlaps two independent descents (see :func:`closest`); the other queries, coherent rays
-(one shared origin) and rays needing the exact split walk one ray at a time.
+(one shared origin) and rays needing the exact split walk one ray at a time, in one walk
+(:func:`_walk`) whose ``mode`` (``CLOSEST``, ``ANY``, ``ALL``; a constant at each call site) says what a
+leaf does with a hit and which pending nodes are taken. Both walks share the set-up (:func:`_start`),
+the leaf (:func:`_leaf`) and the resume rule (:func:`_resume`).
 
 Each step computes the plane crossing as ``p * (1/d) - o/d`` from per-ray, per-axis constants
 (:func:`_axes`) picked by the node's axis, with a per-ray widening: a random ray's descent is bound by
@@ -31,12 +34,15 @@ load) means it can never overflow.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from numba import prange
+from numba.core.errors import NumbaPerformanceWarning
 
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._kernels.floats import EPS as _EPS, INF, t_err, widen
-from .._kernels.hits import MAILBOX, closer, mailbox_seen, push_hit, unique_hits
+from .._kernels.hits import MAILBOX, closer, mailbox_seen, unique_hits
 from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
 from .._kernels.volumes import ray_interval_box
@@ -180,16 +186,25 @@ def _start(i, box, empty, O, D, TMIN, TMAX, scale, rv, mbox):
     fast = _fast_axis(ox, ix, scale) and _fast_axis(oy, iy, scale) and _fast_axis(oz, iz, scale)
     if ok:
         _axes(rv, ox, oy, oz, ix, iy, iz, scale, slack)
-        mbox[:] = -1
+        for q in range(MAILBOX):  # (a loop, not an array expression: see chunk_kernel)
+            mbox[q] = -1
     return ok, fast, tmin, tmax, tn, tf, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz
 
 
-@inline_kernel
-def _leaf_closest(node, nodes, tris, prim_ids, mbox, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax,
-                  best_t, best_p, bu, bv):
-    """The triangles of leaf ``node`` against the best hit so far (mailboxed).
+#: Walk modes, constants at each call site of :func:`_walk` and :func:`_leaf`: what a leaf does with a hit
+#: and how pending nodes are pruned. ``count`` and ``fill`` both walk ``ALL`` (one compiled walk).
+CLOSEST, ANY, ALL = 0, 1, 2
 
-    Returns ``(tmax, best_t, best_p, bu, bv, tests, skips)``.
+
+@inline_kernel
+def _leaf(mode, node, nodes, tris, prim_ids, mbox, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax, best_t, best_p,
+          bu, bv, buf_p, buf_t, nh):
+    """The triangles of leaf ``node`` (mailboxed): ``CLOSEST`` keeps the best hit and shrinks ``tmax`` to
+    it, ``ANY`` stops at the first hit, ``ALL`` counts every hit in ``nh`` and stores those that fit in
+    ``buf_p, buf_t`` (see :func:`_all_rays`).
+
+    Returns ``(tmax, best_t, best_p, bu, bv, nh, tests, skips)``: scalars only (an array reassigned in
+    the walk's loop would cost reference counting on every step).
     """
     cnt = -1 - np.int64(nodes[np.uint64(2 * node + 1)])
     first = np.int64(nodes[np.uint64(2 * node)])
@@ -203,37 +218,55 @@ def _leaf_closest(node, nodes, tris, prim_ids, mbox, okx, oky, okz, kx, ky, kz, 
         t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
         if t < INF:
             p = prim_ids[j]
-            if closer(t, p, best_t, best_p):
+            if mode == CLOSEST:
+                if closer(t, p, best_t, best_p):
+                    best_t = t
+                    best_p = p
+                    bu = u
+                    bv = v
+                    tmax = t
+            elif mode == ANY:
                 best_t = t
                 best_p = p
-                bu = u
-                bv = v
-                tmax = t
-    return tmax, best_t, best_p, bu, bv, tests, skips
+                break
+            else:
+                if nh < buf_p.shape[0]:
+                    buf_p[nh] = p
+                    buf_t[nh] = t
+                nh += 1
+    return tmax, best_t, best_p, bu, bv, nh, tests, skips
 
 
 @inline_kernel
-def _resume(sp, best_t, slack, stack, stack_t0, stack_t1):
-    """Pop to the nearest pending node that may hold a closer hit: once the best hit lies (safely)
-    inside the current leaf's interval, every pending node starts beyond it and the walk stops. (Not
-    tested against the leaf's own interval: a ray lying in a splitting plane visits both sides over
-    the same interval.) Returns ``(found, node, tn, tf, sp)``."""
+def _resume(mode, sp, best_t, slack, stack, stack_t0, stack_t1):
+    """Pop the next pending node; returns ``(found, node, tn, tf, sp)``.
+
+    ``CLOSEST`` pops to the nearest pending node that may hold a closer hit: once the best hit lies
+    (safely) inside the current leaf's interval, every pending node starts beyond it and the walk
+    stops. (Not tested against the leaf's own interval: a ray lying in a splitting plane visits both
+    sides over the same interval.) The other modes take every pending node.
+    """
     wt = widen(best_t, slack)
     while sp > 0:
         sp -= 1
-        if stack_t0[sp] <= wt:
+        if mode != CLOSEST or stack_t0[sp] <= wt:
             return True, stack[sp], stack_t0[sp], stack_t1[sp], sp
     return False, 0, 0.0, 0.0, 0
 
 
 @inline_kernel
-def _closest_one(i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, stack, stack_t0,
-                 stack_t1, mbox, rv, out_t, out_prim, out_u, out_v, counters, want):
-    """Closest hit of ray ``i`` walked alone (branchy steps, the exact split where needed)."""
+def _walk(mode, i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, stack, stack_t0, stack_t1,
+          mbox, rv, buf_p, buf_t):
+    """Walk of ray ``i`` alone (branchy steps, the exact split where needed), by ``mode``.
+
+    Returns ``(t, prim, u, v, nh, visits, tests, skips)``: the best hit (``CLOSEST``), a hit (``ANY``,
+    ``prim`` -1 if none), or (``ALL``) the number of hits found, the first of them in the buffers.
+    """
     best_t = INF
     best_p = -1
     bu = 0.0
     bv = 0.0
+    nh = 0
     visits = 0
     tests = 0
     skips = 0
@@ -246,20 +279,116 @@ def _closest_one(i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX,
         visits += vis
         if live:
             visits += 1
-            tmax, best_t, best_p, bu, bv, nt, ns = _leaf_closest(node, nodes, tris, prim_ids, mbox, okx, oky,
-                                                                 okz, kx, ky, kz, sx, sy, sz, tmin, tmax, best_t,
-                                                                 best_p, bu, bv)
+            tmax, best_t, best_p, bu, bv, nh, nt, ns = _leaf(
+                mode, node, nodes, tris, prim_ids, mbox, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax, best_t,
+                best_p, bu, bv, buf_p, buf_t, nh)
             tests += nt
             skips += ns
-        ok, node, tn, tf, sp = _resume(sp, best_t, slack, stack, stack_t0, stack_t1)
-    out_t[i] = best_t
-    out_prim[i] = best_p
-    out_u[i] = bu
-    out_v[i] = bv
-    if want:
+            if mode == ANY and best_p >= 0:
+                break
+        ok, node, tn, tf, sp = _resume(mode, sp, best_t, slack, stack, stack_t0, stack_t1)
+    return best_t, best_p, bu, bv, nh, visits, tests, skips
+
+
+@inline_kernel
+def _scratch():
+    """One walk's scratch: the stack (node, entry and exit distances), the mailbox, the step constants
+    (:func:`_axes`) and a hit buffer (``ALL``)."""
+    return (np.empty(STACK_SIZE, np.int64), np.empty(STACK_SIZE), np.empty(STACK_SIZE), np.empty(MAILBOX, np.int64),
+            np.empty(12), np.empty(64, np.int64), np.empty(64))
+
+
+@inline_kernel
+def _store_counters(counters, i, visits, tests, skips):
+    if counters.shape[0] > 0:
         counters[i, 0] = visits
         counters[i, 1] = tests
         counters[i, 2] = skips
+
+
+@inline_kernel
+def _chunk(c, n):
+    """Rays ``start:end`` of chunk ``c`` (``c`` made signed: a ``prange`` index is unsigned in the compiled
+    loop body, which would compile the chunk kernels a second time for it)."""
+    start = np.int64(c) * RAY_CHUNK
+    return start, min(n, start + RAY_CHUNK)
+
+
+# The kernels that walk a chunk of rays (``_*_rays``, ``_lanes_chunk``) are compiled on their own and
+# called from thin ``prange`` loops, instead of being inlined into them: Numba's parallel passes and its
+# IR-level inlining grow far faster than the loop body (every inlined call site re-runs the front end on
+# the callee and deep-copies its IR), and the inlined two-lane walk took ~55 s to compile. They are
+# compiled with ``parallel=True`` although they hold no parallel loop (nothing for Numba to split; the
+# warning saying so is silenced below): the parallel pipeline's copy propagation removes the copies of
+# array arguments that inlining makes, whose reference counting (an atomic increment and decrement per
+# inlined call, per ray and per leaf, left in place by a plain ``@kernel``) made the walks 1.6-5x slower.
+# All scratch is filled by loops, not array expressions, which that pipeline would turn into parallel
+# loops of their own.
+chunk_kernel = parallel_kernel
+warnings.filterwarnings("ignore", message=r"\s*The keyword argument 'parallel=True' was specified but no transformation",
+                        category=NumbaPerformanceWarning)
+
+
+@chunk_kernel
+def _closest_rays(start, end, flags, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t, out_prim,
+                  out_u, out_v, counters):
+    """Closest hits of rays ``start:end`` walked one at a time: all of them when ``flags`` is empty, else
+    those flagged in ``flags[: end - start]``."""
+    stack, stack_t0, stack_t1, mbox, rv, buf_p, buf_t = _scratch()
+    empty = nodes.shape[0] == 0
+    for i in range(start, end):
+        if flags.shape[0] == 0 or flags[i - start]:
+            t, p, u, v, _, visits, tests, skips = _walk(
+                CLOSEST, i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, stack, stack_t0,
+                stack_t1, mbox, rv, buf_p, buf_t)
+            out_t[i] = t
+            out_prim[i] = p
+            out_u[i] = u
+            out_v[i] = v
+            _store_counters(counters, i, visits, tests, skips)
+
+
+@chunk_kernel
+def _any_rays(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_prim, counters):
+    """A hit (or -1) of each ray ``start:end``."""
+    stack, stack_t0, stack_t1, mbox, rv, buf_p, buf_t = _scratch()
+    empty = nodes.shape[0] == 0
+    for i in range(start, end):
+        _, p, _, _, _, visits, tests, skips = _walk(
+            ANY, i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, stack, stack_t0, stack_t1,
+            mbox, rv, buf_p, buf_t)
+        out_prim[i] = p
+        _store_counters(counters, i, visits, tests, skips)
+
+
+@chunk_kernel
+def _all_rays(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, offsets, out_count, out_prim,
+              out_t, counters):
+    """Every hit of rays ``start:end``, de-duplicated and sorted by ``(t, prim)``: counted into
+    ``out_count`` when ``offsets`` is empty (``count``), else written to ``out_prim, out_t`` from
+    ``offsets[i]`` (``fill``, rays with a hit only). A ray with more hits than the buffers hold is
+    walked again with buffers that fit (same walk, same hits and counters)."""
+    stack, stack_t0, stack_t1, mbox, rv, buf_p, buf_t = _scratch()
+    empty = nodes.shape[0] == 0
+    counting = offsets.shape[0] == 0
+    for i in range(start, end):
+        if counting or offsets[i + 1] > offsets[i]:
+            while True:  # (one call site: each inlined walk costs compile time)
+                _, _, _, _, nh, visits, tests, skips = _walk(
+                    ALL, i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, stack, stack_t0,
+                    stack_t1, mbox, rv, buf_p, buf_t)
+                if nh <= buf_p.shape[0]:
+                    break
+                buf_p = np.empty(2 * nh, np.int64)
+                buf_t = np.empty(2 * nh)
+            nh = unique_hits(buf_p, buf_t, nh)
+            if counting:
+                out_count[i] = nh
+                _store_counters(counters, i, visits, tests, skips)
+            else:
+                for q in range(min(nh, offsets[i + 1] - offsets[i])):
+                    out_prim[offsets[i] + q] = buf_p[q]
+                    out_t[offsets[i] + q] = buf_t[q]
 
 
 @inline_kernel
@@ -301,21 +430,18 @@ def _lane_start(i, box, empty, O, D, TMIN, TMAX, scale, rv, fs, ks, mbox):
 
 
 @inline_kernel
-def _lane_finish(fs, ks, out_t, out_prim, out_u, out_v, counters, want):
+def _lane_finish(fs, ks, out_t, out_prim, out_u, out_v, counters):
     i = ks[7]
     out_t[i] = fs[2]
     out_prim[i] = ks[3]
     out_u[i] = fs[3]
     out_v[i] = fs[4]
-    if want:
-        counters[i, 0] = ks[4]
-        counters[i, 1] = ks[5]
-        counters[i, 2] = ks[6]
+    _store_counters(counters, i, ks[4], ks[5], ks[6])
 
 
 @inline_kernel
 def _lane_advance(node, tn, tf, sp, nodes, splits, tris, prim_ids, rv, fs, ks, mbox, stack, stack_t0,
-                  stack_t1):
+                  stack_t1, no_p, no_t):
     """One step of a lane: an interior node (branch-free near/far choice, no exact-split branch, which
     would turn the selects back into branches: lanes only take rays whose every axis passes
     :func:`_fast_axis`), or a leaf and the resume rule. Returns ``(node, tn, tf, sp, live)``; ``live``
@@ -351,9 +477,9 @@ def _lane_advance(node, tn, tf, sp, nodes, splits, tris, prim_ids, rv, fs, ks, m
             tf2 = ntf if vn else tf
             return node, tn2, tf2, sp, True
     else:
-        tmax, best_t, best_p, bu, bv, nt, ns = _leaf_closest(node, nodes, tris, prim_ids, mbox, fs[9], fs[10],
-                                                             fs[11], ks[0], ks[1], ks[2], fs[6], fs[7], fs[8],
-                                                             fs[0], fs[1], fs[2], ks[3], fs[3], fs[4])
+        tmax, best_t, best_p, bu, bv, _, nt, ns = _leaf(
+            CLOSEST, node, nodes, tris, prim_ids, mbox, fs[9], fs[10], fs[11], ks[0], ks[1], ks[2], fs[6], fs[7],
+            fs[8], fs[0], fs[1], fs[2], ks[3], fs[3], fs[4], no_p, no_t, 0)
         fs[1] = tmax
         fs[2] = best_t
         ks[3] = best_p
@@ -361,7 +487,7 @@ def _lane_advance(node, tn, tf, sp, nodes, splits, tris, prim_ids, rv, fs, ks, m
         fs[4] = bv
         ks[5] += nt
         ks[6] += ns
-    found, node, tn, tf, sp = _resume(sp, fs[2], fs[5], stack, stack_t0, stack_t1)
+    found, node, tn, tf, sp = _resume(CLOSEST, sp, fs[2], fs[5], stack, stack_t0, stack_t1)
     return node, tn, tf, sp, found
 
 
@@ -374,11 +500,12 @@ def _shared_origin(O, start, end):
     return True
 
 
-@inline_kernel
-def _lanes_chunk(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u,
-                 out_v, counters, want, empty, scale, single):
+@chunk_kernel
+def _lanes_chunk(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t, out_prim, out_u,
+                 out_v, counters):
     """Closest hits of rays ``start:end`` walked in two lanes; the rays left to the one-ray walk (an axis
-    needing the exact split) are flagged in ``single``."""
+    needing the exact split) are flagged and walked by :func:`_closest_rays` at the end."""
+    empty = nodes.shape[0] == 0
     stack = np.empty((2, STACK_SIZE), np.int64)
     stack_t0 = np.empty((2, STACK_SIZE))
     stack_t1 = np.empty((2, STACK_SIZE))
@@ -386,10 +513,15 @@ def _lanes_chunk(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMA
     rv = np.empty((2, 12))
     fs = np.empty((2, 12))
     ks = np.empty((2, 8), np.int64)
+    no_p = np.empty(0, np.int64)
+    no_t = np.empty(0)
+    single = np.empty(end - start, np.bool_)
+    for q in range(end - start):
+        single[q] = False
+    left = 0
     # one set of row views per lane, made once per chunk
     st0, sa0, sb0, mb0, rv0, fs0, ks0 = stack[0], stack_t0[0], stack_t1[0], mbox[0], rv[0], fs[0], ks[0]
     st1, sa1, sb1, mb1, rv1, fs1, ks1 = stack[1], stack_t0[1], stack_t1[1], mbox[1], rv[1], fs[1], ks[1]
-    single[start:end] = False
     nxt = start
     live0 = False
     live1 = False
@@ -408,9 +540,10 @@ def _lanes_chunk(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMA
             n0 = 0
             sp0 = 0
             if state == 0:
-                _lane_finish(fs0, ks0, out_t, out_prim, out_u, out_v, counters, want)
+                _lane_finish(fs0, ks0, out_t, out_prim, out_u, out_v, counters)
             elif state == 2:
-                single[nxt] = True
+                single[nxt - start] = True
+                left += 1
             nxt += 1
         while not live1 and nxt < end:
             state, tn1, tf1 = _lane_start(nxt, box, empty, O, D, TMIN, TMAX, scale, rv1, fs1, ks1, mb1)
@@ -418,22 +551,26 @@ def _lanes_chunk(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMA
             n1 = 0
             sp1 = 0
             if state == 0:
-                _lane_finish(fs1, ks1, out_t, out_prim, out_u, out_v, counters, want)
+                _lane_finish(fs1, ks1, out_t, out_prim, out_u, out_v, counters)
             elif state == 2:
-                single[nxt] = True
+                single[nxt - start] = True
+                left += 1
             nxt += 1
         if not (live0 or live1):
             break
         if live0:
             n0, tn0, tf0, sp0, live0 = _lane_advance(n0, tn0, tf0, sp0, nodes, splits, tris, prim_ids, rv0, fs0,
-                                                     ks0, mb0, st0, sa0, sb0)
+                                                     ks0, mb0, st0, sa0, sb0, no_p, no_t)
             if not live0:
-                _lane_finish(fs0, ks0, out_t, out_prim, out_u, out_v, counters, want)
+                _lane_finish(fs0, ks0, out_t, out_prim, out_u, out_v, counters)
         if live1:
             n1, tn1, tf1, sp1, live1 = _lane_advance(n1, tn1, tf1, sp1, nodes, splits, tris, prim_ids, rv1, fs1,
-                                                     ks1, mb1, st1, sa1, sb1)
+                                                     ks1, mb1, st1, sa1, sb1, no_p, no_t)
             if not live1:
-                _lane_finish(fs1, ks1, out_t, out_prim, out_u, out_v, counters, want)
+                _lane_finish(fs1, ks1, out_t, out_prim, out_u, out_v, counters)
+    if left:
+        _closest_rays(start, end, single, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t,
+                      out_prim, out_u, out_v, counters)
 
 
 def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
@@ -448,207 +585,70 @@ def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_pri
     with branchy steps (1.2x faster there than two lanes), as are rays with an axis that needs the
     exact plane split. A lane that finishes takes the chunk's next ray.
 
-    Two compiled passes (each smaller to compile than one kernel holding both walks): the two-lane
-    walk, which flags the rays it leaves, then the one-ray walk over the flagged rays. The two-lane
-    walk takes ~55 s to compile; it is compiled for float32 triangles only (the default storage,
-    the one benchmarked), and a tree storing float64 triangles walks every ray alone.
+    The two-lane walk is compiled for float32 triangles only (the default storage, the one
+    benchmarked); a tree storing float64 triangles walks every ray alone.
     """
     if tris.dtype == np.float32:
-        single = np.empty(O.shape[0], np.bool_)
-        _closest_lanes(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
-                       counters, single)
+        _closest_lanes(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters)
     else:
-        single = np.ones(O.shape[0], np.bool_)
-    _closest_single(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters,
-                    single)
+        _closest_single(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters)
 
 
 @parallel_kernel
-def _closest_lanes(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters,
-                   single):
+def _closest_lanes(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
     n = O.shape[0]
-    want = counters.shape[0] > 0
-    empty = nodes.shape[0] == 0
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(box)
-    for c in prange(n_chunks):
-        start = c * RAY_CHUNK
-        end = min(n, start + RAY_CHUNK)
-        if _shared_origin(O, start, end):
-            single[start:end] = True  # coherent: the one-ray walk, no lane scratch allocated
+    every = np.empty(0, np.bool_)
+    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
+        start, end = _chunk(c, n)
+        if _shared_origin(O, start, end):  # coherent: the one-ray walk, no lane scratch allocated
+            _closest_rays(start, end, every, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t,
+                          out_prim, out_u, out_v, counters)
         else:
-            _lanes_chunk(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u,
-                         out_v, counters, want, empty, scale, single)
+            _lanes_chunk(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t, out_prim,
+                         out_u, out_v, counters)
 
 
 @parallel_kernel
-def _closest_single(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v,
-                    counters, single):
+def _closest_single(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
     n = O.shape[0]
-    want = counters.shape[0] > 0
-    empty = nodes.shape[0] == 0
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(box)
-    for c in prange(n_chunks):
-        start = c * RAY_CHUNK
-        end = min(n, start + RAY_CHUNK)
-        flagged = False
-        for i in range(start, end):
-            if single[i]:
-                flagged = True
-                break
-        if not flagged:
-            continue  # (no scratch allocated for a chunk the lanes finished)
-        stack = np.empty(STACK_SIZE, np.int64)
-        stack_t0 = np.empty(STACK_SIZE)
-        stack_t1 = np.empty(STACK_SIZE)
-        mbox = np.empty(MAILBOX, np.int64)
-        rv = np.empty(12)
-        for i in range(start, end):
-            if single[i]:
-                _closest_one(i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, stack, stack_t0,
-                             stack_t1, mbox, rv, out_t, out_prim, out_u, out_v, counters, want)
+    every = np.empty(0, np.bool_)
+    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
+        start, end = _chunk(c, n)
+        _closest_rays(start, end, every, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t,
+                      out_prim, out_u, out_v, counters)
 
 
 @parallel_kernel
 def any_hit(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
     n = O.shape[0]
-    want = counters.shape[0] > 0
-    empty = nodes.shape[0] == 0
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(box)
-    for c in prange(n_chunks):
-        stack = np.empty(STACK_SIZE, np.int64)
-        stack_t0 = np.empty(STACK_SIZE)
-        stack_t1 = np.empty(STACK_SIZE)
-        mbox = np.empty(MAILBOX, np.int64)
-        rv = np.empty(12)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            found_p = -1
-            visits = 0
-            tests = 0
-            skips = 0
-            ok, _, tmin, tmax, tn, tf, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz = _start(
-                i, box, empty, O, D, TMIN, TMAX, scale, rv, mbox)
-            node = 0
-            sp = 0
-            while ok:
-                node, tn, tf, sp, vis, live = _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0,
-                                                       stack_t1, sp)
-                visits += vis
-                if live:
-                    visits += 1
-                    cnt = -1 - np.int64(nodes[np.uint64(2 * node + 1)])
-                    first = np.int64(nodes[np.uint64(2 * node)])
-                    for j in range(first, first + cnt):
-                        if mailbox_seen(mbox, prim_ids[j]):
-                            skips += 1
-                            continue
-                        tests += 1
-                        t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
-                        if t < INF:
-                            found_p = prim_ids[j]
-                            break
-                    if found_p >= 0:
-                        break
-                if sp == 0:
-                    break
-                sp -= 1
-                node = stack[sp]
-                tn = stack_t0[sp]
-                tf = stack_t1[sp]
-            out_prim[i] = found_p
-            if want:
-                counters[i, 0] = visits
-                counters[i, 1] = tests
-                counters[i, 2] = skips
-
-
-@kernel
-def _walk_all(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
-              mbox, rv, buf_p, buf_t):
-    """Every hit of ray ``i`` in ``[tmin, tmax]``, de-duplicated and sorted by ``(t, prim)`` in the buffers.
-
-    Returns ``(nh, buf_p, buf_t, visits, tests, skips)`` (the buffers may have been reallocated).
-    """
-    visits = 0
-    tests = 0
-    skips = 0
-    nh = 0
-    ok, _, tmin, tmax, tn, tf, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz = _start(
-        i, box, nodes.shape[0] == 0, O, D, TMIN, TMAX, scale, rv, mbox)
-    node = 0
-    sp = 0
-    while ok:
-        node, tn, tf, sp, vis, live = _descend(nodes, splits, node, rv, tn, tf, stack, stack_t0, stack_t1, sp)
-        visits += vis
-        if live:
-            visits += 1
-            cnt = -1 - np.int64(nodes[np.uint64(2 * node + 1)])
-            first = np.int64(nodes[np.uint64(2 * node)])
-            for j in range(first, first + cnt):
-                if mailbox_seen(mbox, prim_ids[j]):
-                    skips += 1
-                    continue
-                tests += 1
-                t, u, v = tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax)
-                if t < INF:
-                    buf_p, buf_t = push_hit(buf_p, buf_t, nh, prim_ids[j], t)
-                    nh += 1
-        if sp == 0:
-            break
-        sp -= 1
-        node = stack[sp]
-        tn = stack_t0[sp]
-        tf = stack_t1[sp]
-    nh = unique_hits(buf_p, buf_t, nh)
-    return nh, buf_p, buf_t, visits, tests, skips
+    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
+        start, end = _chunk(c, n)
+        _any_rays(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_prim, counters)
 
 
 @parallel_kernel
 def count(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
     n = O.shape[0]
-    want = counters.shape[0] > 0
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(box)
-    for c in prange(n_chunks):
-        stack = np.empty(STACK_SIZE, np.int64)
-        stack_t0 = np.empty(STACK_SIZE)
-        stack_t1 = np.empty(STACK_SIZE)
-        mbox = np.empty(MAILBOX, np.int64)
-        rv = np.empty(12)
-        buf_p = np.empty(64, np.int64)
-        buf_t = np.empty(64)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, nodes, splits, tris, prim_ids, O, D, TMIN,
-                                                            TMAX, i, scale, stack, stack_t0, stack_t1, mbox,
-                                                            rv, buf_p, buf_t)
-            out_count[i] = nh
-            if want:
-                counters[i, 0] = vis
-                counters[i, 1] = tests
-                counters[i, 2] = skips
+    offsets = np.empty(0, np.int64)
+    no_p = np.empty(0, np.int64)
+    no_t = np.empty(0)
+    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
+        start, end = _chunk(c, n)
+        _all_rays(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, offsets, out_count, no_p,
+                  no_t, counters)
 
 
 @parallel_kernel
 def fill(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
     n = O.shape[0]
-    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     scale = _scale(box)
-    for c in prange(n_chunks):
-        stack = np.empty(STACK_SIZE, np.int64)
-        stack_t0 = np.empty(STACK_SIZE)
-        stack_t1 = np.empty(STACK_SIZE)
-        mbox = np.empty(MAILBOX, np.int64)
-        rv = np.empty(12)
-        buf_p = np.empty(64, np.int64)
-        buf_t = np.empty(64)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            if offsets[i + 1] > offsets[i]:
-                nh, buf_p, buf_t, vis, tests, skips = _walk_all(box, nodes, splits, tris, prim_ids, O, D,
-                                                                TMIN, TMAX, i, scale, stack, stack_t0, stack_t1,
-                                                                mbox, rv, buf_p, buf_t)
-                k = min(nh, offsets[i + 1] - offsets[i])
-                for q in range(k):
-                    out_prim[offsets[i] + q] = buf_p[q]
-                    out_t[offsets[i] + q] = buf_t[q]
+    no_count = np.empty(0, np.int64)
+    no_counters = np.empty((0, 3), np.int64)
+    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
+        start, end = _chunk(c, n)
+        _all_rays(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, offsets, no_count, out_prim,
+                  out_t, no_counters)
