@@ -440,12 +440,32 @@ def _lane_finish(fs, ks, out_t, out_prim, out_u, out_v, counters):
 
 
 @inline_kernel
+def _lane_fill(nxt, start, end, box, empty, O, D, TMIN, TMAX, scale, rv, fs, ks, mbox, single, out_t, out_prim, out_u,
+               out_v, counters):
+    """Take the chunk's next rays into a lane until one is live; returns ``(live, tn, tf, nxt, left)``. A ray
+    with nothing to visit is finished at once, one needing the exact split is flagged in ``single``
+    (``left`` counts them)."""
+    left = 0
+    while nxt < end:
+        state, tn, tf = _lane_start(nxt, box, empty, O, D, TMIN, TMAX, scale, rv, fs, ks, mbox)
+        nxt += 1
+        if state == 1:
+            return True, tn, tf, nxt, left
+        if state == 0:
+            _lane_finish(fs, ks, out_t, out_prim, out_u, out_v, counters)
+        else:
+            single[nxt - 1 - start] = True
+            left += 1
+    return False, 0.0, 0.0, nxt, left
+
+
+@inline_kernel
 def _lane_advance(node, tn, tf, sp, nodes, splits, tris, prim_ids, rv, fs, ks, mbox, stack, stack_t0,
-                  stack_t1, no_p, no_t):
+                  stack_t1, no_p, no_t, out_t, out_prim, out_u, out_v, counters):
     """One step of a lane: an interior node (branch-free near/far choice, no exact-split branch, which
     would turn the selects back into branches: lanes only take rays whose every axis passes
     :func:`_fast_axis`), or a leaf and the resume rule. Returns ``(node, tn, tf, sp, live)``; ``live``
-    is False once the ray is done."""
+    is False once the ray is done (and its hit written)."""
     code = nodes[np.uint64(2 * node + 1)]
     ks[4] += 1
     if code >= 0:
@@ -488,6 +508,8 @@ def _lane_advance(node, tn, tf, sp, nodes, splits, tris, prim_ids, rv, fs, ks, m
         ks[5] += nt
         ks[6] += ns
     found, node, tn, tf, sp = _resume(CLOSEST, sp, fs[2], fs[5], stack, stack_t0, stack_t1)
+    if not found:
+        _lane_finish(fs, ks, out_t, out_prim, out_u, out_v, counters)
     return node, tn, tf, sp, found
 
 
@@ -534,40 +556,28 @@ def _lanes_chunk(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMA
     tf1 = 0.0
     sp1 = 0
     while True:
-        while not live0 and nxt < end:
-            state, tn0, tf0 = _lane_start(nxt, box, empty, O, D, TMIN, TMAX, scale, rv0, fs0, ks0, mb0)
-            live0 = state == 1
+        if not live0:
+            live0, tn0, tf0, nxt, k = _lane_fill(nxt, start, end, box, empty, O, D, TMIN, TMAX, scale, rv0, fs0, ks0,
+                                                 mb0, single, out_t, out_prim, out_u, out_v, counters)
             n0 = 0
             sp0 = 0
-            if state == 0:
-                _lane_finish(fs0, ks0, out_t, out_prim, out_u, out_v, counters)
-            elif state == 2:
-                single[nxt - start] = True
-                left += 1
-            nxt += 1
-        while not live1 and nxt < end:
-            state, tn1, tf1 = _lane_start(nxt, box, empty, O, D, TMIN, TMAX, scale, rv1, fs1, ks1, mb1)
-            live1 = state == 1
+            left += k
+        if not live1:
+            live1, tn1, tf1, nxt, k = _lane_fill(nxt, start, end, box, empty, O, D, TMIN, TMAX, scale, rv1, fs1, ks1,
+                                                 mb1, single, out_t, out_prim, out_u, out_v, counters)
             n1 = 0
             sp1 = 0
-            if state == 0:
-                _lane_finish(fs1, ks1, out_t, out_prim, out_u, out_v, counters)
-            elif state == 2:
-                single[nxt - start] = True
-                left += 1
-            nxt += 1
+            left += k
         if not (live0 or live1):
             break
         if live0:
-            n0, tn0, tf0, sp0, live0 = _lane_advance(n0, tn0, tf0, sp0, nodes, splits, tris, prim_ids, rv0, fs0,
-                                                     ks0, mb0, st0, sa0, sb0, no_p, no_t)
-            if not live0:
-                _lane_finish(fs0, ks0, out_t, out_prim, out_u, out_v, counters)
+            n0, tn0, tf0, sp0, live0 = _lane_advance(n0, tn0, tf0, sp0, nodes, splits, tris, prim_ids, rv0, fs0, ks0,
+                                                     mb0, st0, sa0, sb0, no_p, no_t, out_t, out_prim, out_u, out_v,
+                                                     counters)
         if live1:
-            n1, tn1, tf1, sp1, live1 = _lane_advance(n1, tn1, tf1, sp1, nodes, splits, tris, prim_ids, rv1, fs1,
-                                                     ks1, mb1, st1, sa1, sb1, no_p, no_t)
-            if not live1:
-                _lane_finish(fs1, ks1, out_t, out_prim, out_u, out_v, counters)
+            n1, tn1, tf1, sp1, live1 = _lane_advance(n1, tn1, tf1, sp1, nodes, splits, tris, prim_ids, rv1, fs1, ks1,
+                                                     mb1, st1, sa1, sb1, no_p, no_t, out_t, out_prim, out_u, out_v,
+                                                     counters)
     if left:
         _closest_rays(start, end, single, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t,
                       out_prim, out_u, out_v, counters)
