@@ -292,10 +292,10 @@ def _walk(mode, i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, 
 
 @inline_kernel
 def _scratch():
-    """One walk's scratch: the stack (node, entry and exit distances), the mailbox, the step constants
-    (:func:`_axes`) and a hit buffer (``ALL``)."""
+    """One walk's scratch: the stack (node, entry and exit distances), the mailbox and the step constants
+    (:func:`_axes`). (``CLOSEST`` and ``ANY`` walks pass stack rows as the hit buffers they never touch.)"""
     return (np.empty(STACK_SIZE, np.int64), np.empty(STACK_SIZE), np.empty(STACK_SIZE), np.empty(MAILBOX, np.int64),
-            np.empty(12), np.empty(64, np.int64), np.empty(64))
+            np.empty(12))
 
 
 @inline_kernel
@@ -334,13 +334,13 @@ def _closest_rays(start, end, flags, box, nodes, splits, tris, prim_ids, O, D, T
                   out_u, out_v, counters):
     """Closest hits of rays ``start:end`` walked one at a time: all of them when ``flags`` is empty, else
     those flagged in ``flags[: end - start]``."""
-    stack, stack_t0, stack_t1, mbox, rv, buf_p, buf_t = _scratch()
+    stack, stack_t0, stack_t1, mbox, rv = _scratch()
     empty = nodes.shape[0] == 0
     for i in range(start, end):
         if flags.shape[0] == 0 or flags[i - start]:
             t, p, u, v, _, visits, tests, skips = _walk(
                 CLOSEST, i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, stack, stack_t0,
-                stack_t1, mbox, rv, buf_p, buf_t)
+                stack_t1, mbox, rv, stack, stack_t0)
             out_t[i] = t
             out_prim[i] = p
             out_u[i] = u
@@ -351,12 +351,12 @@ def _closest_rays(start, end, flags, box, nodes, splits, tris, prim_ids, O, D, T
 @chunk_kernel
 def _any_rays(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_prim, counters):
     """A hit (or -1) of each ray ``start:end``."""
-    stack, stack_t0, stack_t1, mbox, rv, buf_p, buf_t = _scratch()
+    stack, stack_t0, stack_t1, mbox, rv = _scratch()
     empty = nodes.shape[0] == 0
     for i in range(start, end):
         _, p, _, _, _, visits, tests, skips = _walk(
             ANY, i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, stack, stack_t0, stack_t1,
-            mbox, rv, buf_p, buf_t)
+            mbox, rv, stack, stack_t0)
         out_prim[i] = p
         _store_counters(counters, i, visits, tests, skips)
 
@@ -368,7 +368,9 @@ def _all_rays(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, 
     ``out_count`` when ``offsets`` is empty (``count``), else written to ``out_prim, out_t`` from
     ``offsets[i]`` (``fill``, rays with a hit only). A ray with more hits than the buffers hold is
     walked again with buffers that fit (same walk, same hits and counters)."""
-    stack, stack_t0, stack_t1, mbox, rv, buf_p, buf_t = _scratch()
+    stack, stack_t0, stack_t1, mbox, rv = _scratch()
+    buf_p = np.empty(64, np.int64)
+    buf_t = np.empty(64)
     empty = nodes.shape[0] == 0
     counting = offsets.shape[0] == 0
     for i in range(start, end):
