@@ -420,11 +420,7 @@ class Accelerator:
         """Call the structure's ``query`` kernel with its layout arrays, in ``threads`` threads."""
         previous = _config.set_threads(threads)
         try:
-            query = getattr(self.kernels, "query", None)
-            if query is not None:
-                query(*self._kernel_args(), *args[:4], mode, *args[4:])
-            else:  # TEMPORARY: a structure still on four kernels
-                _legacy(self.kernels, self._kernel_args(), mode, *args)
+            self.kernels.query(*self._kernel_args(), *args[:4], mode, *args[4:])
         finally:
             if threads is not None:
                 _config.set_threads(previous)
@@ -502,19 +498,6 @@ class Accelerator:
 
     def _restore(self):
         """Hook for subclasses that derive attributes from ``self.layout`` after loading."""
-
-
-def _legacy(k, layout, mode, O, D, TMIN, TMAX, t, prim, u, v, offsets, counters):
-    if mode == CLOSEST:
-        k.closest(*layout, O, D, TMIN, TMAX, t, prim, u, v, counters)
-    elif mode == ANY:
-        prim[:] = -1
-        k.any_hit(*layout, O, D, TMIN, TMAX, prim, counters)
-    elif mode == COUNT:
-        prim[:] = 0
-        k.count(*layout, O, D, TMIN, TMAX, prim, counters)
-    else:
-        k.fill(*layout, O, D, TMIN, TMAX, offsets, prim, t)
 
 
 def load_structure(path):

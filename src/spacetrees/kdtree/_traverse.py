@@ -40,6 +40,7 @@ import numpy as np
 from numba import prange
 from numba.core.errors import NumbaPerformanceWarning
 
+from .._kernels import queries
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._kernels.floats import EPS as _EPS, INF, t_err, widen
 from .._kernels.hits import MAILBOX, closer, mailbox_seen, unique_hits
@@ -664,3 +665,19 @@ def fill(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim
         start, end = _chunk(c, n)
         _all_rays(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, offsets, no_count, out_prim,
                   out_t, no_counters)
+
+
+def query(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, offsets,
+          counters):
+    """The :mod:`spacetrees._kernels.queries` entry point: the kernels compiled for ``mode`` (closest
+    takes the two-lane walk for incoherent rays, see :func:`closest`; count and fill share the ``ALL``
+    walk)."""
+    L = (box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX)
+    if mode == queries.CLOSEST:
+        closest(*L, out_t, out_prim, out_u, out_v, counters)
+    elif mode == queries.ANY:
+        any_hit(*L, out_prim, counters)
+    elif mode == queries.COUNT:
+        count(*L, out_prim, counters)
+    else:
+        fill(*L, offsets, out_prim, out_t)
