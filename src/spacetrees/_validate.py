@@ -83,3 +83,20 @@ def check_float(name, value, minimum=None):
     if minimum is not None and value < minimum:
         raise ValueError(f"{name} must be >= {minimum}, got {value}")
     return value
+
+
+def check_cost_split(options, max_leaf):
+    """The options every cost-driven tree builder shares: ``method`` (``"sah"`` or ``"median"``),
+    ``max_leaf_size`` (1 to ``max_leaf``), ``traversal_cost`` (>= 0) and ``intersection_cost`` (> 0).
+
+    Returns
+    -------
+    use_sah : bool
+    leaf : int
+    traversal_cost, intersection_cost : float
+    """
+    check_choice("method", options["method"], ("sah", "median"))
+    leaf = check_int("max_leaf_size", options["max_leaf_size"], 1, max_leaf)
+    ct = check_float("traversal_cost", options["traversal_cost"], 0.0)
+    ci = check_float("intersection_cost", options["intersection_cost"], 1e-12)
+    return options["method"] == "sah", leaf, ct, ci

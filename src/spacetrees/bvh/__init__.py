@@ -8,7 +8,7 @@ import numpy as np
 
 from ..accel import Accelerator
 from .._kernels.triangles import triangle_boxes, valid_triangles
-from .._validate import check_choice, check_float, check_int
+from .._validate import check_choice, check_cost_split, check_int
 from . import _build, _traverse
 
 
@@ -70,16 +70,13 @@ class BVH(Accelerator):
     kernels = _traverse
 
     def _build(self, scene, o):
-        check_choice("method", o["method"], ("sah", "median"))
-        leaf = check_int("max_leaf_size", o["max_leaf_size"], 1, 1 << 16)
+        use_sah, leaf, ct, ci = check_cost_split(o, 1 << 16)
         depth = check_int("max_depth", o["max_depth"], 1, _traverse.MAX_DEPTH)
         width = check_choice("width", o["width"], (2, 4))
         bins = check_int("bins", o["bins"], 2, 256)
-        ct = check_float("traversal_cost", o["traversal_cost"], 0.0)
-        ci = check_float("intersection_cost", o["intersection_cost"], 1e-12)
         tris, ids = valid_triangles(scene, self.dtype)
         lo, hi = triangle_boxes(tris)
-        bounds, meta, order, deepest = _build.build_tree(lo, hi, leaf, depth, bins, o["method"] == "sah", ct, ci)
+        bounds, meta, order, deepest = _build.build_tree(lo, hi, leaf, depth, bins, use_sah, ct, ci)
         self.binary_depth = int(deepest)
         self._sah = float(_build.sah_cost(bounds, meta, ct, ci))
         boxes, refs = _build.collapse(bounds, meta, width)

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..accel import Accelerator
 from .._kernels.triangles import triangle_boxes, valid_triangles
-from .._validate import check_choice, check_float, check_int
+from .._validate import check_cost_split, check_float, check_int
 from . import _build, _traverse
 
 #: Largest accepted ``max_depth`` (the traversal stack holds ``STACK_SIZE`` entries, one per level).
@@ -85,10 +85,7 @@ class KDTree(Accelerator):
     kernels = _traverse
 
     def _build(self, scene, o):
-        check_choice("method", o["method"], ("sah", "median"))
-        leaf = check_int("max_leaf_size", o["max_leaf_size"], 1, 1 << 20)
-        ct = check_float("traversal_cost", o["traversal_cost"], 0.0)
-        ci = check_float("intersection_cost", o["intersection_cost"], 1e-12)
+        use_sah, leaf, ct, ci = check_cost_split(o, 1 << 20)
         bonus = check_float("empty_bonus", o["empty_bonus"], 1e-6)
         if bonus > 1.0:
             raise ValueError(f"empty_bonus must be <= 1, got {bonus}")
@@ -109,7 +106,7 @@ class KDTree(Accelerator):
         pad = 8.0 * np.finfo(np.float64).eps * scale
         ref_cap = 64 * m + (1 << 20)
         split, meta, leaf_ids, deepest = _build.build(
-            np.ascontiguousarray(tris.astype(np.float64)), pos, code, off, root, o["method"] == "sah", depth, leaf,
+            np.ascontiguousarray(tris.astype(np.float64)), pos, code, off, root, use_sah, depth, leaf,
             ct, ci, bonus, ref_cap, pad,
         )
         self.depth = int(deepest)

@@ -41,6 +41,7 @@ from numba import prange
 from numba.core.errors import NumbaPerformanceWarning
 
 from .._kernels import queries
+from .._kernels.queries import count_work
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._kernels.floats import EPS as _EPS, INF, t_err, widen
 from .._kernels.hits import MAILBOX, closer, mailbox_seen, unique_hits
@@ -300,14 +301,6 @@ def _scratch():
 
 
 @inline_kernel
-def _store_counters(counters, i, visits, tests, skips):
-    if counters.shape[0] > 0:
-        counters[i, 0] = visits
-        counters[i, 1] = tests
-        counters[i, 2] = skips
-
-
-@inline_kernel
 def _chunk(c, n):
     """Rays ``start:end`` of chunk ``c`` (``c`` made signed: a ``prange`` index is unsigned in the compiled
     loop body, which would compile the chunk kernels a second time for it)."""
@@ -346,7 +339,7 @@ def _closest_rays(start, end, flags, box, nodes, splits, tris, prim_ids, O, D, T
             out_prim[i] = p
             out_u[i] = u
             out_v[i] = v
-            _store_counters(counters, i, visits, tests, skips)
+            count_work(counters, i, visits, tests, skips)
 
 
 @chunk_kernel
@@ -359,7 +352,7 @@ def _any_rays(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, 
             ANY, i, box, empty, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, stack, stack_t0, stack_t1,
             mbox, rv, stack, stack_t0)
         out_prim[i] = p
-        _store_counters(counters, i, visits, tests, skips)
+        count_work(counters, i, visits, tests, skips)
 
 
 @chunk_kernel
@@ -387,7 +380,7 @@ def _all_rays(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, 
             nh = unique_hits(buf_p, buf_t, nh)
             if counting:
                 out_count[i] = nh
-                _store_counters(counters, i, visits, tests, skips)
+                count_work(counters, i, visits, tests, skips)
             else:
                 for q in range(min(nh, offsets[i + 1] - offsets[i])):
                     out_prim[offsets[i] + q] = buf_p[q]
@@ -439,7 +432,7 @@ def _lane_finish(fs, ks, out_t, out_prim, out_u, out_v, counters):
     out_prim[i] = ks[3]
     out_u[i] = fs[3]
     out_v[i] = fs[4]
-    _store_counters(counters, i, ks[4], ks[5], ks[6])
+    count_work(counters, i, ks[4], ks[5], ks[6])
 
 
 @inline_kernel

@@ -74,10 +74,10 @@ class PointGrid:
     --------
     >>> import numpy as np
     >>> from spacetrees.neighbors import PointGrid
-    >>> grid = PointGrid(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]]))
-    >>> d, i = grid.query([0.9, 0.1])
-    >>> round(float(d), 4), int(i)
-    (0.1414, 1)
+    >>> grid = PointGrid(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0], [3.0, 3.0]]))
+    >>> d, i = grid.query([[0.9, 0.1], [2.0, 2.5]], k=2)
+    >>> d.round(3).tolist(), i.tolist()
+    ([[0.141, 0.906], [1.118, 2.062]], [[1, 0], [3, 2]])
     """
 
     def __init__(self, data, cell=None):

@@ -547,6 +547,17 @@ class KDTree:
             xs[:, per] = np.mod(xs[:, per], other._box[per])
         return xs
 
+    def _ball_setup(self, other, r, p, eps):
+        """A ball search of ``other``'s points in this tree: the queries, the radius in the metric's
+        power (per query), the metric and the eps factor (``r`` checked to be >= 0)."""
+        r = float(r)
+        if not r >= 0:
+            raise ValueError(f"r must be >= 0, got {r}")
+        pmode, pp = _pmode(p)
+        epsfac = _epsfac(eps, pmode, pp)
+        xs = self._own_queries(other)
+        return xs, np.full(len(xs), float(_power(r, pmode, pp))), pmode, pp, epsfac
+
     def query_ball_tree(self, other, r, p=2.0, eps=0):
         """For each point of ``self``, the indices of the points of ``other`` within ``r``.
 
@@ -565,13 +576,7 @@ class KDTree:
             ``self.n`` lists, each in ascending index order.
         """
         self._check_other(other, "query_ball_tree")
-        r = float(r)
-        if not r >= 0:
-            raise ValueError(f"r must be >= 0, got {r}")
-        pmode, pp = _pmode(p)
-        epsfac = _epsfac(eps, pmode, pp)
-        xs = self._own_queries(other)
-        rp = np.full(len(xs), float(_power(r, pmode, pp)))
+        xs, rp, pmode, pp, epsfac = self._ball_setup(other, r, p, eps)
         offsets, out_i, _ = other._ball(xs, rp, pmode, pp, epsfac, _query.FILL, 1)
         flat = out_i.tolist()
         off = offsets.tolist()
@@ -595,13 +600,7 @@ class KDTree:
         """
         if output_type not in ("set", "ndarray"):
             raise ValueError("Invalid output type (output_type must be 'set' or 'ndarray')")
-        r = float(r)
-        if not r >= 0:
-            raise ValueError(f"r must be >= 0, got {r}")
-        pmode, pp = _pmode(p)
-        epsfac = _epsfac(eps, pmode, pp)
-        xs = self._own_queries(self)
-        rp = np.full(len(xs), float(_power(r, pmode, pp)))
+        xs, rp, pmode, pp, epsfac = self._ball_setup(self, r, p, eps)
         offsets, out_i, _ = self._ball(xs, rp, pmode, pp, epsfac, _query.FILL, 1)
         rows = np.repeat(np.arange(len(xs), dtype=np.intp), np.diff(offsets))
         keep = rows < out_i

@@ -35,6 +35,7 @@ import numpy as np
 from numba import prange
 
 from .._kernels import queries
+from .._kernels.queries import record
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._kernels.floats import INF, t_err, widen
 from .._kernels.hits import MAILBOX, closer, mailbox_seen, push_hit, unique_hits
@@ -227,13 +228,8 @@ def _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, mode, out_
                         break
                 if not found:
                     break
-        if mode == CLOSEST:
-            out_t[i] = best_t
-            out_prim[i] = best_p
-            out_u[i] = bu
-            out_v[i] = bv
-        elif mode == ANY:
-            out_prim[i] = best_p
+        if mode != ALL:
+            record(mode, i, best_t, best_p, bu, bv, 0, out_t, out_prim, out_u, out_v)
         else:
             nh = unique_hits(buf_p, buf_t, nh)
             if fill:
