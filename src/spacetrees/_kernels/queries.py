@@ -64,3 +64,24 @@ def count_work(counters, i, visits, tests, skips):
 def no_outputs():
     """Typed empty output arrays, for the outputs a mode does not use (one compiled signature for all)."""
     return np.empty(0), np.empty(0, np.int64)
+
+
+def by_mode(closest, any_hit, count, fill):
+    """A ``query`` entry point over four kernels each compiled for its own mode, for walks where a
+    compile-time mode measured faster than a run-time one (octree, k-d tree, BSP tree). The kernels
+    take the layout and ray arrays, then ``(out_t, out_prim, out_u, out_v, counters)``,
+    ``(out_prim, counters)``, ``(out_count, counters)`` and ``(offsets, out_prim, out_t)``."""
+
+    def query(*args):
+        *front, mode, out_t, out_prim, out_u, out_v, offsets, counters = args
+        if mode == CLOSEST:
+            closest(*front, out_t, out_prim, out_u, out_v, counters)
+        elif mode == ANY:
+            any_hit(*front, out_prim, counters)
+        elif mode == COUNT:
+            count(*front, out_prim, counters)
+        else:
+            fill(*front, offsets, out_prim, out_t)
+
+    query.__doc__ = "The :mod:`spacetrees._kernels.queries` entry point: the kernel compiled for ``mode``."
+    return query

@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
+from .._kernels import queries
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .._kernels.floats import EPS as _EPS, GAMMA3, INF, widen
 from .._kernels.hits import closer, no_hit, sort_hits
@@ -294,21 +295,8 @@ def fill(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, pri
            TMIN, TMAX, FILL, out_t, out_prim, none, none, np.empty(0, np.int64), np.empty((0, 3), np.int64), offsets)
 
 
-def query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-          O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, offsets, counters):
-    """The :mod:`spacetrees._kernels.queries` entry point: the kernel compiled for ``mode`` (for the BSP
-    walk a compile-time mode measured faster: a run-time one made any-hit ~10% and count/fill ~5%
-    slower on the teapot, one thread)."""
-    L = (planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-         O, D, TMIN, TMAX)
-    if mode == CLOSEST:
-        closest(*L, out_t, out_prim, out_u, out_v, counters)
-    elif mode == ANY:
-        any_hit(*L, out_prim, counters)
-    elif mode == COUNT:
-        count(*L, out_prim, counters)
-    else:
-        fill(*L, offsets, out_prim, out_t)
+#: (For the BSP walk a run-time mode made any-hit ~10% and count/fill ~5% slower on the teapot.)
+query = queries.by_mode(closest, any_hit, count, fill)
 
 
 # The drawing orders of the painter's algorithm: the in-order walk of Fuchs, Kedem and Naylor.

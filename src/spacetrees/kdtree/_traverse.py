@@ -660,17 +660,5 @@ def fill(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim
                   out_t, no_counters)
 
 
-def query(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, offsets,
-          counters):
-    """The :mod:`spacetrees._kernels.queries` entry point: the kernels compiled for ``mode`` (closest
-    takes the two-lane walk for incoherent rays, see :func:`closest`; count and fill share the ``ALL``
-    walk)."""
-    L = (box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX)
-    if mode == queries.CLOSEST:
-        closest(*L, out_t, out_prim, out_u, out_v, counters)
-    elif mode == queries.ANY:
-        any_hit(*L, out_prim, counters)
-    elif mode == queries.COUNT:
-        count(*L, out_prim, counters)
-    else:
-        fill(*L, offsets, out_prim, out_t)
+#: (closest takes the two-lane walk for incoherent rays; count and fill share the ``ALL`` walk.)
+query = queries.by_mode(closest, any_hit, count, fill)

@@ -293,17 +293,5 @@ def fill(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_p
                   out_t, np.empty((0, 3), np.int64))
 
 
-def query(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, offsets,
-          counters):
-    """The :mod:`spacetrees._kernels.queries` entry point: the kernel compiled for ``mode``. (For the
-    octree's walk a run-time mode measured 1.35-2.2x slower on closest and any-hit, one thread, so each
-    keeps its own compiled kernel; count and fill share the ``ALL`` walk.)"""
-    L = (cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX)
-    if mode == queries.CLOSEST:
-        closest(*L, out_t, out_prim, out_u, out_v, counters)
-    elif mode == queries.ANY:
-        any_hit(*L, out_prim, counters)
-    elif mode == queries.COUNT:
-        count(*L, out_prim, counters)
-    else:
-        fill(*L, offsets, out_prim, out_t)
+#: (For the octree's walk a run-time mode measured 1.35-2.2x slower on closest and any-hit, one thread.)
+query = queries.by_mode(closest, any_hit, count, fill)
