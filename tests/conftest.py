@@ -152,6 +152,18 @@ def scene_by_name(name):
     return _CACHE[name]
 
 
+_BUILT = {}
+
+
+def built(scene, structure, **options):
+    """The structure ``structure`` over ``scene`` with ``options``, built once per test session (tests
+    only query structures, never change them)."""
+    key = (id(scene), structure, tuple(sorted(options.items())))
+    if key not in _BUILT:
+        _BUILT[key] = (scene, st.build(scene, structure, **options))  # (keeps the scene, so its id stays its own)
+    return _BUILT[key][1]
+
+
 @pytest.fixture(params=list(_SCENES))
 def procedural_scene(request):
     return scene_by_name(request.param)

@@ -7,12 +7,12 @@ import pytest
 
 import spacetrees as st
 from conftest import (
-    RTOL, STRUCTURES, aimed_rays, assert_agree, axis_rays, mesh_path, random_rays, scene_by_name,
+    RTOL, built, STRUCTURES, aimed_rays, assert_agree, axis_rays, mesh_path, random_rays, scene_by_name,
 )
 
 
 def _pair(scene, structure, dtype, **opts):
-    return st.build(scene, structure, dtype=dtype, **opts), st.build(scene, "brute", dtype=dtype)
+    return built(scene, structure, dtype=dtype, **opts), built(scene, "brute", dtype=dtype)
 
 
 def test_random_rays(procedural_scene, structure, dtype):
