@@ -8,6 +8,7 @@ serialisation are written once, here.
 
 from __future__ import annotations
 
+import copy
 import importlib
 import json
 import os
@@ -17,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import _config
-from ._validate import check_dtype, check_options
+from ._validate import as_float_array, check_dtype, check_float, check_options
 from ._kernels.hits import package_hits
 from ._kernels.queries import ANY, CLOSEST, COUNT, FILL, no_outputs
 from ._kernels.rays import prepare_rays
@@ -95,6 +96,53 @@ class RayStats(NamedTuple):
     def summary(self):
         """Mean counters per ray as a dict."""
         return {f: float(np.mean(getattr(self, f))) if getattr(self, f).size else 0.0 for f in self._fields}
+
+
+class RefitStats(NamedTuple):
+    """What :meth:`Accelerator.refit` did.
+
+    Attributes
+    ----------
+    refitted : bool
+        The boxes were recomputed bottom-up in place (the tree's topology kept).
+    rebuilt : bool
+        The structure was built again from scratch (asked for, chosen by the rule, or the only way
+        for a structure that cannot refit).
+    reason : str
+        Why, in words (e.g. ``"refitted"``, ``"cost ratio 1.62 > 1.5: rebuilt"``,
+        ``"grid cannot refit: rebuilt"``).
+    seconds : float
+        Wall time of the whole call.
+    refit_seconds, rebuild_seconds : float
+        Time spent refitting and rebuilding (0 for what was not done).
+    cost_before : float
+        SAH cost of the tree before the call (``nan`` for structures without one).
+    cost_refit : float
+        SAH cost of the refitted tree (``nan`` when not refitted).
+    cost_built : float
+        SAH cost of the tree at its last build, the baseline of the rebuild rule.
+    cost_after : float
+        SAH cost of the tree the structure holds now.
+    ratio : float
+        ``cost_refit / cost_built`` (``nan`` when not refitted).
+    """
+
+    refitted: bool
+    rebuilt: bool
+    reason: str
+    seconds: float
+    refit_seconds: float
+    rebuild_seconds: float
+    cost_before: float
+    cost_refit: float
+    cost_built: float
+    cost_after: float
+    ratio: float
+
+
+#: Rule of ``refit(..., rebuild="auto")``: rebuild when the refitted tree's SAH cost exceeds this
+#: multiple of the cost the tree had when it was last built.
+REBUILD_RATIO = 1.5
 
 
 #: The structure registry: name -> ``"module:Class"``, imported on first use (so that this module never
@@ -397,6 +445,98 @@ class Accelerator:
                 if threads is not None:
                     _config.set_threads(previous)
         return out.reshape(shape)
+
+    # ------------------------------------------------------------------ dynamic scenes
+    def refit(self, vertices, *, rebuild="auto", max_cost_ratio=REBUILD_RATIO):
+        """Follow a deforming mesh: the same faces over moved ``vertices``.
+
+        A BVH (``accel.supports("refit")``) recomputes its boxes bottom-up in a compiled pass and keeps
+        its topology (Wald, Boulos and Shirley 2007); its SAH cost before and after is reported, and
+        with ``rebuild="auto"`` it is rebuilt when the refitted cost exceeds ``max_cost_ratio`` times
+        the cost at its last build (the tree has decayed: rays would pay more than a rebuild costs
+        over a few frames). Structures that subdivide space (grids, octree, k-d tree, BSP tree)
+        cannot refit: they are rebuilt, and the result says so.
+
+        Parameters
+        ----------
+        vertices : (n, 3) float
+            New vertex positions, the shape of ``accel.scene.vertices``, finite.
+        rebuild : {"auto", False, True}
+            ``"auto"``: refit, then rebuild when the cost rule says so; ``False``: refit only (where
+            possible); ``True``: rebuild.
+        max_cost_ratio : float
+            The rule's threshold (>= 1; default :data:`REBUILD_RATIO`).
+
+        Returns
+        -------
+        RefitStats
+
+        Raises
+        ------
+        ValueError
+            ``vertices`` of the wrong shape, or with NaN/inf entries; a bad ``rebuild``.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import spacetrees as st
+        >>> scene = st.demo_scene("cornell")
+        >>> accel = st.build(scene, "bvh")
+        >>> r = accel.refit(scene.vertices + [0.0, 0.0, 0.5])
+        >>> r.refitted, r.rebuilt, round(r.ratio, 6)
+        (True, False, 1.0)
+        >>> st.build(scene, "grid").refit(scene.vertices).reason
+        'grid cannot refit: rebuilt'
+        """
+        t_start = time.perf_counter()
+        v = as_float_array(vertices, "vertices", last_dim=3, ndim=2)
+        if v.shape != self.scene.vertices.shape:
+            raise ValueError(f"vertices must have the scene's shape {self.scene.vertices.shape}, got {v.shape}")
+        if rebuild not in ("auto", False, True):
+            raise ValueError(f"rebuild must be 'auto', False or True, got {rebuild!r}")
+        ratio_limit = check_float("max_cost_ratio", max_cost_ratio, 1.0)
+        scene = copy.copy(self.scene)
+        scene.vertices = v
+        cost = getattr(self, "_tree_cost", None)
+        nan = float("nan")
+        before = cost() if cost else nan
+        if cost and getattr(self, "_cost_built", None) is None:
+            self._cost_built = before  # the tree has not been refitted since it was built
+        built = getattr(self, "_cost_built", nan)
+        refitted, cost_refit, ratio, refit_s = False, nan, nan, 0.0
+        reason = "rebuild=True: rebuilt" if rebuild is True else f"{self.NAME} cannot refit: rebuilt"
+        if rebuild is not True and "refit" in self.CAPABILITIES:
+            t0 = time.perf_counter()
+            done, why = self._refit(scene)
+            refit_s = time.perf_counter() - t0
+            if done:
+                refitted = True
+                cost_refit = cost()
+                ratio = cost_refit / built if built > 0 else 1.0
+                reason = why
+            else:
+                reason = f"{why}: rebuilt"
+        must = not refitted or rebuild is True or (rebuild == "auto" and ratio > ratio_limit)
+        if refitted and must:
+            reason = f"cost ratio {ratio:.2f} > {ratio_limit:g}: rebuilt"
+        rebuild_s = 0.0
+        if must and not (refitted and rebuild is False):
+            t0 = time.perf_counter()
+            self._build(scene, self.options)
+            rebuild_s = self.build_seconds = time.perf_counter() - t0
+            self._cost_built = cost() if cost else nan
+        else:
+            must = False
+        self.scene = scene
+        self._normals = None
+        self._stored_tris = None
+        after = cost() if cost else nan
+        return RefitStats(refitted, bool(must), reason, time.perf_counter() - t_start, refit_s, rebuild_s,
+                          before, cost_refit, built, after, ratio)
+
+    def _refit(self, scene):  # pragma: no cover - structures that refit override it
+        """Refit the structure to ``scene`` in place; return ``(done, reason)``."""
+        return False, f"{self.NAME} cannot refit"
 
     # ------------------------------------------------------------------ helpers
     def _query(self, mode, origins, directions, tmin, tmax, stats, threads):

@@ -7,9 +7,9 @@ from typing import NamedTuple
 import numpy as np
 
 from ..accel import Accelerator
-from .._kernels.triangles import triangle_boxes, valid_triangles
+from .._kernels.triangles import triangle_arrays, triangle_boxes, valid_triangles
 from .._validate import check_choice, check_cost_split, check_int
-from . import _build, _traverse
+from . import _build, _refit, _traverse
 
 
 class BVHLayout(NamedTuple):
@@ -140,6 +140,38 @@ class BVH(Accelerator):
             "sah_cost_wide": _wide_sah(L.root, L.nodes, refs, real, float(self.options["traversal_cost"]),
                                        float(self.options["intersection_cost"])),
         }
+
+    # ------------------------------------------------------------------ refit (dynamic scenes)
+    #: The BVH refits its boxes to moved vertices (:meth:`Accelerator.refit`).
+    CAPABILITIES = Accelerator.CAPABILITIES | {"refit"}
+
+    def _tree_cost(self):
+        """SAH cost of the tree as traversed (:func:`_refit.wide_cost`), from the stored boxes."""
+        L = self.layout
+        return float(_refit.wide_cost(L.root, L.nodes, L.nodes.view(_int_type(L.nodes.dtype)),
+                                      float(self.options["traversal_cost"]), float(self.options["intersection_cost"])))
+
+    def _refit(self, scene):
+        """Refit the boxes to ``scene`` (same faces, moved vertices) in place, bottom-up (see
+        :mod:`._refit`). Returns ``None`` (the caller rebuilds) when the tree cannot be refitted: a
+        bounding volume other than boxes, or a triangle left out of the tree as degenerate that is
+        no longer degenerate."""
+        if self.options.get("volume", "aabb") != "aabb":
+            return None, f"a bvh of {self.options['volume']} volumes is not refitted"
+        tris, valid = triangle_arrays(scene, self.dtype)
+        L = self.layout
+        if len(L.prim_ids) < len(valid):  # some triangles were left out as degenerate
+            kept = np.zeros(len(valid), bool)
+            kept[L.prim_ids] = True
+            if np.any(valid & ~kept):
+                return None, "a triangle that was degenerate at build time is not any more"
+        moved = np.ascontiguousarray(tris[L.prim_ids])
+        nodes = L.nodes.copy()  # queries running in other threads keep the old arrays
+        root = L.root.copy()
+        _refit.refit(root, nodes, nodes.view(_int_type(nodes.dtype)), moved)
+        self.layout = BVHLayout(root, nodes, moved, L.prim_ids)
+        self._sah = None  # the binary tree's cost is not kept up to date; the wide cost is
+        return True, "refitted"
 
 
 def _area(box):
