@@ -340,13 +340,16 @@ class Instances:
     def flatten(self):
         """Every instance's triangles in world space as one :class:`~spacetrees.Scene` (instance 0's
         triangles first), the scene whose triangle ids :attr:`InstanceHits.prim` reports; geometry
-        ``k`` of instance ``i`` is named ``"i:name"``."""
+        ``k`` of instance ``i`` is named ``"i:name"``. Vertices are those the objects store (rounded
+        to their ``dtype``), transformed in float64: a brute-force oracle over this scene answers
+        what the instances answer, up to the rounding of the transform."""
         if self._flat is None:
             verts, faces, geom, names, offset = [], [], [], [], 0
             for i, b in enumerate(self._inst_obj):
                 s = self.objects[b].scene
                 m = self._matrices[i]
-                verts.append(s.vertices @ m[:3, :3].T + m[:3, 3])
+                stored = s.vertices.astype(self.objects[b].dtype).astype(np.float64)  # as the object stores them
+                verts.append(stored @ m[:3, :3].T + m[:3, 3])
                 faces.append(s.faces + offset)
                 geom.append(s.geom + self._geom_base[i])
                 names += [f"{i}:{name}" for name in s.names]
