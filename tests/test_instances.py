@@ -159,3 +159,14 @@ def test_cli_animate(tmp_path, capsys):
     with Image.open(out) as gif:
         assert gif.n_frames == 3 and gif.size == (40, 30)
     assert main(["animate", "-o", str(tmp_path / "a.png"), "--frames", "2"]) == 2
+
+
+def test_examples():
+    import doctest
+
+    import spacetrees.instances as module
+    import spacetrees.instances._cli as cli
+
+    for m in (module, cli):
+        result = doctest.testmod(m, optionflags=doctest.NORMALIZE_WHITESPACE)
+        assert result.attempted and result.failed == 0
