@@ -34,8 +34,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from .._kernels.queries import ANY, CLOSEST, COUNT, FILL, no_outputs
-from .._kernels.rays import prepare_rays
+from .._kernels.queries import ANY, CLOSEST, COUNT, FILL
 from .._validate import as_float_array, check_int
 from ..accel import Accelerator, RayStats, _as_scene, build
 from ..bvh import BVH
@@ -413,38 +412,14 @@ class Instances:
 
     def intersect_all(self, origins, directions, tmin=0.0, tmax=np.inf, *, stats=False, threads=None):
         """Every hit of every ray as :class:`InstanceAllHits` (flat, sorted by ray, t, prim)."""
-        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
-        n = len(O)
-        counts = np.zeros(n, np.int64)
-        counters = np.zeros((n if stats else 0, 3), np.int64)
-        none_f, none_i = no_outputs()
-        if n:
-            self._run(COUNT, threads, O, D, TMIN, TMAX, none_f, counts, none_f, none_f, none_i, counters)
-        offsets = np.zeros(n + 1, np.int64)
-        np.cumsum(counts, out=offsets[1:])
-        total = int(offsets[-1])
-        prim = np.empty(total, np.int64)
-        t = np.empty(total)
-        if total:
-            self._run(FILL, threads, O, D, TMIN, TMAX, t, prim, none_f, none_f, offsets, counters[:0])
-        inst, local = self._split(prim)
-        result = InstanceAllHits(np.repeat(np.arange(n, dtype=np.int64), counts), prim, t, inst, local)
-        return (result, Accelerator._stats(counters, shape)) if stats else result
+        every = Accelerator.intersect_all(self, origins, directions, tmin, tmax, stats=stats, threads=threads)
+        every, counters = every if stats else (every, None)
+        result = InstanceAllHits(every.ray, every.prim, every.t, *self._split(every.prim))
+        return (result, counters) if stats else result
 
     # ------------------------------------------------------------------ helpers
-    def _query(self, mode, origins, directions, tmin, tmax, stats, threads):
-        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
-        n = len(O)
-        none_f, none_i = no_outputs()
-        per_ray = mode == CLOSEST
-        t = np.empty(n) if per_ray else none_f
-        u = np.empty(n) if per_ray else none_f
-        v = np.empty(n) if per_ray else none_f
-        prim = np.empty(n, np.int64)
-        counters = np.zeros((n if stats else 0, 3), np.int64)
-        if n:
-            self._run(mode, threads, O, D, TMIN, TMAX, t, prim, u, v, none_i, counters)
-        return t, prim, u, v, counters, shape
+    #: The base class's set-up of per-ray queries (it calls :meth:`_run`).
+    _query = Accelerator._query
 
     def _run(self, mode, threads, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, offsets, counters):
         """Call the kernel on ``threads`` slices of the rays at once (it releases the GIL)."""
