@@ -36,7 +36,7 @@ import numpy as np
 
 from .._kernels.queries import ANY, CLOSEST, COUNT, FILL
 from .._validate import as_float_array, check_int
-from ..accel import Accelerator, RayStats, _as_scene, build
+from ..accel import Accelerator, _as_scene, build
 from ..bvh import BVH
 from ..bvh import _build as _bvh_build
 from ..scene import Scene
