@@ -165,29 +165,38 @@ def _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, 
                     break
             else:
                 visits += W
-                nh = _visit_row(nodes, refs, idx, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin,
-                                widen(tmax, slack), slack, hit_t, hit_i, hit_c)
-                if nh > 0:
-                    for q in range(nh - 1, 0, -1):
-                        stack_i[sp] = hit_i[q]
-                        stack_c[sp] = hit_c[q]
-                        stack_t[sp] = hit_t[q]
-                        sp += 1
-                    idx = hit_i[0]
-                    cnt = hit_c[0]
-                    continue
-            found = False
-            limit = widen(tmax, slack)
-            while sp > 0:
-                sp -= 1
-                if mode != CLOSEST or stack_t[sp] <= limit:
-                    idx = stack_i[sp]
-                    cnt = stack_c[sp]
-                    found = True
-                    break
+            found, idx, cnt, sp = next_node(nodes, refs, cnt == 0, idx, cnt, mode, nx, ny, nz, ox, oy, oz, ix, iy, iz,
+                                            tmin, tmax, slack, stack_i, stack_c, stack_t, hit_t, hit_i, hit_c, sp)
             if not found:
                 break
     return best_t, best_p, bu, bv, hits, visits, tests
+
+
+@inline_kernel
+def next_node(nodes, refs, at_row, idx, cnt, mode, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax, slack,
+              stack_i, stack_c, stack_t, hit_t, hit_i, hit_c, sp):
+    """The next step of an ordered walk. At a row (``at_row``), test its child boxes (:func:`_visit_row`),
+    go to the nearest one hit and push the others farthest first; otherwise, or when no child was hit,
+    pop the nearest pending entry (for ``CLOSEST``, one that does not start beyond ``tmax``).
+
+    Returns ``(found, idx, cnt, sp)``: ``found`` is False when the walk is over.
+    """
+    if at_row:
+        nh = _visit_row(nodes, refs, idx, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin,
+                        widen(tmax, slack), slack, hit_t, hit_i, hit_c)
+        if nh > 0:
+            for q in range(nh - 1, 0, -1):
+                stack_i[sp] = hit_i[q]
+                stack_c[sp] = hit_c[q]
+                stack_t[sp] = hit_t[q]
+                sp += 1
+            return True, hit_i[0], hit_c[0], sp
+    limit = widen(tmax, slack)
+    while sp > 0:
+        sp -= 1
+        if mode != CLOSEST or stack_t[sp] <= limit:
+            return True, stack_i[sp], stack_c[sp], sp
+    return False, idx, cnt, sp
 
 
 @inline_kernel

@@ -21,10 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 from .._config import RAY_CHUNK, kernel
-from .._kernels.floats import widen
 from .._kernels.hits import no_hit, sort_hits, take_closer
 from .._kernels.queries import ANY, CLOSEST, FILL, count_work, record
-from ..bvh._traverse import WIDTH, _ray_start, _scale, _scratch, _visit_row, _walk
+from ..bvh._traverse import WIDTH, _ray_start, _scale, _scratch, _walk, next_node
 
 
 @kernel
@@ -107,26 +106,9 @@ def query(top_root, top_nodes, top_refs, top_ids, inst_obj, inv, prim_base, obj_
                         break
                 else:
                     visits += W
-                    nh = _visit_row(top_nodes, top_refs, idx, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin,
-                                    widen(tmax, slack), slack, hit_t, hit_i, hit_c)
-                    if nh > 0:
-                        for q in range(nh - 1, 0, -1):
-                            stack_i[sp] = hit_i[q]
-                            stack_c[sp] = hit_c[q]
-                            stack_t[sp] = hit_t[q]
-                            sp += 1
-                        idx = hit_i[0]
-                        cnt = hit_c[0]
-                        continue
-                found = False
-                limit = widen(tmax, slack)
-                while sp > 0:
-                    sp -= 1
-                    if mode != CLOSEST or stack_t[sp] <= limit:
-                        idx = stack_i[sp]
-                        cnt = stack_c[sp]
-                        found = True
-                        break
+                found, idx, cnt, sp = next_node(top_nodes, top_refs, cnt == 0, idx, cnt, mode, nx, ny, nz, ox, oy, oz,
+                                                ix, iy, iz, tmin, tmax, slack, stack_i, stack_c, stack_t,
+                                                hit_t, hit_i, hit_c, sp)
                 if not found:
                     break
             if mode == FILL:
