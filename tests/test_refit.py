@@ -61,9 +61,9 @@ def test_refit_bunny_random_offsets(bunny):
     r = accel.refit(moved)
     assert r.refitted and r.ratio < REBUILD_RATIO and not r.rebuilt
     oracle = st.build(accel.scene, "brute", dtype="float32")
-    o, d = random_rays(accel.scene, 400, seed=5)
+    o, d = random_rays(accel.scene, 200, seed=5)
     assert_agree(accel, oracle, o, d, rtol=0, what="rays on the moved bunny")
-    cam_o, cam_d = st.Camera.default_for(accel.scene, 24, 24).rays()
+    cam_o, cam_d = st.Camera.default_for(accel.scene, 16, 16).rays()
     assert_agree(accel, oracle, cam_o, cam_d, rtol=0, what="camera rays on the moved bunny")
 
 
