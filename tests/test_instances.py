@@ -170,3 +170,26 @@ def test_examples():
     for m in (module, cli):
         result = doctest.testmod(m, optionflags=doctest.NORMALIZE_WHITESPACE)
         assert result.attempted and result.failed == 0
+
+
+def test_blocks_and_render_with_the_shadow_cache(scene):
+    from spacetrees.render import render
+
+    flat = scene.flatten()
+    o, d = random_rays(flat, 400, seed=21)
+    hit = scene.intersect(o, d)
+    assert scene.blocks(o, d, hit.prim).tolist() == hit.hit.tolist()
+    other = np.where(hit.hit, (hit.prim + 1) % flat.n_triangles, -1)
+    oracle = st.build(flat, "brute", dtype="float64")
+    np.testing.assert_array_equal(scene.blocks(o, d, other), oracle.blocks(o, d, other))
+    with pytest.raises(ValueError, match="prims"):
+        scene.blocks(o, d, np.full(len(o), flat.n_triangles))
+    room = st.demo_scene("cornell")
+    placed = Instances([(room, None)])
+    cam = st.Camera.default_for(room, 48, 32)
+    lights = st.default_lights(room)
+    cached, stats = render(placed, cam, lights=lights)
+    plain, _ = render(placed, cam, lights=lights, shadow_cache=False)
+    np.testing.assert_array_equal(cached, render(st.build(room, "bvh"), cam, lights=lights)[0])
+    np.testing.assert_array_equal(cached, plain)
+    assert stats["shadow_cache_hits"] > 0

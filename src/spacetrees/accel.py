@@ -425,15 +425,7 @@ class Accelerator:
         (True, False)
         """
         O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
-        p = np.asarray(prims)
-        if p.dtype.kind not in "iu":
-            raise TypeError(f"prims must be an integer array, got dtype {p.dtype}")
-        try:
-            p = np.ascontiguousarray(np.broadcast_to(p, shape), np.int64).reshape(-1)
-        except ValueError:
-            raise ValueError(f"prims of shape {p.shape} does not broadcast to the ray shape {shape}") from None
-        if p.size and (p.min() < -1 or p.max() >= self.scene.n_triangles):
-            raise ValueError(f"prims must lie in [-1, {self.scene.n_triangles}), got {p.min()}..{p.max()}")
+        p = check_prims(prims, shape, self.scene.n_triangles)
         if self._stored_tris is None:
             self._stored_tris = triangle_arrays(self.scene, self.dtype)[0]
         out = np.zeros(len(O), bool)
@@ -638,6 +630,26 @@ class Accelerator:
 
     def _restore(self):
         """Hook for subclasses that derive attributes from ``self.layout`` after loading."""
+
+
+def check_prims(prims, shape, n_triangles):
+    """``prims`` (one triangle id per ray, -1 for none) as a flat int64 array over the ray ``shape``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        Naming ``prims``: not integers, not broadcastable, or ids outside ``[-1, n_triangles)``.
+    """
+    p = np.asarray(prims)
+    if p.dtype.kind not in "iu":
+        raise TypeError(f"prims must be an integer array, got dtype {p.dtype}")
+    try:
+        p = np.ascontiguousarray(np.broadcast_to(p, shape), np.int64).reshape(-1)
+    except ValueError:
+        raise ValueError(f"prims of shape {p.shape} does not broadcast to the ray shape {shape}") from None
+    if p.size and (p.min() < -1 or p.max() >= n_triangles):
+        raise ValueError(f"prims must lie in [-1, {n_triangles}), got {p.min()}..{p.max()}")
+    return p
 
 
 def load_structure(path):

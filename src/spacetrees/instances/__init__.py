@@ -35,8 +35,10 @@ import numba
 import numpy as np
 
 from .._kernels.queries import ANY, CLOSEST, COUNT, FILL
+from .._kernels.rays import prepare_rays
+from .._kernels.triangles import prim_blocks, triangle_arrays
 from .._validate import as_float_array, check_int
-from ..accel import Accelerator, _as_scene, build
+from ..accel import Accelerator, _as_scene, build, check_prims
 from ..bvh import BVH
 from ..bvh import _build as _bvh_build
 from ..scene import Scene
@@ -150,8 +152,8 @@ class InstancesLayout(NamedTuple):
     prim_ids: np.ndarray
 
 
-#: Queries :class:`Instances` answers (those of :data:`spacetrees.RAY_QUERIES`).
-CAPABILITIES = frozenset({"intersect", "occluded", "count", "intersect_all"})
+#: Queries :class:`Instances` answers (those of :data:`spacetrees.RAY_QUERIES`, and ``blocks``).
+CAPABILITIES = frozenset({"intersect", "occluded", "count", "intersect_all", "blocks"})
 
 
 def check_transform(value, name="transform"):
@@ -234,6 +236,7 @@ class Instances:
             inst_obj.append(ids[key])
             mats.append(check_transform(transform, f"transforms[{i}]"))
         self.objects = accels
+        self._scene_tris = [None] * len(accels)
         self._keep = [item[0] for item in items]  # the ids above stay valid while the objects live
         self._matrices = np.array(mats).reshape(-1, 4, 4)
         self._inst_obj = np.array(inst_obj, np.int64)
@@ -416,6 +419,35 @@ class Instances:
         every, counters = every if stats else (every, None)
         result = InstanceAllHits(every.ray, every.prim, every.t, *self._split(every.prim))
         return (result, counters) if stats else result
+
+    def blocks(self, origins, directions, prims, tmin=0.0, tmax=np.inf, *, threads=None):
+        """Whether one given (flattened-scene) triangle per ray meets the ray, tested in its object's
+        space exactly as the walk tests it: the shadow cache of :func:`spacetrees.render`.
+
+        Parameters are those of :meth:`spacetrees.Accelerator.blocks`; returns a (...) bool array.
+        """
+        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
+        p = check_prims(prims, shape, int(self._prim_base[-1]))
+        inst, local = self._split(p)
+        out = np.zeros(len(O), bool)
+        if threads is not None:
+            check_int("threads", threads, 1)
+        for k in np.unique(inst[inst >= 0]):
+            sel = np.flatnonzero(inst == k)
+            b = self._inst_obj[k]
+            if self._scene_tris[b] is None:  # the object's triangles in scene order, as it stores them
+                self._scene_tris[b] = triangle_arrays(self.objects[b].scene, self.objects[b].dtype)[0]
+            m = self._inv[k]
+            o, d = O[sel], D[sel]
+            o1 = np.empty((len(sel), 3))
+            d1 = np.empty((len(sel), 3))
+            for a in range(3):  # the kernel's arithmetic, in its order
+                o1[:, a] = m[a, 0] * o[:, 0] + m[a, 1] * o[:, 1] + m[a, 2] * o[:, 2] + m[a, 3]
+                d1[:, a] = m[a, 0] * d[:, 0] + m[a, 1] * d[:, 1] + m[a, 2] * d[:, 2]
+            res = np.zeros(len(sel), bool)
+            prim_blocks(self._scene_tris[b], local[sel], o1, d1, TMIN[sel], TMAX[sel], res)
+            out[sel] = res
+        return out.reshape(shape)
 
     # ------------------------------------------------------------------ helpers
     #: The base class's set-up of per-ray queries (it calls :meth:`_run`).
