@@ -153,18 +153,18 @@ class BVH(Accelerator):
 
     def _refit(self, scene):
         """Refit the boxes to ``scene`` (same faces, moved vertices) in place, bottom-up (see
-        :mod:`._refit`). Returns ``None`` (the caller rebuilds) when the tree cannot be refitted: a
-        bounding volume other than boxes, or a triangle left out of the tree as degenerate that is
-        no longer degenerate."""
+        :mod:`._refit`). Returns ``(done, reason)``; ``done`` is False (the caller rebuilds) when the
+        tree cannot be refitted: a bounding volume other than boxes, or a triangle left out of the
+        tree as degenerate that is no longer degenerate."""
         if self.options.get("volume", "aabb") != "aabb":
-            return None, f"a bvh of {self.options['volume']} volumes is not refitted"
+            return False, f"a bvh of {self.options['volume']} volumes is not refitted"
         tris, valid = triangle_arrays(scene, self.dtype)
         L = self.layout
         if len(L.prim_ids) < len(valid):  # some triangles were left out as degenerate
             kept = np.zeros(len(valid), bool)
             kept[L.prim_ids] = True
             if np.any(valid & ~kept):
-                return None, "a triangle that was degenerate at build time is not any more"
+                return False, "a triangle that was degenerate at build time is not any more"
         moved = np.ascontiguousarray(tris[L.prim_ids])
         nodes = L.nodes.copy()  # queries running in other threads keep the old arrays
         root = L.root.copy()
