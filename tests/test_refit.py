@@ -132,8 +132,9 @@ def test_refit_bad_vertices(small):
         accel.refit(nan)
     with pytest.raises(TypeError, match="vertices"):
         accel.refit(v.astype(str))
-    with pytest.raises(ValueError, match="rebuild"):
-        accel.refit(v, rebuild="sometimes")
+    for bad in ("sometimes", 1, None):
+        with pytest.raises(ValueError, match="rebuild"):
+            accel.refit(v, rebuild=bad)
     with pytest.raises(ValueError, match="max_cost_ratio"):
         accel.refit(v, max_cost_ratio=0.5)
     with pytest.raises(ValueError, match="vertices"):

@@ -484,7 +484,7 @@ class Accelerator:
         v = as_float_array(vertices, "vertices", last_dim=3, ndim=2)
         if v.shape != self.scene.vertices.shape:
             raise ValueError(f"vertices must have the scene's shape {self.scene.vertices.shape}, got {v.shape}")
-        if rebuild not in ("auto", False, True):
+        if not (rebuild is True or rebuild is False or (isinstance(rebuild, str) and rebuild == "auto")):
             raise ValueError(f"rebuild must be 'auto', False or True, got {rebuild!r}")
         ratio_limit = check_float("max_cost_ratio", max_cost_ratio, 1.0)
         scene = copy.copy(self.scene)
