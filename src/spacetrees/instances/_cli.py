@@ -118,7 +118,8 @@ def _cmd_animate(args):
         inst.set_transform(1, m)
         update_s = time.perf_counter() - t1
         t1 = time.perf_counter()
-        image, _ = render(inst, cam, lights=lights, reflectivity=reflect, threads=args.threads)
+        # one shadow query per light: the shadow cache's per-row calls cost more than they save here
+        image, _ = render(inst, cam, lights=lights, shadow_cache=False, reflectivity=reflect, threads=args.threads)
         render_s = time.perf_counter() - t1
         same = float(np.mean(bvh.intersect(O, D, threads=args.threads).hit == inst.intersect(O, D, threads=args.threads).hit))
         frames.append(Image.fromarray(image))
