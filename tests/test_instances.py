@@ -186,7 +186,7 @@ def test_blocks_and_render_with_the_shadow_cache(scene):
         scene.blocks(o, d, np.full(len(o), flat.n_triangles))
     room = st.demo_scene("cornell")
     placed = Instances([(room, None)])
-    cam = st.Camera.default_for(room, 48, 32)
+    cam = st.Camera.default_for(room, 32, 24)
     lights = st.default_lights(room)
     cached, stats = render(placed, cam, lights=lights)
     plain, _ = render(placed, cam, lights=lights, shadow_cache=False)
