@@ -54,9 +54,9 @@ def sphere(triangles=1_300_000):
 def stadium(triangles=200_000, seed=0):
     """The lecture's "teapot in a stadium": a dense small object inside a large, sparse enclosure.
 
-    A bumpy "teapot" blob of radius ~1 with most of the triangles sits at the centre of a stadium
-    about 200 units across (field, tiered stands and four floodlight towers), a few thousand large
-    triangles.
+    The Utah teapot (:func:`spacetrees.teapot.teapot`, 1.6 units tall) with most of the triangles sits
+    at the centre of a stadium about 200 units across (field, tiered stands and four floodlight
+    towers), a few thousand large triangles.
     """
     triangles = check_int("triangles", triangles, 1000, 10_000_000)
     rng = np.random.default_rng(seed)
@@ -84,31 +84,11 @@ def stadium(triangles=200_000, seed=0):
         box.apply_translation((118 * np.cos(a), 118 * np.sin(a), 30))
         parts.append((f"tower_{k}", np.asarray(box.vertices), np.asarray(box.faces)))
     rest = sum(len(p[2]) for p in parts)
-    # the teapot: a bumpy blob (icosphere level chosen to reach the budget) with a spout and a handle
-    budget = max(triangles - rest, 80)
-    level = int(np.clip(np.floor(np.log(budget / 20) / np.log(4)), 1, 10))
-    v, f = _icosphere(level)
-    # top up to the budget with a finer spout when there is room
-    theta = np.arctan2(v[:, 1], v[:, 0])
-    phi = np.arccos(np.clip(v[:, 2], -1, 1))
-    bump = 1 + 0.06 * np.sin(7 * theta) * np.sin(5 * phi) + 0.03 * np.cos(13 * phi)
-    body = v * bump[:, None] * np.array([1.2, 1.2, 0.9]) + np.array([0, 0, 1.0])
-    parts.append(("teapot_body", body, f))
-    left = triangles - rest - len(f)
-    if left >= 80:
-        lev = int(np.clip(np.floor(np.log(left / 20) / np.log(4)), 0, 9))
-        sv, sfc = _icosphere(lev)
-        spout = sv * np.array([0.6, 0.18, 0.18]) + np.array([1.5, 0, 1.2])
-        parts.append(("teapot_spout", spout, sfc))
-        left -= len(sfc)
-    if left >= 200:
-        # the handle: a torus on the far side, tessellated to spend what is left of the budget
-        k = int(np.sqrt(left / 2))
-        tv, tf = _grid_mesh(k, k)
-        u, v = tv[:, 0] * 2 * np.pi, tv[:, 1] * 2 * np.pi
-        ring = 0.45 + 0.09 * np.cos(v)
-        handle = np.column_stack([-1.35 + ring * np.cos(u), 0.09 * np.sin(v), 1.0 + ring * np.sin(u)])
-        parts.append(("teapot_handle", handle, tf))
+    # the teapot: Newell's Utah teapot (spacetrees.teapot), tessellated to spend the rest of the budget
+    from .teapot import teapot
+
+    tv, tf = teapot(subdivisions=max(1, int(np.sqrt(max(triangles - rest, 64) / 64))))
+    parts.append(("teapot", tv * 0.5 + np.array([0.0, 0.0, 0.002]), tf))
     s = _merge(parts)
     s.default_view = {"eye": (7.0, -9.0, 4.5), "target": (0.0, 0.0, 1.0), "fov": 40.0}
     _ = rng
