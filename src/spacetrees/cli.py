@@ -33,6 +33,9 @@ def build_parser():
     p.add_argument("--size", type=_size, default=(512, 512))
     p.add_argument("--bounces", type=int, default=1, help="mirror bounces of the recursive tracer")
     p.add_argument("--threads", type=int, default=None)
+    from .whitted._cli import add_render_arguments
+
+    add_render_arguments(p)
     p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("info", help="describe a mesh and the structures built over it")
@@ -59,6 +62,10 @@ def _cmd_demo(args):
 
 
 def _cmd_render(args):
+    if args.mesh == "whitted" or args.whitted:
+        from .whitted._cli import run_render
+
+        return run_render(args)
     from .render import render_to_file
 
     scene = _scene_arg(args.mesh)
