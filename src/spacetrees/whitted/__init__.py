@@ -17,9 +17,10 @@ from .materials import (
     parse_light, parse_material,
 )
 from .scene import whitted_scene
-from .tracer import jittered_rays, render
+from .tracer import jittered_rays, refract, refraction_cosine, render, schlick
 
 __all__ = [
     "DirectionalLight", "Material", "MaterialArrays", "Materials", "PointLight", "jittered_rays",
-    "material_from_trimesh", "materials_from_file", "parse_light", "parse_material", "render", "whitted_scene",
+    "material_from_trimesh", "materials_from_file", "parse_light", "parse_material", "refract", "refraction_cosine",
+    "render", "schlick", "whitted_scene",
 ]

@@ -76,6 +76,45 @@ def jittered_rays(camera, rows, spp, rng):
     return np.ascontiguousarray(np.broadcast_to(camera.eye, d.shape), np.float64), d, pix
 
 
+def refraction_cosine(cos_i, eta):
+    """Snell's law for unit vectors: the cosine of the refracted ray's angle to the normal.
+
+    Parameters
+    ----------
+    cos_i : (n,) float
+        Cosine of the angle of incidence (between the reversed ray and the normal on its side), >= 0.
+    eta : (n,) float
+        Ratio of the indices of refraction, ``n_from / n_to``.
+
+    Returns
+    -------
+    cos_t : (n,) float64
+        ``sqrt(1 - eta**2 (1 - cos_i**2))`` (0 under total internal reflection).
+    tir : (n,) bool
+        Total internal reflection: ``eta * sin_i > 1`` (beyond the critical angle).
+    """
+    sin2_t = eta * eta * np.clip(1 - cos_i * cos_i, 0, None)
+    tir = sin2_t > 1
+    return np.sqrt(np.clip(1 - sin2_t, 0, None)), tir
+
+
+def refract(D, N, cos_i, eta, cos_t):
+    """Refracted unit directions ``eta*D + (eta*cos_i - cos_t)*N`` (``N`` facing the incoming ray ``D``)."""
+    return eta[:, None] * D + (eta * cos_i - cos_t)[:, None] * N
+
+
+def schlick(cos_i, cos_t, ior, entering, tir):
+    """Schlick's approximation of the Fresnel reflectance at an air/``ior`` interface.
+
+    ``R = R0 + (1 - R0)(1 - cos)^5`` with ``R0 = ((ior - 1)/(ior + 1))^2`` and ``cos`` the cosine on the
+    side of the lower index (the incident one when entering, the refracted one when leaving); 1 under
+    total internal reflection.
+    """
+    r0 = ((ior - 1) / (ior + 1)) ** 2
+    c = np.where(entering, cos_i, cos_t)
+    return np.where(tir, 1.0, r0 + (1 - r0) * (1 - c) ** 5)
+
+
 def _dot(a, b):
     return np.einsum("ij,ij->i", a, b)
 
@@ -355,13 +394,10 @@ class _Tracer:
             # ------------------------------------------------ spawn the next generation
             cos_i = -_dot(D, ns)
             eta = np.where(entering, 1.0 / ior, ior)
-            sin2_t = eta * eta * np.clip(1 - cos_i * cos_i, 0, None)
             glass = kt > 0
-            tir = glass & (sin2_t > 1)
-            cos_t = np.sqrt(np.clip(1 - sin2_t, 0, None))
-            f0 = ((ior - 1) / (ior + 1)) ** 2
-            c = np.where(entering, cos_i, cos_t)  # Schlick takes the angle on the side of the lower index
-            fres = np.where(tir, 1.0, f0 + (1 - f0) * (1 - c) ** 5)
+            cos_t, tir = refraction_cosine(cos_i, eta)
+            tir &= glass
+            fres = schlick(cos_i, cos_t, ior, entering, tir)
             wr = kr + kt * fres
             wt = kt * (1 - fres)
             st["total_internal_reflections"] += int(tir.sum())
@@ -386,12 +422,12 @@ class _Tracer:
                     Dn[bad] = Di[bad] - 2 * _dot(Di[bad], gi[bad])[:, None] * gi[bad]
                     On = p_out[i]
                 else:
-                    Dn = eta[i, None] * Di + (eta[i] * cos_i[i] - cos_t[i])[:, None] * ni
-                    bad = _dot(Dn, gi) >= 0
+                    Dn = refract(Di, ni, cos_i[i], eta[i], cos_t[i])
+                    bad = _dot(Dn, gi) >= 0  # bent back by a smooth normal: refract about the flat one
                     if bad.any():
                         ci = -_dot(Di[bad], gi[bad])
-                        ct = np.sqrt(np.clip(1 - eta[i][bad] ** 2 * (1 - ci * ci), 0, None))
-                        Dn[bad] = eta[i][bad, None] * Di[bad] + (eta[i][bad] * ci - ct)[:, None] * gi[bad]
+                        ct, _ = refraction_cosine(ci, eta[i][bad])
+                        Dn[bad] = refract(Di[bad], gi[bad], ci, eta[i][bad], ct)
                     On = p[i] - gi * self.eps
                 st[f"{kind}_rays"] += len(i)
                 new.append((On, _unit(Dn), Wn[i], pix[i], sample[i]))
