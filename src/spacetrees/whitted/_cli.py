@@ -93,8 +93,9 @@ def compare_caches(accel, camera, materials, lights, repeats=5, **options):
     -------
     list of dict
         Per configuration: ``label``, the median ``total_s``, ``shadow_s`` and ``primary_s``, the cache's
-        ``answered`` count and ``share`` of its rays, the work counts of one extra run (``nodes`` and
-        ``tests`` of the phase the cache serves), and ``identical`` (the image equals the no-cache image).
+        ``answered`` count and ``share`` of its rays, the structure's ``work`` per phase in one extra run
+        (``stats["work"]`` of :func:`~spacetrees.whitted.render`), and ``identical`` (the image equals
+        the no-cache image).
     """
     from .tracer import render
 
@@ -110,26 +111,25 @@ def compare_caches(accel, camera, materials, lights, repeats=5, **options):
         _, wst = render(accel, camera, materials, lights, shadow_cache=sc, primary_cache=pc, work=True, **options)
         med = np.median(np.array(times[label]), axis=0)
         st = stats[label]
-        phase = "primary" if pc else "shadow"
         answered = st["primary_cache_hits"] if pc else st["shadow_cache_hits"]
         of = st["primary_rays"] if pc else st["shadow_rays"]
         rows.append({"label": label, "total_s": float(med[0]), "shadow_s": float(med[1]), "primary_s": float(med[2]),
                      "answered": answered, "of": of, "share": answered / max(1, of),
-                     "blocked": st["shadow_blocked"], "nodes": wst["work"][phase]["nodes"],
-                     "tests": wst["work"][phase]["tests"],
+                     "blocked": st["shadow_blocked"], "work": wst["work"],
                      "identical": bool(np.array_equal(images[label], images[CONFIGS[0][0]]))})
     return rows
 
 
 def print_comparison(rows):
+    """Print :func:`compare_caches`'s rows as a table."""
     base = rows[0]
     print(f"{'configuration':<24} {'total s':>8} {'shadow s':>9} {'camera s':>9} {'answered':>18} "
-          f"{'nodes':>10} {'tests':>9}  image")
+          f"{'shadow nodes':>13} {'tests':>9} {'camera nodes':>13} {'tests':>9}  image")
     for r in rows:
-        phase_nodes = ""
+        sw, cw = r["work"]["shadow"], r["work"]["primary"]
         print(f"{r['label']:<24} {r['total_s']:>8.3f} {r['shadow_s']:>9.3f} {r['primary_s']:>9.3f} "
-              f"{r['answered']:>9} ({100 * r['share']:>5.1f}%) {r['nodes']:>10} {r['tests']:>9}  "
-              f"{'identical' if r['identical'] else 'DIFFERS'}{phase_nodes}")
+              f"{r['answered']:>9} ({100 * r['share']:>5.1f}%) {sw['nodes']:>13} {sw['tests']:>9} "
+              f"{cw['nodes']:>13} {cw['tests']:>9}  {'identical' if r['identical'] else 'DIFFERS'}")
     print(f"(medians; 'answered': shadow rays the shadow cache settled ({base['blocked']} of {base['of']} shadow rays "
-          f"are in shadow), or camera rays that met the cached triangle; nodes/tests: the structure's work on the "
-          f"rays the cache serves, the cache's own tests included)")
+          f"are in shadow), or camera rays that met the cached triangle; nodes/tests: the structure's work on "
+          f"shadow and camera rays, the caches' own tests included)")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validate import check_int
-from ..scene import Scene
+from ..demo import _merge
 from ..teapot import teapot
 from .materials import DirectionalLight, Material, Materials, PointLight
 
@@ -72,15 +72,8 @@ def whitted_scene(teapot_subdivisions=8, sphere_subdivisions=4):
     tv = tv * 0.42 + np.array([1.4, -1.3, 0.001])
     parts = [("floor_light", lv, lf), ("floor_dark", dv, df), ("glass_sphere", gv, gf), ("mirror_sphere", mv, mf),
              ("glass_block", np.asarray(block.vertices), np.asarray(block.faces)), ("teapot", tv, tf)]
-    verts, faces, geom = [], [], []
-    off = 0
-    for gid, (_, v, f) in enumerate(parts):
-        verts.append(v)
-        faces.append(f + off)
-        geom.append(np.full(len(f), gid, np.int32))
-        off += len(v)
-    scene = Scene(np.concatenate(verts), np.concatenate(faces), np.concatenate(geom), [p[0] for p in parts],
-                  up=(0.0, 0.0, 1.0))
+    scene = _merge(parts)
+    scene.up = (0.0, 0.0, 1.0)
     scene.default_view = {"eye": (0.6, -7.2, 3.4), "target": (0.0, 0.2, 0.6), "fov": 42.0}
     materials = Materials(scene.names, {
         "floor_light": Material(diffuse=(0.85, 0.82, 0.75), specular=0.2, shininess=40, reflectivity=0.15),

@@ -442,7 +442,7 @@ class _Tracer:
 
 def render(accel, camera, materials=None, lights=None, *, depth=5, spp=1, min_weight=0.01, shadow_cache="object",
            primary_cache=True, cache_band=4, seed=0, background=None, threads=None, progress=False,
-           chunk_rays=1 << 16, work=False):
+           chunk_rays=1 << 17, work=False):
     """Whitted-style ray tracing of ``accel.scene`` through ``camera``.
 
     Parameters
