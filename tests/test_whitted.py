@@ -295,4 +295,4 @@ def test_examples(name):
     import importlib
 
     result = doctest.testmod(importlib.import_module(name), optionflags=doctest.NORMALIZE_WHITESPACE)
-    assert result.failed == 0 and result.attempted > 0, f"{result.failed} of {result.attempted} examples failed in {name}"
+    assert result.failed == 0 and result.attempted > 0, f"{result.failed} of {result.attempted} failed in {name}"

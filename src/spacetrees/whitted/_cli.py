@@ -74,7 +74,8 @@ def run_render(args):
           f"{st['cut_by_weight']} rays cut by weight, {st['cut_by_depth']} by depth)")
     print(f"shadow cache ({args.shadow_cache}): answered {st['shadow_cache_hits']} of {st['shadow_rays']} shadow rays "
           f"({100 * st['shadow_cache_share']:.1f}%; {st['shadow_blocked']} were in shadow); last-hit cache: "
-          f"{st['primary_cache_hits']} of {st['primary_rays']} camera rays met the cached triangle; wrote {args.output}")
+          f"{st['primary_cache_hits']} of {st['primary_rays']} camera rays met the cached triangle; "
+          f"wrote {args.output}")
     if args.compare_caches:
         rows = compare_caches(accel, cam, materials, lights, repeats=args.compare_caches, **opts)
         print_comparison(rows)

@@ -94,7 +94,8 @@ class Material:
 #: Field names a material spec may set (``spacetrees render --material NAME:field=value,...``), with
 #: short aliases.
 FIELDS = tuple(f.name for f in fields(Material))
-_ALIASES = {"colour": "diffuse", "color": "diffuse", "kd": "diffuse", "reflect": "reflectivity", "mirror": "reflectivity",
+_ALIASES = {"colour": "diffuse", "color": "diffuse", "kd": "diffuse", "reflect": "reflectivity",
+            "mirror": "reflectivity",
             "transparent": "transparency", "glass": "transparency", "ks": "specular", "ns": "shininess", "ni": "ior"}
 
 
@@ -272,7 +273,8 @@ def material_from_trimesh(mat):
     if mat is None:
         return None
     kwargs = {k.lower(): v for k, v in (getattr(mat, "kwargs", None) or {}).items()}
-    if "kd" in kwargs or hasattr(mat, "diffuse") and getattr(mat, "diffuse", None) is not None and not hasattr(mat, "baseColorFactor"):
+    simple = getattr(mat, "diffuse", None) is not None and not hasattr(mat, "baseColorFactor")
+    if "kd" in kwargs or simple:
         kd = kwargs.get("kd")
         diffuse = (np.asarray(kd, float).reshape(-1)[:3] if kd is not None
                    else np.asarray(mat.diffuse, float).reshape(-1)[:3] / 255.0)

@@ -30,11 +30,16 @@ image (the tests compare images with the caches on and off pixel for pixel).
 from __future__ import annotations
 
 import time
+import weakref
 
 import numpy as np
 
 from .._validate import check_choice, check_float, check_int
 from .materials import Materials, check_lights
+
+#: Per-geometry sub-accelerators of each structure (for shadow object caching), built on first use and
+#: kept as long as the structure lives.
+_SUBS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 #: Sky colours of rays that leave the scene (horizon, zenith).
 SKY = (np.array([0.78, 0.84, 0.95]), np.array([0.22, 0.38, 0.78]))
@@ -155,12 +160,13 @@ class _Tracer:
             for k in range(3):
                 np.add.at(vn, scene.faces[:, k], fn)
             self.vn = _unit(vn)
-        self.sub = {}  # geometry id -> (sub-accelerator, its triangle ids in the scene)
+        self.sub = _SUBS.setdefault(accel, {})  # geometry id -> sub-accelerator over its triangles
         self.stats = {
             "primary_rays": 0, "reflected_rays": 0, "refracted_rays": 0, "shadow_rays": 0,
             "total_internal_reflections": 0, "cut_by_weight": 0, "cut_by_depth": 0,
-            "shadow_cache": shadow_cache, "shadow_cache_tested": 0, "shadow_cache_hits": 0, "shadow_traversals": 0, "shadow_blocked": 0,
-            "sub_accelerators": 0, "primary_cache_tested": 0, "primary_cache_hits": 0, "primary_cache_same": 0, "primary_hits": 0,
+            "shadow_cache": shadow_cache, "shadow_cache_tested": 0, "shadow_cache_hits": 0, "shadow_traversals": 0,
+            "shadow_blocked": 0, "sub_accelerators": 0, "primary_cache_tested": 0, "primary_cache_hits": 0,
+            "primary_cache_same": 0, "primary_hits": 0,
             "generations": 0, "seconds": {"primary": 0.0, "secondary": 0.0, "shadow": 0.0, "sub_build": 0.0,
                                           "shade": 0.0, "total": 0.0},
         }
@@ -296,7 +302,9 @@ class _Tracer:
         return blocked
 
     def _sub(self, g):
-        """The sub-accelerator over geometry ``g``'s triangles (same structure and precision), built once."""
+        """The sub-accelerator over geometry ``g``'s triangles (same structure and precision), built once
+        per structure (``stats["sub_accelerators"]`` and ``seconds["sub_build"]`` count the builds of
+        this call)."""
         sub = self.sub.get(g)
         if sub is None:
             from ..accel import build
@@ -345,7 +353,8 @@ class _Tracer:
             if smooth.any() and self.vn is not None:
                 f = self.scene.faces[prim[smooth]]
                 w0 = (1 - u[smooth] - v[smooth])[:, None]
-                n_i = _unit(w0 * self.vn[f[:, 0]] + u[smooth, None] * self.vn[f[:, 1]] + v[smooth, None] * self.vn[f[:, 2]])
+                vn = self.vn
+                n_i = _unit(w0 * vn[f[:, 0]] + u[smooth, None] * vn[f[:, 1]] + v[smooth, None] * vn[f[:, 2]])
                 n_i *= side[smooth, None]
                 ok = (_dot(n_i, D[smooth]) < 0) & (np.linalg.norm(n_i, axis=1) > 0)
                 ns = ng.copy()
