@@ -41,6 +41,11 @@ from .materials import Materials, check_lights
 #: kept as long as the structure lives.
 _SUBS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
+#: Batches of fewer rays than this are queried on one thread: a parallel query's start-up (waking the
+#: other threads, then waiting at the barrier) costs more than such a batch's work, by far so on a
+#: loaded machine (1-8 ms serial against 8-48 ms on 2 threads for 100 rays at a load of 20 on 2 cores).
+SERIAL_BELOW = 16384
+
 #: Sky colours of rays that leave the scene (horizon, zenith).
 SKY = (np.array([0.78, 0.84, 0.95]), np.array([0.22, 0.38, 0.78]))
 
@@ -177,18 +182,21 @@ class _Tracer:
             self.work[phase][0] += nodes
             self.work[phase][1] += tests
 
+    def _threads(self, n):
+        return 1 if n < SERIAL_BELOW else self.threads
+
     def _closest(self, acc, O, D, tmax, phase):
         if self.work is None:
-            return acc.intersect(O, D, 0.0, tmax, threads=self.threads)
-        h, s = acc.intersect(O, D, 0.0, tmax, stats=True, threads=self.threads)
+            return acc.intersect(O, D, 0.0, tmax, threads=self._threads(len(O)))
+        h, s = acc.intersect(O, D, 0.0, tmax, stats=True, threads=self._threads(len(O)))
         self._count(phase, int(s.nodes.sum()), int(s.tests.sum()))
         return h
 
     def _any(self, acc, O, D, tmax, prim=False):
         """Any-hit shadow query: blocked (bool) or, with ``prim``, a blocking triangle id (-1: none)."""
-        out = (acc.occluder if prim else acc.occluded)(O, D, 0.0, tmax, threads=self.threads)
+        out = (acc.occluder if prim else acc.occluded)(O, D, 0.0, tmax, threads=self._threads(len(O)))
         if self.work is not None:
-            _, s = acc.occluded(O, D, 0.0, tmax, stats=True, threads=self.threads)
+            _, s = acc.occluded(O, D, 0.0, tmax, stats=True, threads=self._threads(len(O)))
             self._count("shadow", int(s.nodes.sum()), int(s.tests.sum()))
         return out
 
@@ -232,7 +240,7 @@ class _Tracer:
         table[key[ai]] = ha.prim
         cand = table[key[ri]]
         st["primary_cache_tested"] += len(ri)
-        met = a.blocks(O[ri], D[ri], cand, threads=self.threads)
+        met = a.blocks(O[ri], D[ri], cand, threads=self._threads(len(ri)))
         self._count("primary", 0, int((cand >= 0).sum()))
         qi, qc = ri[met], cand[met]
         # distance to the cached triangle's plane (in the structure's precision), widened a little:
@@ -283,7 +291,7 @@ class _Tracer:
         st["shadow_cache_tested"] += int(tested.sum())
         answered = np.zeros(len(ri), bool)
         if self.shadow_cache == "triangle":
-            answered = a.blocks(O[ri], D[ri], cand, 0.0, tmax[ri], threads=self.threads)
+            answered = a.blocks(O[ri], D[ri], cand, 0.0, tmax[ri], threads=self._threads(len(ri)))
             self._count("shadow", 0, int(tested.sum()))
         else:
             for g in np.unique(cand[tested]):
@@ -481,7 +489,8 @@ def render(accel, camera, materials=None, lights=None, *, depth=5, spp=1, min_we
     background : (3,) float, optional
         Colour of rays that leave the scene (default: a sky gradient, z up).
     threads : int, optional
-        Numba threads of the queries.
+        Numba threads of the queries (default: all); batches of fewer than :data:`SERIAL_BELOW`
+        rays run on one.
     progress : bool
         Show a tqdm progress bar (rows).
     chunk_rays : int
