@@ -296,3 +296,20 @@ def test_examples(name):
 
     result = doctest.testmod(importlib.import_module(name), optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.failed == 0 and result.attempted > 0, f"{result.failed} of {result.attempted} failed in {name}"
+
+
+def test_real_mesh_without_its_mtl_file():
+    """The Cornell box's OBJ names an MTL file that is not there: default materials, set by id."""
+    from conftest import mesh_path
+
+    path = mesh_path("cornell_box.obj")
+    scene = st.load(path)
+    mats = materials_from_file(path, scene)
+    assert len(mats) == len(scene.names)
+    mats.set(1, reflectivity=0.7).set("2", transparency=0.9, ior=1.5)
+    accel = st.build(scene, "bvh")
+    cam = st.Camera.default_for(scene, 32, 32)
+    a, sa = render(accel, cam, mats, depth=3)
+    b, _ = render(accel, cam, mats, depth=3, shadow_cache="off", primary_cache=False)
+    np.testing.assert_array_equal(a, b)
+    assert sa["reflected_rays"] > 0 and a.std() > 0
