@@ -54,9 +54,9 @@ def sphere(triangles=1_300_000):
 def stadium(triangles=200_000, seed=0):
     """The lecture's "teapot in a stadium": a dense small object inside a large, sparse enclosure.
 
-    The Utah teapot (:func:`spacetrees.teapot.teapot`, 1.6 units tall) with most of the triangles sits
-    at the centre of a stadium about 200 units across (field, tiered stands and four floodlight
-    towers), a few thousand large triangles.
+    A bumpy "teapot" blob of radius ~1 with most of the triangles sits at the centre of a stadium
+    about 200 units across (field, tiered stands and four floodlight towers), a few thousand large
+    triangles.
     """
     triangles = check_int("triangles", triangles, 1000, 10_000_000)
     rng = np.random.default_rng(seed)
