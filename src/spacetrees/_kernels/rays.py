@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .._config import RAY_CHUNK, inline_kernel, parallel_kernel
+from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
 from .floats import EPS
 
 
@@ -155,7 +155,8 @@ def prepare_rays(origins, directions, tmin, tmax):
     TMIN = np.empty(n)
     TMAX = np.empty(n)
     own = o2.dtype == np.float64 and d2.dtype == np.float64 and len(o2) == n and len(d2) == n
-    if own and (n == 0 or _intervals(o2, d2, lo, hi, TMIN, TMAX) == 0):
+    intervals = _intervals if n > _SERIAL_RAYS else _intervals_serial
+    if own and (n == 0 or intervals(o2, d2, lo, hi, TMIN, TMAX) == 0):
         # float64 rays, one per row, all valid: the kernels read the caller's arrays (never write
         # them), which saves 48 bytes of fresh memory per ray (and its page faults) on every query
         return o2, d2, TMIN, TMAX, shape
@@ -163,7 +164,7 @@ def prepare_rays(origins, directions, tmin, tmax):
     D = np.empty((n, 3))
     O[:] = o2  # one row broadcasts
     D[:] = d2
-    if n and _intervals(O, D, lo, hi, TMIN, TMAX):
+    if n and intervals(O, D, lo, hi, TMIN, TMAX):
         bad = ~(TMIN <= TMAX)  # invalid rays also get a harmless origin and direction
         O[bad] = 0.0
         D[bad] = (1.0, 0.0, 0.0)
@@ -209,6 +210,12 @@ def _intervals(o, d, lo, hi, TMIN, TMAX):
                 bad_c += 1
         bad += bad_c
     return bad
+
+
+#: Batches up to this many rays (one parallel chunk) are set up by the serial twin of ``_intervals``:
+#: waking the thread pool for one chunk costs more than the work (tens of ms on a loaded machine).
+_SERIAL_RAYS = RAY_CHUNK * 16
+_intervals_serial = kernel(_intervals.py_func)
 
 
 def _rows(a, shape, n, tail):
