@@ -97,6 +97,32 @@ class RayStats(NamedTuple):
         return {f: float(np.mean(getattr(self, f))) if getattr(self, f).size else 0.0 for f in self._fields}
 
 
+class FrustumStats(NamedTuple):
+    """Work of one view-frustum query (:meth:`Accelerator.frustum`).
+
+    Attributes
+    ----------
+    outside, inside, partial : int
+        Nodes (boxes or cells) whose test answered outside (skipped), inside (subtree taken without
+        further tests) or partial (recursed into with the straddled planes only).
+    taken : int
+        Nodes inside a subtree answered inside, taken without a test.
+    tests : int
+        Triangle/frustum tests.
+    """
+
+    outside: int
+    inside: int
+    partial: int
+    taken: int
+    tests: int
+
+    @property
+    def nodes(self):
+        """Nodes tested (outside + inside + partial)."""
+        return self.outside + self.inside + self.partial
+
+
 #: The structure registry: name -> ``"module:Class"``, imported on first use (so that this module never
 #: imports a structure and no structure needs to import anything but the base class from here).
 STRUCTURES = {
@@ -397,6 +423,91 @@ class Accelerator:
                 if threads is not None:
                     _config.set_threads(previous)
         return out.reshape(shape)
+
+    def frustum(self, camera, geoms=False, *, near=0.0, far=np.inf, exact=False, stats=False):
+        """Triangles that may be visible from ``camera``: hierarchical view-frustum culling.
+
+        The structure's tree is walked from the root with a bit mask of the frustum planes still to
+        test; each node's box is answered *outside* (behind one plane: skipped), *inside* (in front of
+        every active plane: the whole subtree is taken without further tests) or *partial* (recursed
+        into, the children inheriting only the planes the box straddles). In a partial leaf each
+        triangle is dropped when all three vertices lie behind one active plane. The result is a
+        conservative superset of the triangles that meet the frustum (see ``exact``), never missing
+        one (the plane tests carry the storage precision's rounding as tolerance).
+
+        Parameters
+        ----------
+        camera : spacetrees.Camera
+            Its pyramid: four side planes and the ``near`` plane (through the eye by default).
+        geoms : bool
+            Also return the sorted ids of the geometries (objects) of those triangles.
+        near, far : float
+            Distances along the view axis bounding the frustum (``far = inf``: no far plane).
+        exact : bool
+            Clip each surviving triangle by the frustum (Sutherland-Hodgman) instead of the plane
+            test, giving exactly the triangles that meet the frustum.
+        stats : bool
+            Also return :class:`FrustumStats` (nodes per answer, triangle tests).
+
+        Returns
+        -------
+        tris : (k,) int64
+            Sorted scene triangle ids (degenerate triangles are never returned).
+        geom_ids : (g,) int64
+            Sorted geometry ids, when ``geoms``.
+        stats : FrustumStats
+            When ``stats``.
+
+        Examples
+        --------
+        >>> import spacetrees as st
+        >>> scene = st.demo_scene("cornell")
+        >>> accel = st.build(scene, "bvh")
+        >>> cam = st.Camera((0.0, -0.9, 0.0), (0.0, 0.0, 0.0), fov=30, width=64, height=48)
+        >>> tris, objects = accel.frustum(cam, geoms=True)
+        >>> bool(0 < len(tris) < scene.n_triangles), tris.dtype.name
+        (True, 'int64')
+        >>> st.structures("frustum")
+        ['brute', 'bvh', 'octree']
+        """
+        from .camera import Camera
+        from ._kernels.frustums import N_COUNTERS, cull_triangles
+
+        if not isinstance(camera, Camera):
+            raise TypeError(f"camera must be a spacetrees.Camera, got {type(camera).__name__}")
+        if not self.supports("frustum"):
+            raise ValueError(f"structure {self.NAME!r} does not answer frustum queries; "
+                             f"use one of {structures('frustum')}")
+        planes = camera.frustum_planes(near, far)
+        lo, hi = self.scene.bounds if self.scene.n_triangles else (np.zeros(3), np.zeros(3))
+        scale = max(float(np.abs(lo).max()), float(np.abs(hi).max()), float(np.abs(camera.eye).max()), 1e-300)
+        unit = np.finfo(self.dtype).eps  # storage rounding of a vertex, relative
+        tol = 8.0 * float(unit) * scale
+        mark = np.zeros(self.scene.n_triangles, bool)
+        counters = np.zeros(N_COUNTERS, np.int64)
+        if self.scene.n_triangles:
+            self._frustum_cull(planes, tol, mark, counters)
+            if exact:
+                rows = self._frustum_rows(mark)
+                tris, ids = rows
+                mark[:] = False
+                cull_triangles(planes, tris, ids, tol, True, mark, counters)
+        out = np.flatnonzero(mark).astype(np.int64)
+        result = [out]
+        if geoms:
+            result.append(np.unique(self.scene.geom[out]).astype(np.int64))
+        if stats:
+            result.append(FrustumStats(*(int(c) for c in counters)))
+        return result[0] if len(result) == 1 else tuple(result)
+
+    def _frustum_cull(self, planes, tol, mark, counters):  # pragma: no cover - structures override
+        raise NotImplementedError
+
+    def _frustum_rows(self, mark):
+        """The stored triangles (rows, scene ids) of the marked scene triangles, for the exact clip."""
+        L = self.layout
+        keep = mark[L.prim_ids]
+        return np.ascontiguousarray(L.tris[keep]), np.ascontiguousarray(L.prim_ids[keep])
 
     # ------------------------------------------------------------------ helpers
     def _query(self, mode, origins, directions, tmin, tmax, stats, threads):

@@ -87,6 +87,45 @@ class Camera:
         o = np.broadcast_to(self.eye, d.shape).astype(dtype)
         return np.ascontiguousarray(o), np.ascontiguousarray(d.astype(dtype))
 
+    def frustum_planes(self, near=0.0, far=np.inf):
+        """The view frustum as inward planes ``n.x + d >= 0`` with unit normals ``n``.
+
+        Parameters
+        ----------
+        near, far : float
+            Distances along the view axis that bound the frustum (``near = 0``: the plane through the
+            eye; ``far = inf``: no far plane).
+
+        Returns
+        -------
+        (k, 4) float64
+            Left, right, bottom, top, near and (when finite) far planes, each row ``nx, ny, nz, d``.
+
+        Examples
+        --------
+        >>> import spacetrees as st
+        >>> cam = st.Camera((0, 0, 0), (1, 0, 0), fov=90, width=4, height=4)
+        >>> planes = cam.frustum_planes(far=10.0)
+        >>> planes.shape, bool((planes[:, :3] @ [5.0, 0, 0] + planes[:, 3] >= 0).all())
+        ((6, 4), True)
+        """
+        near = check_float("near", near, 0.0)
+        if isinstance(far, bool) or not isinstance(far, (int, float, np.integer, np.floating)):
+            raise TypeError(f"far must be a number, got {type(far).__name__}")
+        far = float(far)
+        if not far > near:
+            raise ValueError(f"far must exceed near, got near={near}, far={far}")
+        half = np.tan(np.radians(self.fov) / 2)
+        hx = half * self.width / self.height
+        f, r, u, e = self.forward, self.right, self.true_up, self.eye
+        normals = np.array([r + hx * f, -r + hx * f, u + half * f, -u + half * f, f] + ([-f] if np.isfinite(far) else []))
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        d = -(normals @ e)
+        d[4] -= near
+        if np.isfinite(far):
+            d[5] += far
+        return np.ascontiguousarray(np.column_stack([normals, d]))
+
     def project(self, points):
         """Pixel coordinates ``(x, y)`` and depth along the view axis of (n, 3) points."""
         p = np.asarray(points, np.float64) - self.eye

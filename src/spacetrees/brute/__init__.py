@@ -7,7 +7,8 @@ from typing import NamedTuple
 import numpy as np
 
 from ..accel import Accelerator
-from .._kernels.triangles import triangle_arrays
+from .._kernels.frustums import cull_triangles
+from .._kernels.triangles import triangle_arrays, valid_triangles
 from . import _traverse
 
 
@@ -30,6 +31,7 @@ class Brute(Accelerator):
     OPTIONS = {"dtype": "float64"}
     Layout = BruteLayout
     kernels = _traverse
+    CAPABILITIES = Accelerator.CAPABILITIES | {"frustum"}
 
     def _build(self, scene, options):
         tris, _ = triangle_arrays(scene, self.dtype)
@@ -37,6 +39,21 @@ class Brute(Accelerator):
 
     def _kernel_args(self):
         return (self.layout.tris,)
+
+    def _frustum_cull(self, planes, tol, mark, counters):
+        """Every (non-degenerate) triangle against the planes: the baseline that hierarchies beat."""
+        tris, ids = self._valid()
+        cull_triangles(planes, tris, ids, tol, False, mark, counters)
+
+    def _frustum_rows(self, mark):
+        tris, ids = self._valid()
+        keep = mark[ids]
+        return np.ascontiguousarray(tris[keep]), np.ascontiguousarray(ids[keep])
+
+    def _valid(self):
+        if getattr(self, "_valid_tris", None) is None:
+            self._valid_tris = valid_triangles(self.scene, self.dtype)
+        return self._valid_tris
 
     def _restore(self):
         if self.layout.tris.ndim != 2 or self.layout.tris.shape[1] != 9:

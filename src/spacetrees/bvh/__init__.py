@@ -9,7 +9,7 @@ import numpy as np
 from ..accel import Accelerator
 from .._kernels.triangles import triangle_boxes, valid_triangles
 from .._validate import check_choice, check_cost_split, check_int
-from . import _build, _traverse
+from . import _build, _frustum, _traverse
 
 
 class BVHLayout(NamedTuple):
@@ -68,6 +68,7 @@ class BVH(Accelerator):
     }
     Layout = BVHLayout
     kernels = _traverse
+    CAPABILITIES = Accelerator.CAPABILITIES | {"frustum"}
 
     def _build(self, scene, o):
         use_sah, leaf, ct, ci = check_cost_split(o, 1 << 16)
@@ -102,6 +103,9 @@ class BVH(Accelerator):
     def _kernel_args(self):
         L = self.layout
         return (L.root, L.nodes, L.nodes.view(_int_type(L.nodes.dtype)), L.tris, L.prim_ids)
+
+    def _frustum_cull(self, planes, tol, mark, counters):
+        _frustum.cull(*self._kernel_args(), planes, tol, mark, counters)
 
     def _restore(self):
         L = self.layout

@@ -9,7 +9,7 @@ import numpy as np
 from ..accel import Accelerator
 from .._kernels.triangles import triangle_boxes, valid_triangles
 from .._validate import check_int
-from . import _build, _traverse
+from . import _build, _frustum, _traverse
 
 #: Largest accepted ``max_depth`` (the traversal stack holds three entries per level).
 MAX_DEPTH = _traverse.MAX_DEPTH
@@ -64,6 +64,7 @@ class Octree(Accelerator):
     OPTIONS = {"max_leaf_size": 8, "max_depth": 16, "dtype": "float32"}
     Layout = OctreeLayout
     kernels = _traverse
+    CAPABILITIES = Accelerator.CAPABILITIES | {"frustum"}
 
     def _build(self, scene, o):
         leaf = check_int("max_leaf_size", o["max_leaf_size"], 1, 1 << 20)
@@ -95,6 +96,9 @@ class Octree(Accelerator):
     def _kernel_args(self):
         L = self.layout
         return (L.cube, L.nodes, L.leaf_ids, L.tris, L.prim_ids)
+
+    def _frustum_cull(self, planes, tol, mark, counters):
+        _frustum.cull(*self._kernel_args(), planes, tol, mark, counters)
 
     def _restore(self):
         L = self.layout

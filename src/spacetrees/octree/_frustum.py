@@ -1,0 +1,79 @@
+"""Hierarchical view-frustum culling over the octree: the three answers per cell (outside: skip;
+inside: take the subtree untested; partial: recurse with the straddled planes only), see
+:mod:`spacetrees._kernels.frustums`. Cells are implicit (halving the root cube)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._config import kernel
+from .._kernels.frustums import OUTSIDE, classify_box, triangle_outside
+
+
+@kernel
+def cull(cube, nodes, leaf_ids, tris, prim_ids, planes, tol, mark, counters):
+    """Set ``mark[prim]`` for every triangle of the octree that may lie in the frustum ``planes``.
+
+    Parameters
+    ----------
+    cube, nodes, leaf_ids, tris, prim_ids
+        The :class:`~spacetrees.octree.OctreeLayout` arrays.
+    planes : (k, 4) float64
+        Inward planes ``n.x + d >= 0``.
+    tol : float
+        Absolute tolerance of the plane tests (conservative).
+    mark : (n_scene_triangles,) bool
+    counters : (5,) int64
+        Added to: cells outside, inside, partial (tested), cells taken untested, triangle tests.
+    """
+    k = nodes.shape[0]
+    if k == 0:
+        return
+    full = (np.int64(1) << planes.shape[0]) - 1
+    # every node is pushed at most once
+    s_node = np.empty(k + 1, np.int64)
+    s_mask = np.empty(k + 1, np.int64)
+    s_c = np.empty((k + 1, 4))
+    s_node[0] = 0
+    s_mask[0] = full
+    s_c[0, 0] = cube[0]
+    s_c[0, 1] = cube[1]
+    s_c[0, 2] = cube[2]
+    s_c[0, 3] = cube[3]
+    sp = 1
+    while sp > 0:
+        sp -= 1
+        node = s_node[sp]
+        m = s_mask[sp]
+        cx, cy, cz, h = s_c[sp, 0], s_c[sp, 1], s_c[sp, 2], s_c[sp, 3]
+        if m == 0:
+            counters[3] += 1
+        else:
+            ans, m = classify_box(planes, m, cx - h, cy - h, cz - h, cx + h, cy + h, cz + h, tol)
+            counters[ans] += 1
+            if ans == OUTSIDE:
+                continue
+        a = np.int64(nodes[node, 0])
+        b = np.int64(nodes[node, 1])
+        if b < 0:
+            q = 0.5 * h
+            for c in range(8):
+                s_node[sp] = a + c
+                s_mask[sp] = m
+                s_c[sp, 0] = cx + (q if c & 1 else -q)
+                s_c[sp, 1] = cy + (q if c & 2 else -q)
+                s_c[sp, 2] = cz + (q if c & 4 else -q)
+                s_c[sp, 3] = q
+                sp += 1
+        else:
+            for r in range(a, a + b):
+                j = leaf_ids[r]
+                p = prim_ids[j]
+                if mark[p]:  # already taken through another cell
+                    continue
+                if m == 0:
+                    mark[p] = True
+                else:
+                    counters[4] += 1
+                    if not triangle_outside(planes, m, tris, j, tol):
+                        mark[p] = True
