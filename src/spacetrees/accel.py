@@ -479,8 +479,11 @@ class Accelerator:
             raise ValueError(f"structure {self.NAME!r} does not answer frustum queries; "
                              f"use one of {structures('frustum')}")
         planes = camera.frustum_planes(near, far)
-        lo, hi = self.scene.bounds if self.scene.n_triangles else (np.zeros(3), np.zeros(3))
-        scale = max(float(np.abs(lo).max()), float(np.abs(hi).max()), float(np.abs(camera.eye).max()), 1e-300)
+        scale = getattr(self, "_frustum_scale", None)
+        if scale is None:  # the scene's bounds cost a pass over the vertices: once per structure
+            lo, hi = self.scene.bounds if self.scene.n_triangles else (np.zeros(3), np.zeros(3))
+            scale = self._frustum_scale = max(float(np.abs(lo).max()), float(np.abs(hi).max()))
+        scale = max(scale, float(np.abs(camera.eye).max()), 1e-300)
         unit = np.finfo(self.dtype).eps  # storage rounding of a vertex, relative
         tol = 8.0 * float(unit) * scale
         mark = np.zeros(self.scene.n_triangles, bool)

@@ -288,8 +288,32 @@ def building(rooms_x=4, rooms_y=3, room=4.0, height=3.0, wall=0.2, door=1.0, doo
     return scene
 
 
+def carrier(objects=2000, subdivisions=2, world=2000.0, seed=0):
+    """The lecture's "is the aircraft carrier on screen?": many objects over a wide sea, most off screen.
+
+    ``objects`` icospheres (320 triangles each at ``subdivisions=2``) of radius 2-10 scattered over a
+    ``world`` x ``world`` square at heights 0-50, each its own geometry; the default view looks along the
+    sea from its centre with a 20 degree field of view, so only a few percent of the objects are in it.
+    """
+    objects = check_int("objects", objects, 1, 1_000_000)
+    subdivisions = check_int("subdivisions", subdivisions, 0, 4)
+    world = check_float("world", world, 1e-6)
+    rng = np.random.default_rng(seed)
+    v, f = _icosphere(subdivisions)
+    centres = np.column_stack([rng.uniform(0, world, objects), rng.uniform(0, world, objects),
+                               rng.uniform(0, 0.025 * world, objects)])
+    radius = rng.uniform(0.001, 0.005, objects) * world
+    verts = (v[None, :, :] * radius[:, None, None] + centres[:, None, :]).reshape(-1, 3)
+    faces = (f[None, :, :] + len(v) * np.arange(objects)[:, None, None]).reshape(-1, 3)
+    geom = np.repeat(np.arange(objects, dtype=np.int32), len(f))
+    s = Scene(verts, faces, geom, [f"ship_{i}" for i in range(objects)])
+    s.default_view = {"eye": (0.5 * world, 0.5 * world, 0.02 * world), "target": (world, 0.55 * world, 0.01 * world),
+                      "fov": 20.0}
+    return s
+
+
 _SCENES = {"stadium": stadium, "uniform": uniform, "sphere": sphere, "soup": soup, "cornell": cornell,
-           "building": building}
+           "building": building, "carrier": carrier}
 
 
 def demo_scenes():

@@ -1,0 +1,165 @@
+"""View-frustum culling: how many triangles the hierarchies return against the exact answer, and how fast.
+
+1. **Superset size.** On narrow views (3 degrees, aimed at random triangles from a tenth of the
+   scene's diagonal) and
+   on views from inside the scene (60 degrees, eye at a random point of the bounds, random direction),
+   the ratio of triangles returned by ``accel.frustum(camera)`` (BVH, octree) to the triangles that the
+   exact triangle/frustum clip finds (``brute``, ``exact=True``); the exact set is checked to be
+   contained in the returned one.
+2. **The aircraft carrier** (``demo_scene("carrier")``: 2,000 objects, most off screen): milliseconds
+   of ``bvh.frustum`` and ``octree.frustum`` against testing every triangle (the same plane test,
+   ``brute.frustum``), the exact clip of every triangle (``brute.frustum(exact=True)``), and a NumPy
+   test of every object's box; median of ``--repeats`` alternating rounds, one thread.
+
+Usage::
+
+    python benchmarks/frustum.py [--quick] [--out frustum.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+import spacetrees as st
+
+ROOT = Path(__file__).resolve().parents[1]
+MESHES = Path(os.environ.get("SPACETREES_MESHES", ROOT.parent / "shared" / "meshes"))
+
+
+def views(scene, kind, n, seed=0, size=(64, 48)):
+    rng = np.random.default_rng(seed)
+    lo, hi = scene.bounds
+    diag = float(np.linalg.norm(hi - lo))
+    centres = scene.triangles.mean(axis=1)
+    up = np.asarray(scene.up or (0.0, 0.0, 1.0), float)
+    out = []
+    while len(out) < n:
+        if kind == "narrow":
+            target = centres[rng.integers(len(centres))]
+            d = rng.normal(size=3)
+            eye = target + d / np.linalg.norm(d) * 0.1 * diag
+            fov = 3.0
+        else:
+            eye = rng.uniform(lo, hi)
+            d = rng.normal(size=3)
+            target = eye + d
+            fov = 60.0
+        if np.linalg.norm(np.cross(target - eye, up)) < 1e-6 * np.linalg.norm(target - eye):
+            continue
+        out.append(st.Camera(eye, target, up, fov, *size))
+    return out
+
+
+def object_boxes(scene):
+    tris = scene.triangles
+    lo, hi = tris.min(axis=1), tris.max(axis=1)
+    n = len(scene.names)
+    blo = np.full((n, 3), np.inf)
+    bhi = np.full((n, 3), -np.inf)
+    np.minimum.at(blo, scene.geom, lo)
+    np.maximum.at(bhi, scene.geom, hi)
+    return blo, bhi
+
+
+def boxes_in_frustum(planes, blo, bhi):
+    """Every object's box against every plane (NumPy): the objects not wholly behind one plane."""
+    n, d = planes[:, :3], planes[:, 3]
+    pos = np.where(n[None] >= 0, bhi[:, None], blo[:, None])  # (objects, planes, 3)
+    return np.flatnonzero(((pos * n[None]).sum(-1) + d[None] >= 0).all(axis=1))
+
+
+def superset(scenes, n_views):
+    rows = []
+    for name, scene in scenes:
+        brute = st.build(scene, "brute")
+        trees = {s: st.build(scene, s) for s in ("bvh", "octree")}
+        for kind in ("narrow", "inside"):
+            ratios = {s: [] for s in trees}
+            exact_sizes, ok = [], True
+            for cam in views(scene, kind, n_views):
+                exact = brute.frustum(cam, exact=True)
+                exact_sizes.append(len(exact))
+                for s, a in trees.items():
+                    got = a.frustum(cam)
+                    ok &= bool(np.isin(exact, got).all())
+                    if len(exact):
+                        ratios[s].append(len(got) / len(exact))
+            row = {"scene": name, "triangles": scene.n_triangles, "views": kind, "n_views": n_views,
+                   "exact_median": float(np.median(exact_sizes)), "superset_ok": ok}
+            for s in trees:
+                row[f"{s}_ratio_median"] = float(np.median(ratios[s])) if ratios[s] else None
+                row[f"{s}_ratio_max"] = float(np.max(ratios[s])) if ratios[s] else None
+            rows.append(row)
+            print(row, flush=True)
+    return rows
+
+
+def carrier(repeats, objects):
+    scene = st.demo_scene("carrier", objects=objects)
+    cam = st.Camera.default_for(scene, 64, 48)
+    planes = cam.frustum_planes()
+    brute = st.build(scene, "brute")
+    bvh = st.build(scene, "bvh")
+    octree = st.build(scene, "octree")
+    blo, bhi = object_boxes(scene)
+    runs = {
+        "every triangle (plane test)": lambda: brute.frustum(cam),
+        "every triangle (exact clip)": lambda: brute.frustum(cam, exact=True),
+        "every object box (NumPy)": lambda: boxes_in_frustum(planes, blo, bhi),
+        "bvh": lambda: bvh.frustum(cam),
+        "octree": lambda: octree.frustum(cam),
+    }
+    for f in runs.values():
+        f()
+    times = {k: [] for k in runs}
+    for _ in range(repeats):
+        for k, f in runs.items():
+            t0 = time.perf_counter()
+            f()
+            times[k].append(time.perf_counter() - t0)
+    exact, objs = brute.frustum(cam, exact=True, geoms=True)
+    out = {"triangles": scene.n_triangles, "objects": len(scene.names), "exact_triangles": len(exact),
+           "exact_objects": len(objs), "load": os.getloadavg(), "threads": 1, "repeats": repeats, "ms": {}}
+    for s, a in (("bvh", bvh), ("octree", octree)):
+        tris, g, fs = a.frustum(cam, geoms=True, stats=True)
+        out[s] = {"triangles": len(tris), "objects": len(g), "stats": fs._asdict()}
+    out["objects_by_box_test"] = int(len(boxes_in_frustum(planes, blo, bhi)))
+    base = statistics.median(times["every triangle (plane test)"])
+    for k, v in times.items():
+        med = statistics.median(v)
+        out["ms"][k] = {"median": med * 1e3, "min": min(v) * 1e3, "max": max(v) * 1e3, "speedup": base / med}
+        print(f"{k:30s} {med * 1e3:8.2f} ms  (x{base / med:.1f} against every triangle)", flush=True)
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--repeats", type=int, default=9)
+    args = ap.parse_args()
+    import numba
+
+    numba.set_num_threads(1)
+    scenes = [("stadium", st.demo_scene("stadium", triangles=20_000 if args.quick else 200_000)),
+              ("carrier", st.demo_scene("carrier", objects=200 if args.quick else 2000))]
+    if (MESHES / "bunny.obj").exists():
+        scenes.append(("bunny", st.load(MESHES / "bunny.obj")))
+    if (MESHES / "kitchen.ply").exists() and not args.quick:
+        scenes.append(("kitchen", st.load(MESHES / "kitchen.ply")))
+    result = {"uptime_load": os.getloadavg()}
+    result["carrier"] = carrier(3 if args.quick else args.repeats, 200 if args.quick else 2000)
+    result["superset"] = superset(scenes, 5 if args.quick else 20)
+    if args.out:
+        Path(args.out).write_text(json.dumps(result, indent=1, default=str))
+
+
+if __name__ == "__main__":
+    main()
