@@ -1,0 +1,156 @@
+"""View-frustum culling (``accel.frustum``): a superset of the exact triangle/frustum answer, at most 2x
+its size, on narrow views, views from inside and views that see all or nothing; the exact clip itself
+checked against a linear-programming feasibility test."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as hs
+
+import spacetrees as st
+
+from conftest import mesh_path
+
+TREES = ["bvh", "octree"]
+
+
+def _soup(n=300, seed=3):
+    rng = np.random.default_rng(seed)
+    c = rng.uniform(-1, 1, (n, 1, 3))
+    v = (c + rng.normal(scale=0.08, size=(n, 3, 3))).reshape(-1, 3)
+    geom = np.repeat(np.arange(n // 10, dtype=np.int32), 10)[:n]
+    return st.Scene(v, np.arange(3 * n).reshape(n, 3), geom, [f"o{i}" for i in range(n // 10)])
+
+
+@pytest.fixture(scope="session")
+def soup():
+    return _soup()
+
+
+@pytest.fixture(scope="session")
+def built(soup):
+    out = {("brute", "float64"): st.build(soup, "brute")}
+    for s in TREES:
+        for dt in ("float32", "float64"):
+            out[(s, dt)] = st.build(soup, s, dtype=dt, max_leaf_size=4)
+    return out
+
+
+def _cameras():
+    up = (0.0, 0.0, 1.0)
+    return {
+        "outside_all": st.Camera((0, -6, 0.5), (0, 0, 0), up, 45, 64, 48),
+        "narrow": st.Camera((0.3, -3, 0.2), (0.2, 0, 0.1), up, 4, 64, 48),
+        "inside": st.Camera((0.1, 0.0, 0.0), (1, 0.3, 0.2), up, 60, 64, 48),
+        "inside_wide": st.Camera((0.0, 0.2, -0.1), (-1, 0.2, 0.5), up, 120, 48, 64),
+        "away": st.Camera((0, -6, 0.5), (0, -7, 0.5), up, 30, 64, 48),
+    }
+
+
+def _lp_visible(planes, tri):
+    """Independent oracle: is there a point of the triangle (barycentrics >= 0) in front of every plane?"""
+    from scipy.optimize import linprog
+
+    A = -(planes[:, :3] @ tri.T)  # (k, 3): -(n . v_q)
+    b = planes[:, 3]
+    res = linprog(np.zeros(3), A_ub=A, b_ub=b, A_eq=np.ones((1, 3)), b_eq=[1.0], bounds=[(0, None)] * 3,
+                  method="highs")
+    return res.status == 0
+
+
+def test_exact_clip_matches_linear_programming():
+    small = _soup(100, seed=5)
+    brute = st.build(small, "brute")
+    tris = small.triangles
+    for name, cam in _cameras().items():
+        planes = cam.frustum_planes(far=4.0)
+        expect = np.array([i for i in range(len(tris)) if _lp_visible(planes, tris[i])], np.int64)
+        got = brute.frustum(cam, exact=True, far=4.0)
+        assert np.array_equal(got, expect), name
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+@pytest.mark.parametrize("structure", TREES)
+def test_superset_of_exact_and_at_most_twice(built, structure, dtype):
+    brute = built[("brute", "float64")]
+    accel = built[(structure, dtype)]
+    for name, cam in _cameras().items():
+        exact = brute.frustum(cam, exact=True)
+        got, stats = accel.frustum(cam, stats=True)
+        assert got.dtype == np.int64 and np.all(np.diff(got) > 0), name
+        assert np.isin(exact, got).all(), f"{structure} misses triangles in view {name}"
+        assert len(got) <= max(2 * len(exact), 0), (name, len(got), len(exact))
+        assert stats.nodes >= 1
+        # the exact option on the tree gives the brute-force answer
+        assert np.array_equal(accel.frustum(cam, exact=True), exact), name
+    nothing = accel.frustum(_cameras()["away"])
+    assert nothing.shape == (0,) and nothing.dtype == np.int64
+
+
+@settings(max_examples=25, deadline=None)
+@given(eye=hs.tuples(*[hs.floats(-2.5, 2.5)] * 3), look=hs.tuples(*[hs.floats(-1, 1)] * 3),
+       fov=hs.floats(2, 150), near=hs.floats(0, 1.0))
+def test_superset_on_random_views(built, eye, look, fov, near):
+    look = np.asarray(look)
+    if np.linalg.norm(np.cross(look, [0, 0, 1])) < 1e-3:
+        return
+    cam = st.Camera(eye, np.asarray(eye) + look, (0, 0, 1), fov, 32, 24)
+    exact = built[("brute", "float64")].frustum(cam, exact=True, near=near)
+    for s in TREES:
+        got = built[(s, "float32")].frustum(cam, near=near)
+        assert np.isin(exact, got).all()
+        assert len(got) <= 2 * len(exact) + 1  # a single corner-straddling triangle may be kept beside none
+
+
+def test_geoms_and_counters(soup, built):
+    accel = built[("bvh", "float32")]
+    cam = _cameras()["inside"]
+    tris, geoms, stats = accel.frustum(cam, geoms=True, stats=True)
+    assert np.array_equal(geoms, np.unique(soup.geom[tris])) and geoms.dtype == np.int64
+    assert stats.tests > 0 and stats.partial > 0 and stats.outside > 0
+    # a view that holds the whole scene: the root box is inside, nothing else is tested
+    everything, s2 = accel.frustum(_cameras()["outside_all"], stats=True)
+    assert len(everything) == soup.n_triangles
+    assert s2.inside == 1 and s2.partial == 0 and s2.tests == 0 and s2.taken > 0
+    # far plane: nothing beyond it
+    near_only = accel.frustum(cam, far=0.3)
+    assert set(near_only) <= set(tris) and len(near_only) < len(tris)
+
+
+def test_carrier_culls_most_objects():
+    scene = st.demo_scene("carrier", objects=300, subdivisions=0)
+    cam = st.Camera.default_for(scene, 64, 48)
+    exact, objs = st.build(scene, "brute").frustum(cam, exact=True, geoms=True)
+    for s in TREES:
+        tris, g, stats = st.build(scene, s).frustum(cam, geoms=True, stats=True)
+        assert np.isin(exact, tris).all() and len(tris) <= 2 * len(exact)
+        assert len(g) < 0.2 * len(scene.names)  # most objects are off screen
+        assert stats.nodes + stats.tests < 0.5 * scene.n_triangles  # far less work than every triangle
+
+
+def test_real_mesh_views():
+    scene = st.load(mesh_path("bunny.obj"))
+    brute, bvh = st.build(scene, "brute"), st.build(scene, "bvh")
+    lo, hi = scene.bounds
+    c = (lo + hi) / 2
+    for cam in (st.Camera(c + [0, 0, 0.3], c, (0, 1, 0), 3, 64, 48), st.Camera(c, c + [1, 0.2, 0], (0, 1, 0), 70, 64, 48)):
+        exact = brute.frustum(cam, exact=True)
+        got = bvh.frustum(cam)
+        assert np.isin(exact, got).all() and len(got) <= 2 * len(exact)
+
+
+def test_frustum_errors(built):
+    accel = built[("bvh", "float32")]
+    cam = _cameras()["narrow"]
+    with pytest.raises(TypeError, match="camera"):
+        accel.frustum("camera")
+    with pytest.raises(ValueError, match="far"):
+        accel.frustum(cam, near=2.0, far=1.0)
+    with pytest.raises(ValueError, match="near"):
+        accel.frustum(cam, near=-1.0)
+    with pytest.raises(ValueError, match="frustum"):
+        st.build(_soup(20), "grid").frustum(cam)
+    empty = st.build(st.Scene(np.zeros((0, 3)), np.zeros((0, 3), np.int64)), "bvh")
+    assert empty.frustum(cam).shape == (0,)
+    assert st.structures("frustum") == ["brute", "bvh", "octree"]
