@@ -34,8 +34,9 @@ def _legend(fig, mappable, label, height):
     from matplotlib.patches import Rectangle
 
     size = max(3.0, min(9.0, height / 40))
-    fig.patches.append(Rectangle((0.5, 0.0), 0.5, 0.2, transform=fig.transFigure, facecolor="black", alpha=0.55,
-                                 edgecolor="none", zorder=2))
+    ax = fig.axes[0]
+    ax.add_patch(Rectangle((0.5, 0.0), 0.5, 0.2, transform=ax.transAxes, facecolor="black", alpha=0.6,
+                           edgecolor="none", zorder=10))
     cax = fig.add_axes((0.54, 0.07, 0.42, 0.035))
     bar = fig.colorbar(mappable, cax=cax, orientation="horizontal")
     bar.ax.tick_params(labelsize=size, colors="white", length=2, pad=1)
