@@ -9,7 +9,8 @@ import sys
 
 from ._cliargs import scene_arg as _scene_arg, size_arg as _size
 
-_PLUGINS = ("spacetrees.bench", "spacetrees.painter._cli", "spacetrees.neighbors._cli")
+_PLUGINS = ("spacetrees.bench", "spacetrees.painter._cli", "spacetrees.neighbors._cli", "spacetrees.show._cli",
+            "spacetrees.report._cli")
 
 
 def build_parser():

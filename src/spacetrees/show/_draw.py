@@ -73,9 +73,10 @@ def project_segments(camera, segs):
     za, zb = z[:, 0], z[:, 1]
     with np.errstate(divide="ignore", invalid="ignore"):
         w = np.clip((near - za) / (zb - za), 0.0, 1.0)
+        w2 = np.clip((near - zb) / (za - zb), 0.0, 1.0)
+    a0 = a
     a = np.where((za < near)[:, None], a + (b - a) * w[:, None], a)
-    w2 = np.clip((near - zb) / (za - zb), 0.0, 1.0)
-    b = np.where((zb < near)[:, None], b + (a - b) * w2[:, None], b)
+    b = np.where((zb < near)[:, None], b + (a0 - b) * w2[:, None], b)
     pa, _ = camera.project(a)
     pb, _ = camera.project(b)
     out = np.stack([pa, pb], 1)
