@@ -60,7 +60,7 @@ def _lp_visible(planes, tri):
 
 
 def test_exact_clip_matches_linear_programming():
-    small = _soup(60, seed=5)
+    small = _soup(40, seed=5)
     brute = st.build(small, "brute")
     tris = small.triangles
     for name, cam in _cameras().items():

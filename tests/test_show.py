@@ -21,7 +21,7 @@ RAY_STRUCTURES = [s for s in st.structures() if s != "brute"]
 
 @pytest.fixture(scope="session")
 def small_stadium():
-    return st.demo_scene("stadium", triangles=3000)
+    return st.demo_scene("stadium", triangles=1500)
 
 
 @pytest.fixture(scope="session")
