@@ -3,12 +3,13 @@
 1. **Superset size.** On narrow views (3 degrees, aimed at random triangles from a tenth of the
    scene's diagonal) and
    on views from inside the scene (60 degrees, eye at a random point of the bounds, random direction),
-   the ratio of triangles returned by ``accel.frustum(camera)`` (BVH, octree) to the triangles that the
-   exact triangle/frustum clip finds (``brute``, ``exact=True``); the exact set is checked to be
+   the ratio of triangles returned by ``accel.frustum(camera)`` (BVH, octree; exact leaves and the
+   plane test, ``exact=False``) to the triangles that the
+   exact triangle/frustum clip finds (``brute.frustum``); the exact set is checked to be
    contained in the returned one.
 2. **The aircraft carrier** (``demo_scene("carrier")``: 2,000 objects, most off screen): milliseconds
    of ``bvh.frustum`` and ``octree.frustum`` against testing every triangle (the same plane test,
-   ``brute.frustum``), the exact clip of every triangle (``brute.frustum(exact=True)``), and a NumPy
+   ``brute.frustum(exact=False)``), the exact clip of every triangle (``brute.frustum``), and a NumPy
    test of every object's box; median of ``--repeats`` alternating rounds, one thread.
 
 Usage::
@@ -81,21 +82,29 @@ def superset(scenes, n_views):
         brute = st.build(scene, "brute")
         trees = {s: st.build(scene, s) for s in ("bvh", "octree")}
         for kind in ("narrow", "inside"):
-            ratios = {s: [] for s in trees}
+            modes = [(s, e) for s in trees for e in (True, False)]
+            ratios = {m: [] for m in modes}
+            extra_on_empty = {m: 0 for m in modes}
             exact_sizes, ok = [], True
             for cam in views(scene, kind, n_views):
-                exact = brute.frustum(cam, exact=True)
+                exact = brute.frustum(cam)
                 exact_sizes.append(len(exact))
-                for s, a in trees.items():
-                    got = a.frustum(cam)
+                for s, e in modes:
+                    got = trees[s].frustum(cam, exact=e)
                     ok &= bool(np.isin(exact, got).all())
                     if len(exact):
-                        ratios[s].append(len(got) / len(exact))
+                        ratios[(s, e)].append(len(got) / len(exact))
+                    else:
+                        extra_on_empty[(s, e)] = max(extra_on_empty[(s, e)], len(got))
             row = {"scene": name, "triangles": scene.n_triangles, "views": kind, "n_views": n_views,
-                   "exact_median": float(np.median(exact_sizes)), "superset_ok": ok}
-            for s in trees:
-                row[f"{s}_ratio_median"] = float(np.median(ratios[s])) if ratios[s] else None
-                row[f"{s}_ratio_max"] = float(np.max(ratios[s])) if ratios[s] else None
+                   "exact_median": float(np.median(exact_sizes)), "exact_empty": int(np.sum(np.array(exact_sizes) == 0)),
+                   "superset_ok": ok}
+            for s, e in modes:
+                key = f"{s}_{'exact' if e else 'plane'}"
+                r = ratios[(s, e)]
+                row[f"{key}_ratio_median"] = round(float(np.median(r)), 4) if r else None
+                row[f"{key}_ratio_max"] = round(float(np.max(r)), 4) if r else None
+                row[f"{key}_most_on_empty_views"] = extra_on_empty[(s, e)]
             rows.append(row)
             print(row, flush=True)
     return rows
@@ -110,11 +119,12 @@ def carrier(repeats, objects):
     octree = st.build(scene, "octree")
     blo, bhi = object_boxes(scene)
     runs = {
-        "every triangle (plane test)": lambda: brute.frustum(cam),
-        "every triangle (exact clip)": lambda: brute.frustum(cam, exact=True),
+        "every triangle (plane test)": lambda: brute.frustum(cam, exact=False),
+        "every triangle (exact clip)": lambda: brute.frustum(cam),
         "every object box (NumPy)": lambda: boxes_in_frustum(planes, blo, bhi),
-        "bvh": lambda: bvh.frustum(cam),
-        "octree": lambda: octree.frustum(cam),
+        "bvh (exact leaves)": lambda: bvh.frustum(cam),
+        "bvh (plane test)": lambda: bvh.frustum(cam, exact=False),
+        "octree (exact leaves)": lambda: octree.frustum(cam),
     }
     for f in runs.values():
         f()
@@ -124,7 +134,7 @@ def carrier(repeats, objects):
             t0 = time.perf_counter()
             f()
             times[k].append(time.perf_counter() - t0)
-    exact, objs = brute.frustum(cam, exact=True, geoms=True)
+    exact, objs = brute.frustum(cam, geoms=True)
     out = {"triangles": scene.n_triangles, "objects": len(scene.names), "exact_triangles": len(exact),
            "exact_objects": len(objs), "load": os.getloadavg(), "threads": 1, "repeats": repeats, "ms": {}}
     for s, a in (("bvh", bvh), ("octree", octree)):
@@ -132,10 +142,13 @@ def carrier(repeats, objects):
         out[s] = {"triangles": len(tris), "objects": len(g), "stats": fs._asdict()}
     out["objects_by_box_test"] = int(len(boxes_in_frustum(planes, blo, bhi)))
     base = statistics.median(times["every triangle (plane test)"])
+    base_exact = statistics.median(times["every triangle (exact clip)"])
     for k, v in times.items():
         med = statistics.median(v)
-        out["ms"][k] = {"median": med * 1e3, "min": min(v) * 1e3, "max": max(v) * 1e3, "speedup": base / med}
-        print(f"{k:30s} {med * 1e3:8.2f} ms  (x{base / med:.1f} against every triangle)", flush=True)
+        out["ms"][k] = {"median": med * 1e3, "min": min(v) * 1e3, "max": max(v) * 1e3, "speedup": base / med,
+                        "speedup_exact": base_exact / med}
+        print(f"{k:30s} {med * 1e3:8.2f} ms  (x{base / med:.1f} against every triangle's plane test, "
+              f"x{base_exact / med:.1f} against its exact clip)", flush=True)
     return out
 
 

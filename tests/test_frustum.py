@@ -66,7 +66,7 @@ def test_exact_clip_matches_linear_programming():
     for name, cam in _cameras().items():
         planes = cam.frustum_planes(far=4.0)
         expect = np.array([i for i in range(len(tris)) if _lp_visible(planes, tris[i])], np.int64)
-        got = brute.frustum(cam, exact=True, far=4.0)
+        got = brute.frustum(cam, far=4.0)
         assert np.array_equal(got, expect), name
 
 
@@ -76,14 +76,16 @@ def test_superset_of_exact_and_at_most_twice(built, structure, dtype):
     brute = built[("brute", "float64")]
     accel = built[(structure, dtype)]
     for name, cam in _cameras().items():
-        exact = brute.frustum(cam, exact=True)
+        exact = brute.frustum(cam)
         got, stats = accel.frustum(cam, stats=True)
         assert got.dtype == np.int64 and np.all(np.diff(got) > 0), name
         assert np.isin(exact, got).all(), f"{structure} misses triangles in view {name}"
         assert len(got) <= max(2 * len(exact), 0), (name, len(got), len(exact))
         assert stats.nodes >= 1
-        # the exact option on the tree gives the brute-force answer
-        assert np.array_equal(accel.frustum(cam, exact=True), exact), name
+        assert np.array_equal(got, exact), name  # the soup has no triangle within rounding of a plane
+        loose = accel.frustum(cam, exact=False)  # the vertex/plane test keeps more, never less
+        assert np.isin(got, loose).all() and len(loose) <= 2 * len(exact) + 2, name
+        assert np.array_equal(brute.frustum(cam, exact=False), np.union1d(loose, brute.frustum(cam, exact=False)))
     nothing = accel.frustum(_cameras()["away"])
     assert nothing.shape == (0,) and nothing.dtype == np.int64
 
@@ -96,7 +98,7 @@ def test_superset_on_random_views(built, eye, look, fov, near):
     if np.linalg.norm(np.cross(look, [0, 0, 1])) < 1e-3:
         return
     cam = st.Camera(eye, np.asarray(eye) + look, (0, 0, 1), fov, 32, 24)
-    exact = built[("brute", "float64")].frustum(cam, exact=True, near=near)
+    exact = built[("brute", "float64")].frustum(cam, near=near)
     for s in TREES:
         got = built[(s, "float32")].frustum(cam, near=near)
         assert np.isin(exact, got).all()
@@ -121,7 +123,7 @@ def test_geoms_and_counters(soup, built):
 def test_carrier_culls_most_objects():
     scene = st.demo_scene("carrier", objects=300, subdivisions=0)
     cam = st.Camera.default_for(scene, 64, 48)
-    exact, objs = st.build(scene, "brute").frustum(cam, exact=True, geoms=True)
+    exact, objs = st.build(scene, "brute").frustum(cam, geoms=True)
     for s in TREES:
         tris, g, stats = st.build(scene, s).frustum(cam, geoms=True, stats=True)
         assert np.isin(exact, tris).all() and len(tris) <= 2 * len(exact)
@@ -135,7 +137,7 @@ def test_real_mesh_views():
     lo, hi = scene.bounds
     c = (lo + hi) / 2
     for cam in (st.Camera(c + [0, 0, 0.3], c, (0, 1, 0), 3, 64, 48), st.Camera(c, c + [1, 0.2, 0], (0, 1, 0), 70, 64, 48)):
-        exact = brute.frustum(cam, exact=True)
+        exact = brute.frustum(cam)
         got = bvh.frustum(cam)
         assert np.isin(exact, got).all() and len(got) <= 2 * len(exact)
 

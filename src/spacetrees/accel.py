@@ -424,16 +424,18 @@ class Accelerator:
                     _config.set_threads(previous)
         return out.reshape(shape)
 
-    def frustum(self, camera, geoms=False, *, near=0.0, far=np.inf, exact=False, stats=False):
+    def frustum(self, camera, geoms=False, *, near=0.0, far=np.inf, exact=True, stats=False):
         """Triangles that may be visible from ``camera``: hierarchical view-frustum culling.
 
         The structure's tree is walked from the root with a bit mask of the frustum planes still to
         test; each node's box is answered *outside* (behind one plane: skipped), *inside* (in front of
         every active plane: the whole subtree is taken without further tests) or *partial* (recursed
         into, the children inheriting only the planes the box straddles). In a partial leaf each
-        triangle is dropped when all three vertices lie behind one active plane. The result is a
-        conservative superset of the triangles that meet the frustum (see ``exact``), never missing
-        one (the plane tests carry the storage precision's rounding as tolerance).
+        triangle is clipped by the straddled planes (``exact``, the default) or dropped only when all
+        three vertices lie behind one of them. The result is a conservative superset of the
+        triangles that meet the frustum: every test carries the storage precision's rounding as
+        tolerance (planes moved out by it), so no triangle that meets the frustum is missed, and
+        octree leaves test only the planes their cell straddles.
 
         Parameters
         ----------
@@ -444,8 +446,9 @@ class Accelerator:
         near, far : float
             Distances along the view axis bounding the frustum (``far = inf``: no far plane).
         exact : bool
-            Clip each surviving triangle by the frustum (Sutherland-Hodgman) instead of the plane
-            test, giving exactly the triangles that meet the frustum.
+            Clip each triangle of a partial leaf by the straddled planes (Sutherland-Hodgman);
+            ``False``: the cheaper vertex/plane test, which keeps triangles that straddle a corner of
+            the frustum without meeting it. ``brute`` tests every triangle this way.
         stats : bool
             Also return :class:`FrustumStats` (nodes per answer, triangle tests).
 
@@ -471,7 +474,7 @@ class Accelerator:
         ['brute', 'bvh', 'octree']
         """
         from .camera import Camera
-        from ._kernels.frustums import N_COUNTERS, cull_triangles
+        from ._kernels.frustums import N_COUNTERS
 
         if not isinstance(camera, Camera):
             raise TypeError(f"camera must be a spacetrees.Camera, got {type(camera).__name__}")
@@ -489,12 +492,7 @@ class Accelerator:
         mark = np.zeros(self.scene.n_triangles, bool)
         counters = np.zeros(N_COUNTERS, np.int64)
         if self.scene.n_triangles:
-            self._frustum_cull(planes, tol, mark, counters)
-            if exact:
-                rows = self._frustum_rows(mark)
-                tris, ids = rows
-                mark[:] = False
-                cull_triangles(planes, tris, ids, tol, True, mark, counters)
+            self._frustum_cull(planes, tol, bool(exact), mark, counters)
         out = np.flatnonzero(mark).astype(np.int64)
         result = [out]
         if geoms:
@@ -503,14 +501,8 @@ class Accelerator:
             result.append(FrustumStats(*(int(c) for c in counters)))
         return result[0] if len(result) == 1 else tuple(result)
 
-    def _frustum_cull(self, planes, tol, mark, counters):  # pragma: no cover - structures override
+    def _frustum_cull(self, planes, tol, exact, mark, counters):  # pragma: no cover - structures override
         raise NotImplementedError
-
-    def _frustum_rows(self, mark):
-        """The stored triangles (rows, scene ids) of the marked scene triangles, for the exact clip."""
-        L = self.layout
-        keep = mark[L.prim_ids]
-        return np.ascontiguousarray(L.tris[keep]), np.ascontiguousarray(L.prim_ids[keep])
 
     # ------------------------------------------------------------------ helpers
     def _query(self, mode, origins, directions, tmin, tmax, stats, threads):

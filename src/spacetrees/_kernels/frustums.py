@@ -66,6 +66,15 @@ def classify_box(planes, mask, lox, loy, loz, hix, hiy, hiz, tol):
 
 
 @inline_kernel
+def keep_triangle(planes, mask, tris, j, tol, exact):
+    """The leaf test of the culling walks: :func:`triangle_in_frustum` when ``exact``, else not
+    :func:`triangle_outside`."""
+    if exact:
+        return triangle_in_frustum(planes, mask, tris, j, tol)
+    return not triangle_outside(planes, mask, tris, j, tol)
+
+
+@inline_kernel
 def triangle_outside(planes, mask, tris, j, tol):
     """True when row ``j`` of ``tris`` lies wholly behind one of the planes in ``mask`` (by ``tol``).
 
@@ -88,12 +97,13 @@ def triangle_outside(planes, mask, tris, j, tol):
 
 
 @inline_kernel
-def triangle_in_frustum(planes, tris, j):
-    """Exact test: does triangle ``j`` of ``tris`` meet the closed convex set of ``planes``?
+def triangle_in_frustum(planes, mask, tris, j, tol):
+    """Exact test: does triangle ``j`` of ``tris`` meet the closed convex set of the planes in ``mask``,
+    each moved out by ``tol``?
 
     The triangle is clipped by each plane in turn (Sutherland and Hodgman, "Reentrant polygon
     clipping", CACM 17(1), 1974); it meets the set when something (a polygon, a segment or a point) is
-    left. This is the brute-force reference of :func:`classify_box` walks.
+    left. With ``tol = 0`` and every plane this is the brute-force reference of the culling walks.
     """
     cap = 3 + planes.shape[0] + 1
     px = np.empty(cap)
@@ -109,7 +119,9 @@ def triangle_in_frustum(planes, tris, j):
         pz[q] = np.float64(tris[j, 3 * q + 2])
     n = 3
     for i in range(planes.shape[0]):
-        nx, ny, nz, d = planes[i, 0], planes[i, 1], planes[i, 2], planes[i, 3]
+        if not mask & (np.int64(1) << i):
+            continue
+        nx, ny, nz, d = planes[i, 0], planes[i, 1], planes[i, 2], planes[i, 3] + tol
         inside = 0
         for a in range(n):
             s[a] = nx * px[a] + ny * py[a] + nz * pz[a] + d
@@ -152,7 +164,7 @@ def cull_triangles(planes, tris, prim_ids, tol, exact, mark, counters):
     prim_ids : (m,) int64
         Scene triangle id of each row.
     tol : float
-        Tolerance of the plane test (unused when ``exact``).
+        Tolerance of the tests (planes moved out by it).
     exact : bool
         Clip each triangle (:func:`triangle_in_frustum`) instead of the conservative plane test.
     mark : (n_scene_triangles,) bool
@@ -163,7 +175,7 @@ def cull_triangles(planes, tris, prim_ids, tol, exact, mark, counters):
     full = (np.int64(1) << planes.shape[0]) - 1
     for j in range(tris.shape[0]):
         if exact:
-            keep = triangle_in_frustum(planes, tris, j)
+            keep = triangle_in_frustum(planes, full, tris, j, tol)
         else:
             keep = not triangle_outside(planes, full, tris, j, tol)
         if keep:

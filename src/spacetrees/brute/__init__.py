@@ -40,15 +40,10 @@ class Brute(Accelerator):
     def _kernel_args(self):
         return (self.layout.tris,)
 
-    def _frustum_cull(self, planes, tol, mark, counters):
+    def _frustum_cull(self, planes, tol, exact, mark, counters):
         """Every (non-degenerate) triangle against the planes: the baseline that hierarchies beat."""
         tris, ids = self._valid()
-        cull_triangles(planes, tris, ids, tol, False, mark, counters)
-
-    def _frustum_rows(self, mark):
-        tris, ids = self._valid()
-        keep = mark[ids]
-        return np.ascontiguousarray(tris[keep]), np.ascontiguousarray(ids[keep])
+        cull_triangles(planes, tris, ids, tol, exact, mark, counters)
 
     def _valid(self):
         if getattr(self, "_valid_tris", None) is None:

@@ -104,8 +104,8 @@ class BVH(Accelerator):
         L = self.layout
         return (L.root, L.nodes, L.nodes.view(_int_type(L.nodes.dtype)), L.tris, L.prim_ids)
 
-    def _frustum_cull(self, planes, tol, mark, counters):
-        _frustum.cull(*self._kernel_args(), planes, tol, mark, counters)
+    def _frustum_cull(self, planes, tol, exact, mark, counters):
+        _frustum.cull(*self._kernel_args(), planes, tol, exact, mark, counters)
 
     def _restore(self):
         L = self.layout

@@ -7,11 +7,11 @@ from __future__ import annotations
 import numpy as np
 
 from .._config import kernel
-from .._kernels.frustums import INSIDE, OUTSIDE, classify_box, triangle_outside
+from .._kernels.frustums import INSIDE, OUTSIDE, classify_box, keep_triangle
 
 
 @kernel
-def cull(root, nodes, refs, tris, prim_ids, planes, tol, mark, counters):
+def cull(root, nodes, refs, tris, prim_ids, planes, tol, exact, mark, counters):
     """Set ``mark[prim]`` for every triangle of the BVH that may lie in the frustum ``planes``.
 
     Parameters
@@ -22,6 +22,8 @@ def cull(root, nodes, refs, tris, prim_ids, planes, tol, mark, counters):
         Inward planes ``n.x + d >= 0``.
     tol : float
         Absolute tolerance of the plane tests (conservative).
+    exact : bool
+        In partial leaves, clip each triangle by the straddled planes instead of the plane test.
     mark : (n_scene_triangles,) bool
     counters : (5,) int64
         Added to: nodes outside, inside, partial (tested), nodes taken untested, triangle tests.
@@ -67,7 +69,7 @@ def cull(root, nodes, refs, tris, prim_ids, planes, tol, mark, counters):
                         mark[prim_ids[j]] = True
                     else:
                         counters[4] += 1
-                        if not triangle_outside(planes, cm, tris, j, tol):
+                        if keep_triangle(planes, cm, tris, j, tol, exact):
                             mark[prim_ids[j]] = True
             else:
                 stack_row[sp] = index

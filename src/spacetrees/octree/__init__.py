@@ -97,8 +97,8 @@ class Octree(Accelerator):
         L = self.layout
         return (L.cube, L.nodes, L.leaf_ids, L.tris, L.prim_ids)
 
-    def _frustum_cull(self, planes, tol, mark, counters):
-        _frustum.cull(*self._kernel_args(), planes, tol, mark, counters)
+    def _frustum_cull(self, planes, tol, exact, mark, counters):
+        _frustum.cull(*self._kernel_args(), planes, tol, exact, mark, counters)
 
     def _restore(self):
         L = self.layout

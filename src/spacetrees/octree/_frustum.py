@@ -7,11 +7,11 @@ from __future__ import annotations
 import numpy as np
 
 from .._config import kernel
-from .._kernels.frustums import OUTSIDE, classify_box, triangle_outside
+from .._kernels.frustums import OUTSIDE, classify_box, keep_triangle
 
 
 @kernel
-def cull(cube, nodes, leaf_ids, tris, prim_ids, planes, tol, mark, counters):
+def cull(cube, nodes, leaf_ids, tris, prim_ids, planes, tol, exact, mark, counters):
     """Set ``mark[prim]`` for every triangle of the octree that may lie in the frustum ``planes``.
 
     Parameters
@@ -22,6 +22,8 @@ def cull(cube, nodes, leaf_ids, tris, prim_ids, planes, tol, mark, counters):
         Inward planes ``n.x + d >= 0``.
     tol : float
         Absolute tolerance of the plane tests (conservative).
+    exact : bool
+        In partial leaves, clip each triangle by the straddled planes instead of the plane test.
     mark : (n_scene_triangles,) bool
     counters : (5,) int64
         Added to: cells outside, inside, partial (tested), cells taken untested, triangle tests.
@@ -75,5 +77,5 @@ def cull(cube, nodes, leaf_ids, tris, prim_ids, planes, tol, mark, counters):
                     mark[p] = True
                 else:
                     counters[4] += 1
-                    if not triangle_outside(planes, m, tris, j, tol):
+                    if keep_triangle(planes, m, tris, j, tol, exact):
                         mark[p] = True
