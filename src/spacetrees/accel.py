@@ -488,7 +488,7 @@ class Accelerator:
             scale = self._frustum_scale = max(float(np.abs(lo).max()), float(np.abs(hi).max()))
         scale = max(scale, float(np.abs(camera.eye).max()), 1e-300)
         unit = np.finfo(self.dtype).eps  # storage rounding of a vertex, relative
-        tol = 8.0 * float(unit) * scale
+        tol = 2.0 * float(unit) * scale  # > sqrt(3)/2 ulp: a rounded vertex moves a plane value by less
         mark = np.zeros(self.scene.n_triangles, bool)
         counters = np.zeros(N_COUNTERS, np.int64)
         if self.scene.n_triangles:

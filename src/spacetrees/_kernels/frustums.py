@@ -66,11 +66,11 @@ def classify_box(planes, mask, lox, loy, loz, hix, hiy, hiz, tol):
 
 
 @inline_kernel
-def keep_triangle(planes, mask, tris, j, tol, exact):
+def keep_triangle(planes, mask, tris, j, tol, exact, buf):
     """The leaf test of the culling walks: :func:`triangle_in_frustum` when ``exact``, else not
     :func:`triangle_outside`."""
     if exact:
-        return triangle_in_frustum(planes, mask, tris, j, tol)
+        return triangle_in_frustum(planes, mask, tris, j, tol, buf)
     return not triangle_outside(planes, mask, tris, j, tol)
 
 
@@ -97,22 +97,28 @@ def triangle_outside(planes, mask, tris, j, tol):
 
 
 @inline_kernel
-def triangle_in_frustum(planes, mask, tris, j, tol):
+def clip_scratch(planes):
+    """Scratch rows for :func:`triangle_in_frustum` (allocated once per walk, not per triangle)."""
+    return np.empty((7, planes.shape[0] + 4))
+
+
+@inline_kernel
+def triangle_in_frustum(planes, mask, tris, j, tol, buf):
     """Exact test: does triangle ``j`` of ``tris`` meet the closed convex set of the planes in ``mask``,
     each moved out by ``tol``?
 
     The triangle is clipped by each plane in turn (Sutherland and Hodgman, "Reentrant polygon
     clipping", CACM 17(1), 1974); it meets the set when something (a polygon, a segment or a point) is
     left. With ``tol = 0`` and every plane this is the brute-force reference of the culling walks.
+    ``buf`` is :func:`clip_scratch` (a convex polygon clipped by k planes has at most 3 + k vertices).
     """
-    cap = 3 + planes.shape[0] + 1
-    px = np.empty(cap)
-    py = np.empty(cap)
-    pz = np.empty(cap)
-    qx = np.empty(cap)
-    qy = np.empty(cap)
-    qz = np.empty(cap)
-    s = np.empty(cap)
+    px = buf[0]
+    py = buf[1]
+    pz = buf[2]
+    qx = buf[3]
+    qy = buf[4]
+    qz = buf[5]
+    s = buf[6]
     for q in range(3):
         px[q] = np.float64(tris[j, 3 * q])
         py[q] = np.float64(tris[j, 3 * q + 1])
@@ -173,11 +179,8 @@ def cull_triangles(planes, tris, prim_ids, tol, exact, mark, counters):
         Triangle tests are added to counter 4.
     """
     full = (np.int64(1) << planes.shape[0]) - 1
+    buf = clip_scratch(planes)
     for j in range(tris.shape[0]):
-        if exact:
-            keep = triangle_in_frustum(planes, full, tris, j, tol)
-        else:
-            keep = not triangle_outside(planes, full, tris, j, tol)
-        if keep:
+        if keep_triangle(planes, full, tris, j, tol, exact, buf):
             mark[prim_ids[j]] = True
     counters[4] += tris.shape[0]

@@ -7,7 +7,11 @@ from __future__ import annotations
 import numpy as np
 
 from .._config import kernel
-from .._kernels.frustums import INSIDE, OUTSIDE, classify_box, keep_triangle
+from .._kernels.frustums import OUTSIDE, classify_box, clip_scratch, keep_triangle
+from ._traverse import MAX_DEPTH
+
+#: Depth-first with up to four children pushed per row: at most 3 per level plus one.
+STACK = 4 * (MAX_DEPTH + 2)
 
 
 @kernel
@@ -32,14 +36,16 @@ def cull(root, nodes, refs, tris, prim_ids, planes, tol, exact, mark, counters):
         return
     W = nodes.shape[1] // 8
     full = (np.int64(1) << planes.shape[0]) - 1
+    buf = clip_scratch(planes)
     ans, mask = classify_box(planes, full, np.float64(root[0]), np.float64(root[1]), np.float64(root[2]),
                              np.float64(root[3]), np.float64(root[4]), np.float64(root[5]), tol)
     counters[ans] += 1
     if ans == OUTSIDE:
         return
-    # every row is pushed at most once, so the stack never holds more than all the rows
-    stack_row = np.empty(nodes.shape[0] + 1, np.int64)
-    stack_mask = np.empty(nodes.shape[0] + 1, np.int64)
+    # every row is pushed at most once, and rows are at most MAX_DEPTH deep (checked on build and load)
+    size = min(nodes.shape[0] + 1, STACK)
+    stack_row = np.empty(size, np.int64)
+    stack_mask = np.empty(size, np.int64)
     stack_row[0] = 0
     stack_mask[0] = mask
     sp = 1
@@ -69,7 +75,7 @@ def cull(root, nodes, refs, tris, prim_ids, planes, tol, exact, mark, counters):
                         mark[prim_ids[j]] = True
                     else:
                         counters[4] += 1
-                        if keep_triangle(planes, cm, tris, j, tol, exact):
+                        if keep_triangle(planes, cm, tris, j, tol, exact, buf):
                             mark[prim_ids[j]] = True
             else:
                 stack_row[sp] = index

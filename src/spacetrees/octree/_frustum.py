@@ -7,7 +7,11 @@ from __future__ import annotations
 import numpy as np
 
 from .._config import kernel
-from .._kernels.frustums import OUTSIDE, classify_box, keep_triangle
+from .._kernels.frustums import OUTSIDE, classify_box, clip_scratch, keep_triangle
+from ._traverse import MAX_DEPTH
+
+#: Depth-first with eight children pushed per cell: at most 7 per level plus the root's eight.
+STACK = 8 * (MAX_DEPTH + 2)
 
 
 @kernel
@@ -32,10 +36,12 @@ def cull(cube, nodes, leaf_ids, tris, prim_ids, planes, tol, exact, mark, counte
     if k == 0:
         return
     full = (np.int64(1) << planes.shape[0]) - 1
-    # every node is pushed at most once
-    s_node = np.empty(k + 1, np.int64)
-    s_mask = np.empty(k + 1, np.int64)
-    s_c = np.empty((k + 1, 4))
+    buf = clip_scratch(planes)
+    # every node is pushed at most once, and the depth is at most MAX_DEPTH (checked on build and load)
+    size = min(k + 1, STACK)
+    s_node = np.empty(size, np.int64)
+    s_mask = np.empty(size, np.int64)
+    s_c = np.empty((size, 4))
     s_node[0] = 0
     s_mask[0] = full
     s_c[0, 0] = cube[0]
@@ -77,5 +83,5 @@ def cull(cube, nodes, leaf_ids, tris, prim_ids, planes, tol, exact, mark, counte
                     mark[p] = True
                 else:
                     counters[4] += 1
-                    if keep_triangle(planes, m, tris, j, tol, exact):
+                    if keep_triangle(planes, m, tris, j, tol, exact, buf):
                         mark[p] = True
