@@ -16,22 +16,9 @@ STACK = 8 * (MAX_DEPTH + 2)
 
 @kernel
 def cull(cube, nodes, leaf_ids, tris, prim_ids, planes, tol, exact, mark, counters):
-    """Set ``mark[prim]`` for every triangle of the octree that may lie in the frustum ``planes``.
-
-    Parameters
-    ----------
-    cube, nodes, leaf_ids, tris, prim_ids
-        The :class:`~spacetrees.octree.OctreeLayout` arrays.
-    planes : (k, 4) float64
-        Inward planes ``n.x + d >= 0``.
-    tol : float
-        Absolute tolerance of the plane tests (conservative).
-    exact : bool
-        In partial leaves, clip each triangle by the straddled planes instead of the plane test.
-    mark : (n_scene_triangles,) bool
-    counters : (5,) int64
-        Added to: cells outside, inside, partial (tested), cells taken untested, triangle tests.
-    """
+    """:func:`spacetrees.bvh._frustum.cull` over the octree's implicit cells: ``mark[prim]`` for every
+    triangle that may lie in the frustum ``planes`` (same ``tol``, ``exact`` and ``counters``; a cell
+    answered inside is taken with its whole subtree, cells and all)."""
     k = nodes.shape[0]
     if k == 0:
         return

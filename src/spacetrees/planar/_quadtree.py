@@ -144,6 +144,23 @@ def build(items, square, leaf_size, max_depth, ref_cap):
 
 
 @inline_kernel
+def _push(s_node, s_sq, sp, node, cx, cy, h):
+    """Push ``node`` with its square ``cx, cy, h`` on the walk's stack; returns the new height."""
+    s_node[sp] = node
+    s_sq[sp, 0] = cx
+    s_sq[sp, 1] = cy
+    s_sq[sp, 2] = h
+    return sp + 1
+
+
+@inline_kernel
+def _pop(s_node, s_sq, sp):
+    """Pop the walk's stack: the new height, the node and its square ``cx, cy, h``."""
+    sp -= 1
+    return sp, s_node[sp], s_sq[sp, 0], s_sq[sp, 1], s_sq[sp, 2]
+
+
+@inline_kernel
 def _box_dist2(px, py, cx, cy, h):
     dx = max(abs(px - cx) - h, 0.0)
     dy = max(abs(py - cy) - h, 0.0)
@@ -168,15 +185,9 @@ def nearest(items, square, nodes, refs, queries, out_d, out_i, counters):
         tests = 0
         sp = 0
         if nodes.shape[0] > 0:
-            s_node[0] = 0
-            s_sq[0, 0] = square[0]
-            s_sq[0, 1] = square[1]
-            s_sq[0, 2] = square[2]
-            sp = 1
+            sp = _push(s_node, s_sq, 0, 0, square[0], square[1], square[2])
         while sp > 0:
-            sp -= 1
-            node = s_node[sp]
-            cx, cy, h = s_sq[sp, 0], s_sq[sp, 1], s_sq[sp, 2]
+            sp, node, cx, cy, h = _pop(s_node, s_sq, sp)
             if _box_dist2(px, py, cx, cy, h) > best:
                 continue
             visits += 1
@@ -200,11 +211,7 @@ def nearest(items, square, nodes, refs, queries, out_d, out_i, counters):
             for j in range(4):
                 # far children first: the diagonal one, then the two beside, then the near one
                 c = near ^ (3 if j == 0 else (1 if j == 1 else (2 if j == 2 else 0)))
-                s_node[sp] = a + c
-                s_sq[sp, 0] = cx + (q if c & 1 else -q)
-                s_sq[sp, 1] = cy + (q if c & 2 else -q)
-                s_sq[sp, 2] = q
-                sp += 1
+                sp = _push(s_node, s_sq, sp, a + c, cx + (q if c & 1 else -q), cy + (q if c & 2 else -q), q)
         out_d[i] = np.sqrt(best)
         out_i[i] = besti
         if counters.shape[0]:
@@ -220,16 +227,10 @@ def in_box(items, square, nodes, refs, x0, y0, x1, y1, mark):
         return 0
     s_node = np.empty(4 * 64 + 4, np.int64)
     s_sq = np.empty((4 * 64 + 4, 3))
-    s_node[0] = 0
-    s_sq[0, 0] = square[0]
-    s_sq[0, 1] = square[1]
-    s_sq[0, 2] = square[2]
-    sp = 1
+    sp = _push(s_node, s_sq, 0, 0, square[0], square[1], square[2])
     visits = 0
     while sp > 0:
-        sp -= 1
-        node = s_node[sp]
-        cx, cy, h = s_sq[sp, 0], s_sq[sp, 1], s_sq[sp, 2]
+        sp, node, cx, cy, h = _pop(s_node, s_sq, sp)
         if cx + h < x0 or cx - h > x1 or cy + h < y0 or cy - h > y1:
             continue
         visits += 1
@@ -242,9 +243,5 @@ def in_box(items, square, nodes, refs, x0, y0, x1, y1, mark):
             continue
         q = 0.5 * h
         for c in range(4):
-            s_node[sp] = a + c
-            s_sq[sp, 0] = cx + (q if c & 1 else -q)
-            s_sq[sp, 1] = cy + (q if c & 2 else -q)
-            s_sq[sp, 2] = q
-            sp += 1
+            sp = _push(s_node, s_sq, sp, a + c, cx + (q if c & 1 else -q), cy + (q if c & 2 else -q), q)
     return visits
