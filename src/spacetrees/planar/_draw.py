@@ -155,7 +155,7 @@ def picture(points, segments, structure="quadtree", size=(512, 512), leaf_size=4
         ax.add_collection(LineCollection(segments, colors="black", linewidths=2 * lw))
     if len(points):
         ax.scatter(points[:, 0], points[:, 1], s=max(1.0, size[1] / 80), c="crimson", linewidths=0, zorder=3)
-    _legend(fig, cm.ScalarMappable(norm=norm, cmap=cmap), label, size[1])
+    _legend(fig, cm.ScalarMappable(norm=norm, cmap=cmap), label, size[1], integer=True)
     return _to_array(fig)
 
 

@@ -29,16 +29,21 @@ def _to_array(fig):
     return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
-def _legend(fig, mappable, label, height):
-    """A small horizontal colour bar with its label, inset at the bottom right."""
+def _legend(fig, mappable, label, height, integer=False):
+    """A small horizontal colour bar with its label, inset at the bottom right (integer ticks for
+    levels)."""
     from matplotlib.patches import Rectangle
+    from matplotlib.ticker import MaxNLocator
 
     size = max(3.0, min(9.0, height / 40))
     ax = fig.axes[0]
-    ax.add_patch(Rectangle((0.5, 0.0), 0.5, 0.2, transform=ax.transAxes, facecolor="black", alpha=0.6,
+    ax.add_patch(Rectangle((0.5, 0.0), 0.5, 0.16, transform=ax.transAxes, facecolor="black", alpha=0.6,
                            edgecolor="none", zorder=10))
-    cax = fig.add_axes((0.54, 0.07, 0.42, 0.035))
+    cax = fig.add_axes((0.54, 0.05, 0.42, 0.03))
     bar = fig.colorbar(mappable, cax=cax, orientation="horizontal")
+    if integer:
+        bar.locator = MaxNLocator(integer=True, nbins=4)
+        bar.update_ticks()
     bar.ax.tick_params(labelsize=size, colors="white", length=2, pad=1)
     bar.ax.xaxis.set_label_position("top")
     bar.set_label(label, fontsize=size, color="white", labelpad=1)
@@ -124,7 +129,7 @@ def structure_picture(accel, camera, max_level=None, max_boxes=20000):
     if len(p2):
         lw = max(0.3, min(1.0, camera.height / 400))
         ax.add_collection(LineCollection(p2, colors=cmap(norm(level[idx])), linewidths=lw, alpha=0.8))
-    _legend(fig, cm.ScalarMappable(norm=norm, cmap=cmap), f"{accel.NAME}: {label}", camera.height)
+    _legend(fig, cm.ScalarMappable(norm=norm, cmap=cmap), f"{accel.NAME}: {label}", camera.height, integer=True)
     return _to_array(fig)
 
 
@@ -152,11 +157,13 @@ def heatmap_picture(accel, camera, counter="nodes"):
     _, stats = accel.intersect(o, d, stats=True)
     values = getattr(stats, counter).reshape(camera.height, camera.width)
     fig, ax = _figure(camera.width, camera.height)
-    top = max(int(values.max()), 1)
+    # the colour scale ends at the 99.5th percentile, so that a few outlier pixels do not darken the rest
+    top = max(float(np.percentile(values, 99.5)), 1.0)
     norm = colors.Normalize(vmin=0, vmax=top)
     im = ax.imshow(values, cmap="inferno", norm=norm, extent=(0, camera.width, camera.height, 0), interpolation="nearest")
     what = "nodes visited" if counter == "nodes" else "triangle tests"
-    _legend(fig, im, f"{accel.NAME}: {what} per ray (mean {values.mean():.1f})", camera.height)
+    more = f", max {int(values.max())}" if values.max() > top else ""
+    _legend(fig, im, f"{accel.NAME}: {what} per ray (mean {values.mean():.1f}{more})", camera.height)
     return _to_array(fig), values
 
 

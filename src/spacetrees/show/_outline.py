@@ -3,7 +3,7 @@ grid level), read from the structure's layout arrays.
 
 * ``bvh``: the boxes of the nodes, per level of the (4-wide) tree;
 * ``octree``: the cells that hold triangles (leaves), by depth;
-* ``grid``: the occupied cells; ``nested_grid``: every grid's box by level and the occupied cells of
+* ``grid``: the occupied cells, coloured by the triangles they list; ``nested_grid``: every grid's box by level and the occupied cells of
   each grid at its level;
 * ``kdtree``: each split as the rectangle where its plane cuts its node's box, by depth;
 * ``bsp``: each node's plane clipped to its cell (the root box cut by the half-spaces of its
@@ -134,17 +134,22 @@ def _grid(accel, max_level, max_boxes):
             level_of[-2 - int(cells[child])] = level_of[g] + 1
         if max_level is not None and level_of[g] > max_level:
             continue
-        boxes.append(L.grid_box[g][None])
-        levels.append([level_of[g]])
         occ = np.flatnonzero(cells >= 0)
         i, j, k = occ % nx, (occ // nx) % ny, occ // (nx * ny)
         clo = lo + np.stack([i, j, k], 1) * cs
+        if n_grids == 1:  # one level: colour the occupied cells by the triangles they list instead
+            r = cells[occ].astype(np.int64)
+            boxes.append(np.concatenate([clo, clo + cs], 1))
+            levels.append((L.list_start[r + 1] - L.list_start[r]).astype(np.int64))
+            continue
+        boxes.append(L.grid_box[g][None])
+        levels.append([level_of[g]])
         boxes.append(np.concatenate([clo, clo + cs], 1))
         levels.append(np.full(len(occ), level_of[g]))
     boxes = np.concatenate(boxes) if boxes else np.zeros((0, 6))
     lev = np.concatenate(levels).astype(np.int64) if levels else np.zeros(0, np.int64)
     boxes, lev = _cap(boxes, lev, max_boxes)
-    return box_segments(boxes), np.repeat(lev, 12), "grid level" if n_grids > 1 else "occupied cells"
+    return box_segments(boxes), np.repeat(lev, 12), "grid level" if n_grids > 1 else "triangles per occupied cell"
 
 
 def _kdtree(accel, max_level, max_boxes):
