@@ -215,7 +215,7 @@ def write_report(scene, path, structures=None, size=(320, 240), title=None, benc
             f'<p class="note">{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; '
             f"{html.escape(str(info.get('cpu_model', info.get('cpu'))))}, {info.get('cores')} cores, "
             f"{info.get('threads')} Numba threads; load {', '.join(f'{x:.2f}' for x in os.getloadavg())}; "
-            f"{scene.n_triangles:,} triangles, {len(scene.names)} geometries; camera rays {size[0]}x{size[1]}</p>",
+            f"{scene.n_triangles:,} triangles, {len(scene.names)} geometr{'y' if len(scene.names) == 1 else 'ies'}; camera rays {size[0]}x{size[1]}</p>",
             "<h2>Structures on this scene</h2>", _table_html(rows, threads)]
     if skipped:
         body.append(f'<p class="note">not built here (slow on {scene.n_triangles:,} triangles; name them to include them): '
@@ -227,7 +227,9 @@ def write_report(scene, path, structures=None, size=(320, 240), title=None, benc
         images += body[-1].count("<img")
     body.append("<h2>How each structure divides space</h2>")
     for name, accel in built.items():
-        body.append(_img(png_data_uri(structure_picture(accel, cam)), f"{name}: {accel.info().get('nodes', '')} nodes"))
+        info = accel.info()
+        size_note = ", ".join(f"{info[k]:,} {k}" for k in ("nodes", "cells", "leaves", "depth") if isinstance(info.get(k), int))
+        body.append(_img(png_data_uri(structure_picture(accel, cam)), f"{name}: {size_note}" if size_note else name))
         images += 1
     for counter in heatmaps:
         body.append(f"<h2>Heat map: {'nodes visited' if counter == 'nodes' else 'triangle tests'} per pixel</h2>")

@@ -162,8 +162,8 @@ def heatmap_picture(accel, camera, counter="nodes"):
     norm = colors.Normalize(vmin=0, vmax=top)
     im = ax.imshow(values, cmap="inferno", norm=norm, extent=(0, camera.width, camera.height, 0), interpolation="nearest")
     what = "nodes visited" if counter == "nodes" else "triangle tests"
-    more = f", max {int(values.max())}" if values.max() > top else ""
-    _legend(fig, im, f"{accel.NAME}: {what} per ray (mean {values.mean():.1f}{more})", camera.height)
+    clip = " (scale clipped)" if values.max() > top else ""
+    _legend(fig, im, f"{accel.NAME}: {what} per ray{clip}", camera.height)
     return _to_array(fig), values
 
 
