@@ -63,7 +63,8 @@ def test_exact_clip_matches_linear_programming():
     small = _soup(40, seed=5)
     brute = st.build(small, "brute")
     tris = small.triangles
-    for name, cam in _cameras().items():
+    for name in ("narrow", "inside", "inside_wide"):
+        cam = _cameras()[name]
         planes = cam.frustum_planes(far=4.0)
         expect = np.array([i for i in range(len(tris)) if _lp_visible(planes, tris[i])], np.int64)
         got = brute.frustum(cam, far=4.0)

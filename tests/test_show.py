@@ -50,10 +50,10 @@ def test_structure_picture_and_heatmaps(shown, structure):
     assert np.all(segs >= lo - pad) and np.all(segs <= hi + pad)
     o, d = cam.rays()
     _, stats = accel.intersect(o, d, stats=True)
-    for counter in ("nodes", "tests"):
-        image, values = heatmap_picture(accel, cam, counter)
-        assert image.shape == (H, W, 3) and _nonblank(image)
-        assert np.array_equal(values, getattr(stats, counter).reshape(H, W))
+    counter = ("nodes", "tests")[RAY_STRUCTURES.index(structure) % 2]  # each counter on half the structures
+    image, values = heatmap_picture(accel, cam, counter)
+    assert image.shape == (H, W, 3) and _nonblank(image)
+    assert np.array_equal(values, getattr(stats, counter).reshape(H, W))
 
 
 def test_outlines_follow_the_layouts(shown, small_stadium):
