@@ -215,7 +215,8 @@ def write_report(scene, path, structures=None, size=(320, 240), title=None, benc
             f'<p class="note">{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; '
             f"{html.escape(str(info.get('cpu_model', info.get('cpu'))))}, {info.get('cores')} cores, "
             f"{info.get('threads')} Numba threads; load {', '.join(f'{x:.2f}' for x in os.getloadavg())}; "
-            f"{scene.n_triangles:,} triangles, {len(scene.names)} geometr{'y' if len(scene.names) == 1 else 'ies'}; camera rays {size[0]}x{size[1]}</p>",
+            f"{scene.n_triangles:,} triangles, {len(scene.names)} geometr{'y' if len(scene.names) == 1 else 'ies'}; "
+            f"camera rays {size[0]}x{size[1]}</p>",
             "<h2>Structures on this scene</h2>", _table_html(rows, threads)]
     if skipped:
         body.append(f'<p class="note">not built here (slow on {scene.n_triangles:,} triangles; name them to include them): '

@@ -3,8 +3,8 @@ grid level), read from the structure's layout arrays.
 
 * ``bvh``: the boxes of the nodes, per level of the (4-wide) tree;
 * ``octree``: the cells that hold triangles (leaves), by depth;
-* ``grid``: the occupied cells, coloured by the triangles they list; ``nested_grid``: every grid's box by level and the occupied cells of
-  each grid at its level;
+* ``grid``: the occupied cells, coloured by the triangles they list; ``nested_grid``: every grid's box
+  by level and the occupied cells of each grid at its level;
 * ``kdtree``: each split as the rectangle where its plane cuts its node's box, by depth;
 * ``bsp``: each node's plane clipped to its cell (the root box cut by the half-spaces of its
   ancestors), by depth;
