@@ -53,8 +53,9 @@ def test_page_is_self_contained(report):
 
 def test_report_command(tmp_path):
     out = tmp_path / "r.html"
-    assert main(["report", "cornell", "-o", str(out), "--structures", "bvh", "--size", "64x48", "--repeats", "1"]) == 0
-    assert len(_images(out.read_text())) == 1 + 1 + 2 + 4
+    assert main(["report", "cornell", "-o", str(out), "--structures", "bvh", "--size", "64x48", "--repeats", "1",
+                 "--no-planar"]) == 0
+    assert len(_images(out.read_text())) == 1 + 1 + 2
     assert main(["report", "cornell", "-o", str(out), "--structures", "nope"]) == 2
 
 

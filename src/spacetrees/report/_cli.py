@@ -10,7 +10,7 @@ def _cmd_report(args):
     scene = scene_arg(args.mesh)
     structures = args.structures.split(",") if args.structures else None
     out = write_report(scene, args.output, structures, args.size, title=f"spacetrees report: {args.mesh}",
-                       bench=args.bench, repeats=args.repeats, threads=args.threads)
+                       bench=args.bench, repeats=args.repeats, threads=args.threads, planar=args.planar)
     print(f"wrote {args.output}: {len(out['rows'])} structures, {out['images']} images"
           + (f" (not built: {', '.join(out['skipped'])})" if out["skipped"] else ""))
     for r in out["rows"]:
@@ -29,4 +29,5 @@ def add_commands(subparsers):
     p.add_argument("--bench", default=None, help="a 'spacetrees bench' results folder or bench.json to include")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--no-planar", dest="planar", action="store_false", help="leave out the 2-D teaching pictures")
     p.set_defaults(func=_cmd_report)
