@@ -9,7 +9,7 @@ import pytest
 
 import spacetrees as st
 
-MODULES = ["spacetrees", "spacetrees.accel", "spacetrees.scene", "spacetrees.camera", "spacetrees.demo",
+MODULES = ["spacetrees", "spacetrees.accel", "spacetrees.scene", "spacetrees.camera", "spacetrees.demo", "spacetrees.planar",
            "spacetrees.render"]
 
 
