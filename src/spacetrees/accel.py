@@ -143,6 +143,27 @@ class RefitStats(NamedTuple):
 #: Rule of ``refit(..., rebuild="auto")``: rebuild when the refitted tree's SAH cost exceeds this
 #: multiple of the cost the tree had when it was last built.
 REBUILD_RATIO = 1.5
+class FrustumStats(NamedTuple):
+    """Work of one view-frustum query (:meth:`Accelerator.frustum`).
+
+    outside, inside, partial : int
+        Nodes (boxes or cells) whose test answered outside (skipped), inside (subtree taken without
+        further tests) or partial (recursed into with the straddled planes only).
+    taken : int
+        Nodes inside a subtree answered inside, taken without a test.
+    tests : int
+        Triangle/frustum tests.
+
+    outside: int
+    inside: int
+    partial: int
+    taken: int
+    tests: int
+
+    @property
+    def nodes(self):
+        """Nodes tested (outside + inside + partial)."""
+        return self.outside + self.inside + self.partial
 
 
 #: The structure registry: name -> ``"module:Class"``, imported on first use (so that this module never
@@ -529,6 +550,75 @@ class Accelerator:
     def _refit(self, scene):  # pragma: no cover - structures that refit override it
         """Refit the structure to ``scene`` in place; return ``(done, reason)``."""
         return False, f"{self.NAME} cannot refit"
+    def frustum(self, camera, geoms=False, *, near=0.0, far=np.inf, exact=True, stats=False):
+        """Triangles that may be visible from ``camera``: hierarchical view-frustum culling.
+
+        The structure's tree is walked from the root with a bit mask of the frustum planes still to
+        test; each node's box is answered *outside* (behind one plane: skipped), *inside* (in front of
+        every active plane: the whole subtree is taken without further tests) or *partial* (recursed
+        into, the children inheriting only the planes the box straddles). In a partial leaf each
+        triangle is clipped by the straddled planes (``exact``, the default) or dropped only when all
+        three vertices lie behind one of them. The result is a conservative superset of the
+        triangles that meet the frustum: every test carries the storage precision's rounding as
+        tolerance (planes moved out by it), so no triangle that meets the frustum is missed, and
+        octree leaves test only the planes their cell straddles.
+
+        camera : spacetrees.Camera
+            Its pyramid: four side planes and the ``near`` plane (through the eye by default).
+        geoms : bool
+            Also return the sorted ids of the geometries (objects) of those triangles.
+        near, far : float
+            Distances along the view axis bounding the frustum (``far = inf``: no far plane).
+        exact : bool
+            Clip each triangle of a partial leaf by the straddled planes (Sutherland-Hodgman);
+            ``False``: the cheaper vertex/plane test, which keeps triangles that straddle a corner of
+            the frustum without meeting it. ``brute`` tests every triangle this way.
+        stats : bool
+            Also return :class:`FrustumStats` (nodes per answer, triangle tests).
+
+        tris : (k,) int64
+            Sorted scene triangle ids (degenerate triangles are never returned).
+        geom_ids : (g,) int64
+            Sorted geometry ids, when ``geoms``.
+        stats : FrustumStats
+            When ``stats``.
+
+        >>> cam = st.Camera((0.0, -0.9, 0.0), (0.0, 0.0, 0.0), fov=30, width=64, height=48)
+        >>> tris, objects = accel.frustum(cam, geoms=True)
+        >>> bool(0 < len(tris) < scene.n_triangles), tris.dtype.name
+        (True, 'int64')
+        >>> st.structures("frustum")
+        ['brute', 'bvh', 'octree']
+        from .camera import Camera
+        from ._kernels.frustums import N_COUNTERS
+
+        if not isinstance(camera, Camera):
+            raise TypeError(f"camera must be a spacetrees.Camera, got {type(camera).__name__}")
+        if not self.supports("frustum"):
+            raise ValueError(f"structure {self.NAME!r} does not answer frustum queries; "
+                             f"use one of {structures('frustum')}")
+        planes = camera.frustum_planes(near, far)
+        scale = getattr(self, "_frustum_scale", None)
+        if scale is None:  # the scene's bounds cost a pass over the vertices: once per structure
+            lo, hi = self.scene.bounds if self.scene.n_triangles else (np.zeros(3), np.zeros(3))
+            scale = self._frustum_scale = max(float(np.abs(lo).max()), float(np.abs(hi).max()))
+        scale = max(scale, float(np.abs(camera.eye).max()), 1e-300)
+        unit = np.finfo(self.dtype).eps  # storage rounding of a vertex, relative
+        tol = 2.0 * float(unit) * scale  # > sqrt(3)/2 ulp: a rounded vertex moves a plane value by less
+        mark = np.zeros(self.scene.n_triangles, bool)
+        counters = np.zeros(N_COUNTERS, np.int64)
+        if self.scene.n_triangles:
+            self._frustum_cull(planes, tol, bool(exact), mark, counters)
+        out = np.flatnonzero(mark).astype(np.int64)
+        result = [out]
+        if geoms:
+            result.append(np.unique(self.scene.geom[out]).astype(np.int64))
+        if stats:
+            result.append(FrustumStats(*(int(c) for c in counters)))
+        return result[0] if len(result) == 1 else tuple(result)
+
+    def _frustum_cull(self, planes, tol, exact, mark, counters):  # pragma: no cover - structures override
+        raise NotImplementedError
 
     # ------------------------------------------------------------------ helpers
     def _query(self, mode, origins, directions, tmin, tmax, stats, threads):
