@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import _config
-from ._validate import check_dtype, check_options
+from ._validate import as_float_array, check_dtype, check_float, check_options
 from ._kernels.hits import package_hits
 from ._kernels.queries import ANY, CLOSEST, COUNT, FILL, no_outputs
 from ._kernels.rays import prepare_rays
@@ -55,6 +55,29 @@ class Hits(NamedTuple):
     def hit(self):
         """(...) bool: where a ray hit something."""
         return self.prim >= 0
+
+
+class ClosestPoints(NamedTuple):
+    """Closest points of the mesh to a batch of query points of shape ``(...)``; unpacks as
+    ``points, distance, prim, u, v``.
+
+    Attributes
+    ----------
+    points : (..., 3) float64
+        Closest point on the mesh (NaN where nothing lies within ``max_distance``).
+    distance : (...) float64
+        Euclidean distance to it (``inf`` where nothing lies within ``max_distance``).
+    prim : (...) int64
+        Scene triangle holding it, ``-1`` for none; among equally near triangles the smallest id.
+    u, v : (...) float64
+        Its barycentrics on that triangle: ``point = (1-u-v)*v0 + u*v1 + v*v2`` (0 for none).
+    """
+
+    points: np.ndarray
+    distance: np.ndarray
+    prim: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
 
 
 class AllHits(NamedTuple):
@@ -111,6 +134,13 @@ STRUCTURES = {
 
 #: Queries every ray accelerator answers; structures declare extra ones in ``CAPABILITIES``.
 RAY_QUERIES = frozenset({"intersect", "occluded", "count", "intersect_all"})
+#: Point queries (:meth:`Accelerator.closest_point`, :meth:`~Accelerator.distance`): a structure that
+#: declares them has a ``point_kernels`` module with ``closest(accel, P, r2, out_d, out_prim, out_u,
+#: out_v, out_q)``.
+POINT_QUERIES = frozenset({"closest_point", "distance"})
+#: Inside/outside queries (:meth:`Accelerator.contains`, :meth:`~Accelerator.signed_distance`): the
+#: ``point_kernels`` module also has ``winding(accel, P, out_w, exact)``.
+INSIDE_QUERIES = frozenset({"contains", "signed_distance", "winding_number"})
 
 _CLASSES: dict[str, type] = {}
 
@@ -398,6 +428,133 @@ class Accelerator:
                     _config.set_threads(previous)
         return out.reshape(shape)
 
+    # ------------------------------------------------------------------ point queries
+    #: Module with the structure's point kernels (see :data:`POINT_QUERIES`), or None.
+    point_kernels = None
+    #: Winding numbers in ``(LOW, HIGH)`` from the hierarchical approximation are recomputed exactly.
+    _WINDING_BAND = (0.2, 0.8)
+
+    def _points(self, points, capability):
+        if not self.supports(capability):
+            able = ", ".join(structures(capability))
+            raise TypeError(f"structure {self.NAME!r} does not answer {capability}(); structures that do: {able}")
+        P = as_float_array(points, "points", last_dim=3)
+        return np.ascontiguousarray(P.reshape(-1, 3)), P.shape[:-1]
+
+    def closest_point(self, points, max_distance=np.inf, *, threads=None):
+        """Closest point of the mesh to each query point (exact point/triangle distance, float64).
+
+        Parameters
+        ----------
+        points : (..., 3) float
+            Query points (finite; NaN/inf is a ``ValueError`` naming ``points``).
+        max_distance : float
+            Search radius (closed): points with no triangle within it get the sentinels below, and
+            the walk is pruned by it (faster).
+        threads : int, optional
+            Numba threads for this query (default: all).
+
+        Returns
+        -------
+        ClosestPoints
+            ``(points, distance, prim, u, v)``: ``(..., 3)`` closest points, ``(...)`` distances,
+            triangle ids and barycentrics; ``nan``, ``inf``, ``-1``, ``0``, ``0`` where nothing lies
+            within ``max_distance``.
+
+        Examples
+        --------
+        >>> import spacetrees as st
+        >>> accel = st.build(st.demo_scene("cornell"), "bvh", dtype="float64")
+        >>> near = accel.closest_point([[0.3, 0.1, 0.2]])
+        >>> near.points.round(6).tolist(), near.distance.round(6).tolist()
+        ([[0.3, 0.1, 0.0]], [0.2])
+        """
+        P, shape = self._points(points, "closest_point")
+        r = check_float("max_distance", max_distance, 0.0) if max_distance != np.inf else np.inf
+        n = len(P)
+        d = np.empty(n)
+        prim = np.empty(n, np.int64)
+        u = np.empty(n)
+        v = np.empty(n)
+        q = np.empty((n, 3))
+        if n:
+            previous = _config.set_threads(threads)
+            try:
+                self.point_kernels.closest(self, P, r * r, d, prim, u, v, q)
+            finally:
+                if threads is not None:
+                    _config.set_threads(previous)
+        return ClosestPoints(q.reshape(shape + (3,)), d.reshape(shape), prim.reshape(shape), u.reshape(shape),
+                             v.reshape(shape))
+
+    def distance(self, points, max_distance=np.inf, *, threads=None):
+        """Unsigned distance from each point to the mesh: ``(...)`` float64 (``inf`` beyond
+        ``max_distance``); see :meth:`closest_point`."""
+        return self.closest_point(points, max_distance, threads=threads).distance
+
+    def winding_number(self, points, *, exact=False, threads=None):
+        """Generalized winding number of the mesh at each point (Jacobson et al. 2013): 1 inside a
+        closed outward-oriented mesh, 0 outside, fractional near holes of an open one.
+
+        The BVH evaluates it hierarchically (Barill et al. 2018, first order, ``beta = 2``) and
+        recomputes exactly (every triangle's solid angle) the points whose approximate value lies
+        within 0.3 of 1/2, so its rounding to 0 or 1 is the exact sum's; ``exact=True`` sums every
+        solid angle for all points. Returns ``(...)`` float64.
+        """
+        P, shape = self._points(points, "winding_number")
+        w = np.empty(len(P))
+        if len(P):
+            previous = _config.set_threads(threads)
+            try:
+                self.point_kernels.winding(self, P, w, exact)
+                lo, hi = self._WINDING_BAND
+                unsure = np.flatnonzero((w > lo) & (w < hi)) if not exact else np.empty(0, np.int64)
+                if len(unsure):
+                    again = np.empty(len(unsure))
+                    self.point_kernels.winding(self, np.ascontiguousarray(P[unsure]), again, True)
+                    w[unsure] = again
+            finally:
+                if threads is not None:
+                    _config.set_threads(previous)
+        return w.reshape(shape)
+
+    def contains(self, points, *, threads=None):
+        """Whether each point lies inside the mesh: winding number > 1/2 (see :meth:`winding_number`).
+
+        Meant for closed (watertight) meshes; on an open mesh the winding number still gives a
+        sensible answer away from the holes, and a ``UserWarning`` says the mesh is not closed.
+        Returns ``(...)`` bool.
+
+        Examples
+        --------
+        >>> import spacetrees as st
+        >>> accel = st.build(st.demo_scene("sphere"), "bvh")
+        >>> accel.contains([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]]).tolist()
+        [True, False]
+        """
+        self._warn_open()
+        return self.winding_number(points, threads=threads) > 0.5
+
+    def signed_distance(self, points, *, threads=None):
+        """Signed distance to the mesh: ``(...)`` float64, **negative inside**, positive outside (the
+        usual signed distance field convention; ``trimesh.proximity.signed_distance`` and
+        :func:`spacetrees.compat.trimesh.signed_distance` use the opposite sign). The magnitude is
+        :meth:`distance`, the sign :meth:`contains`'s."""
+        self._warn_open()
+        d = self.closest_point(points, threads=threads).distance
+        inside = self.winding_number(points, threads=threads) > 0.5
+        return np.where(inside, -d, d)
+
+    def _warn_open(self):
+        closed = getattr(self, "_closed", None)
+        if closed is None:
+            closed = self._closed = _is_closed(self.scene.faces)
+        if not closed:
+            import warnings
+
+            warnings.warn("the mesh is not closed (some edge is not shared by exactly two triangles): inside/outside "
+                          "is the winding number's guess near its holes", UserWarning, stacklevel=3)
+
     # ------------------------------------------------------------------ helpers
     def _query(self, mode, origins, directions, tmin, tmax, stats, threads):
         """Run a per-ray query (``CLOSEST``, ``ANY`` or ``COUNT``) over validated rays; returns the
@@ -552,3 +709,17 @@ def load_structure(path):
     except KeyError as exc:
         raise ValueError(f"{path!r} is corrupt: missing array {exc}") from None
     return cls._from_saved(scene, meta["options"], layout, meta.get("build_seconds", float("nan")))
+
+
+def _is_closed(faces):
+    """True when every edge of ``faces`` is used by exactly two triangles, once in each direction."""
+    if len(faces) == 0:
+        return False
+    f = np.asarray(faces, np.int64)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    key = e[:, 0] * (int(f.max()) + 1) + e[:, 1]
+    rev = e[:, 1] * (int(f.max()) + 1) + e[:, 0]
+    key.sort()
+    if len(np.unique(key)) != len(key):
+        return False
+    return bool(np.array_equal(key, np.sort(rev)))

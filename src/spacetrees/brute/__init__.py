@@ -6,9 +6,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..accel import Accelerator
+from ..accel import Accelerator, INSIDE_QUERIES, POINT_QUERIES, RAY_QUERIES
 from .._kernels.triangles import triangle_arrays
-from . import _traverse
+from . import _points, _traverse
 
 
 class BruteLayout(NamedTuple):
@@ -27,6 +27,9 @@ class Brute(Accelerator):
     """Test every ray against every triangle (O(n·m)); exact reference for the other structures."""
 
     NAME = "brute"
+    #: Point queries through :mod:`._points` (closest point, distance, winding number).
+    CAPABILITIES = RAY_QUERIES | POINT_QUERIES | INSIDE_QUERIES
+    point_kernels = _points
     OPTIONS = {"dtype": "float64"}
     Layout = BruteLayout
     kernels = _traverse

@@ -6,10 +6,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..accel import Accelerator
+from ..accel import Accelerator, INSIDE_QUERIES, POINT_QUERIES, RAY_QUERIES
 from .._kernels.triangles import triangle_boxes, valid_triangles
 from .._validate import check_choice, check_cost_split, check_int
-from . import _build, _traverse
+from . import _build, _points, _traverse
 
 
 class BVHLayout(NamedTuple):
@@ -60,6 +60,9 @@ class BVH(Accelerator):
     """
 
     NAME = "bvh"
+    #: Point queries through :mod:`._points` (closest point, distance, winding number).
+    CAPABILITIES = RAY_QUERIES | POINT_QUERIES | INSIDE_QUERIES
+    point_kernels = _points
     #: 2: rows store the child boxes plane-major (structure of arrays); 1 (slot-major) files are refused.
     LAYOUT_VERSION = 2
     OPTIONS = {

@@ -12,10 +12,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..accel import Accelerator
+from ..accel import Accelerator, POINT_QUERIES, RAY_QUERIES
 from .._kernels.triangles import valid_triangles
 from .._validate import check_float, check_int
-from . import _build, _traverse
+from . import _build, _points, _traverse
 
 #: Default cells per triangle, chosen from ``benchmarks/grid_resolution.py``: with cell bounds the
 #: rays/s curve is flat on ``uniform`` from 0.25 to 4 cells per triangle (0.74-0.84x the BVH, camera
@@ -225,6 +225,9 @@ class Grid(_GridBase):
     """
 
     NAME = "grid"
+    #: Point queries through :mod:`._points` (closest point, distance).
+    CAPABILITIES = RAY_QUERIES | POINT_QUERIES
+    point_kernels = _points
     DEFAULT_DENSITY = DEFAULT_DENSITY
     OPTIONS = {"resolution": None, "density": None, "max_cells": DEFAULT_MAX_CELLS, "mailbox": 64,
                "dtype": "float32"}

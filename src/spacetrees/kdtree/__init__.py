@@ -6,10 +6,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..accel import Accelerator
+from ..accel import Accelerator, POINT_QUERIES, RAY_QUERIES
 from .._kernels.triangles import triangle_boxes, valid_triangles
 from .._validate import check_cost_split, check_float, check_int
-from . import _build, _traverse
+from . import _build, _points, _traverse
 
 #: Largest accepted ``max_depth`` (the traversal stack holds ``STACK_SIZE`` entries, one per level).
 MAX_DEPTH = _traverse.STACK_SIZE - 8
@@ -76,6 +76,9 @@ class KDTree(Accelerator):
     """
 
     NAME = "kdtree"
+    #: Point queries through :mod:`._points` (closest point, distance).
+    CAPABILITIES = RAY_QUERIES | POINT_QUERIES
+    point_kernels = _points
     LAYOUT_VERSION = 3
     OPTIONS = {
         "method": "sah", "max_depth": None, "max_leaf_size": 8, "traversal_cost": 1.0,

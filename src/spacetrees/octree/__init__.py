@@ -6,10 +6,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..accel import Accelerator
+from ..accel import Accelerator, POINT_QUERIES, RAY_QUERIES
 from .._kernels.triangles import triangle_boxes, valid_triangles
 from .._validate import check_int
-from . import _build, _traverse
+from . import _build, _points, _traverse
 
 #: Largest accepted ``max_depth`` (the traversal stack holds three entries per level).
 MAX_DEPTH = _traverse.MAX_DEPTH
@@ -61,6 +61,9 @@ class Octree(Accelerator):
     """
 
     NAME = "octree"
+    #: Point queries through :mod:`._points` (closest point, distance).
+    CAPABILITIES = RAY_QUERIES | POINT_QUERIES
+    point_kernels = _points
     OPTIONS = {"max_leaf_size": 8, "max_depth": 16, "dtype": "float32"}
     Layout = OctreeLayout
     kernels = _traverse
