@@ -25,6 +25,8 @@ from ._kernels.triangles import prim_blocks, triangle_arrays
 from .scene import Scene
 
 FORMAT_VERSION = 1
+#: Point queries of at least this many points are answered in Morton order (then put back in order).
+_MORTON_MIN = 4096
 
 
 class Hits(NamedTuple):
@@ -478,12 +480,22 @@ class Accelerator:
         v = np.empty(n)
         q = np.empty((n, 3))
         if n:
+            order = None
+            if n >= _MORTON_MIN:  # nearby points in turn: they share nodes in cache and warm-start each other
+                from .neighbors._build import morton_order
+
+                order = morton_order(P, P.min(axis=0), P.max(axis=0))
+                P = np.ascontiguousarray(P[order])
             previous = _config.set_threads(threads)
             try:
                 self.point_kernels.closest(self, P, r * r, d, prim, u, v, q)
             finally:
                 if threads is not None:
                     _config.set_threads(previous)
+            if order is not None:
+                back = np.empty_like(order)
+                back[order] = np.arange(n)
+                d, prim, u, v, q = d[back], prim[back], u[back], v[back], q[back]
         return ClosestPoints(q.reshape(shape + (3,)), d.reshape(shape), prim.reshape(shape), u.reshape(shape),
                              v.reshape(shape))
 

@@ -39,6 +39,7 @@ def _closest(root, nodes, refs, tris, prim_ids, P, r2, out_d, out_prim, out_u, o
         stack_d = np.empty(STACK_SIZE + W)
         sd = np.empty(W)
         ss = np.empty(W, np.int64)
+        warm = -1
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
             px = P[i, 0]
             py = P[i, 1]
@@ -49,6 +50,10 @@ def _closest(root, nodes, refs, tris, prim_ids, P, r2, out_d, out_prim, out_u, o
             bu = 0.0
             bv = 0.0
             sp = 0
+            if warm >= 0:  # the previous point's triangle bounds the distance (points come in Morton order)
+                d2, u, v = closest_on_triangle(tris, warm, px, py, pz)
+                if closer_point(d2, prim_ids[warm], best_d2, best_p):
+                    best_d2, best_p, best_j, bu, bv = d2, prim_ids[warm], warm, u, v
             if rows > 0:
                 stack_r[0] = 0
                 stack_d[0] = box_dist2(np.float64(root[0]), np.float64(root[1]), np.float64(root[2]),
@@ -95,6 +100,7 @@ def _closest(root, nodes, refs, tris, prim_ids, P, r2, out_d, out_prim, out_u, o
                         stack_d[sp] = sd[q]
                         sp += 1
             write_point(tris, i, best_j, best_p, best_d2, bu, bv, out_d, out_prim, out_u, out_v, out_q)
+            warm = best_j
 
 
 @kernel
