@@ -467,9 +467,9 @@ class Accelerator:
         --------
         >>> import spacetrees as st
         >>> accel = st.build(st.demo_scene("cornell"), "bvh", dtype="float64")
-        >>> near = accel.closest_point([[0.3, 0.1, 0.2]])
-        >>> near.points.round(6).tolist(), near.distance.round(6).tolist()
-        ([[0.3, 0.1, 0.0]], [0.2])
+        >>> near = accel.closest_point([[0.3, 0.1, 0.05]])  # nearest: a face of the tall block, at x = -0.1
+        >>> near.points.round(6).tolist(), near.distance.round(6).tolist(), int(near.prim[0])
+        ([[-0.1, 0.1, 0.05]], [0.4], 23)
         """
         P, shape = self._points(points, "closest_point")
         r = check_float("max_distance", max_distance, 0.0) if max_distance != np.inf else np.inf

@@ -1,0 +1,1 @@
+"""Drop-in adapters behind other libraries' interfaces: :mod:`spacetrees.compat.trimesh`."""
