@@ -38,6 +38,12 @@ def build_parser():
     p = sub.add_parser("info", help="describe a mesh and the structures built over it")
     p.add_argument("mesh")
     p.add_argument("--structure", default="bvh")
+    p.add_argument("--distance-field", action="store_true",
+                   help="also draw the signed distance on a slice through the mesh (colour map, zero contour)")
+    p.add_argument("-o", "--output", default="slice.png", help="picture of --distance-field (default slice.png)")
+    p.add_argument("--axis", choices=("x", "y", "z"), default="z", help="the slice's normal axis (default z)")
+    p.add_argument("--at", type=float, default=None, help="the slice's coordinate (default: middle of the bounds)")
+    p.add_argument("--size", type=_size, default=(512, 512), help="samples WxH of the slice (default 512x512)")
     p.set_defaults(func=_cmd_info)
 
     for name in _PLUGINS:
@@ -76,6 +82,11 @@ def _cmd_info(args):
           f"{len(scene.names)} geometries; bounds {lo.round(4).tolist()} .. {hi.round(4).tolist()}")
     accel = build(scene, args.structure)
     print(json.dumps(accel.info(), indent=2, default=str))
+    if getattr(args, "distance_field", False):
+        from ._field import distance_field_png
+
+        field = distance_field_png(accel, args.output, args.axis, args.size, args.at)
+        print(f"wrote {args.output}: signed distance {field.min():.4g} .. {field.max():.4g} on {args.size[0]}x{args.size[1]} samples")
 
 
 def main(argv=None):
