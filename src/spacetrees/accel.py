@@ -544,6 +544,7 @@ class Accelerator:
         >>> accel.contains([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]]).tolist()
         [True, False]
         """
+        self._points(np.zeros((0, 3)), "contains")
         self._warn_open()
         return self.winding_number(points, threads=threads) > 0.5
 
@@ -552,6 +553,7 @@ class Accelerator:
         usual signed distance field convention; ``trimesh.proximity.signed_distance`` and
         :func:`spacetrees.compat.trimesh.signed_distance` use the opposite sign). The magnitude is
         :meth:`distance`, the sign :meth:`contains`'s."""
+        self._points(np.zeros((0, 3)), "signed_distance")
         self._warn_open()
         d = self.closest_point(points, threads=threads).distance
         inside = self.winding_number(points, threads=threads) > 0.5
