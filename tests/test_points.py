@@ -194,3 +194,39 @@ def test_contains_warns_on_open_mesh_and_exact_option():
     np.testing.assert_allclose(a.winding_number(P, exact=True), st.build(sphere, "brute").winding_number(P),
                                atol=1e-9)
     np.testing.assert_array_equal(got, st.build(sphere, "brute").winding_number(P) > 0.5)
+
+
+def test_crossings_count_a_shared_edge_or_vertex_once():
+    # four triangles around the centre of a square, two more sharing the diagonal of another square
+    v = np.array([[0.0, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 0], [1, 1, 0]])
+    fan = st.Scene(v, np.array([[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]]))
+    for name in ("brute", "bvh", "kdtree"):
+        accel = st.build(fan, name, dtype="float64")
+        O = np.array([[1.0, 1.0, 1.0], [1.75, 1.5, 1.0], [1.0, 0.0, -1.0], [0.3, 1.7, 2.0]])
+        D = np.array([[0.0, 0.0, -1.0], [-0.25, 0.0, -1.0], [0.0, 1.0, 1.0], [0.7, -0.7, -2.0]])
+        assert accel.count(O, D).tolist()[:2] == [4, 2]  # count: every triangle met, edges inclusive
+        assert accel.crossings(O, D).tolist() == [1, 1, 1, 1]  # centre vertex, shared edge, ...
+
+
+@pytest.mark.parametrize("mesh", ["armadillo.obj"])
+def test_crossing_parity_through_vertices_agrees_with_winding_number(mesh):
+    """Rays from points on axis-aligned lines through vertices, along the line through the vertex: the
+    parity of the crossings is the winding number's inside/outside."""
+    scene = real_mesh(mesh)
+    rng = np.random.default_rng(11)
+    vid = rng.choice(len(scene.vertices), 60, replace=False)
+    scale = float(np.abs(scene.bounds[1] - scene.bounds[0]).max())
+    O, D = [], []
+    for axis in range(3):
+        for s in (-0.05, -0.01, 0.01, 0.05):
+            o = scene.vertices[vid].copy()
+            o[:, axis] += s * scale
+            d = np.zeros_like(o)
+            d[:, axis] = -np.sign(s)
+            O.append(o)
+            D.append(d)
+    O, D = np.concatenate(O), np.concatenate(D)
+    inside = built(scene, "brute").winding_number(O) > 0.5
+    for name in ("bvh", "kdtree"):
+        odd = built(scene, name, dtype="float64").crossings(O, D) % 2 == 1
+        np.testing.assert_array_equal(odd, inside)

@@ -21,7 +21,7 @@ from ._validate import as_float_array, check_dtype, check_float, check_options
 from ._kernels.hits import package_hits
 from ._kernels.queries import ANY, CLOSEST, COUNT, FILL, no_outputs
 from ._kernels.rays import prepare_rays
-from ._kernels.triangles import prim_blocks, triangle_arrays
+from ._kernels.triangles import pair_crosses, prim_blocks, triangle_arrays
 from .scene import Scene
 
 FORMAT_VERSION = 1
@@ -381,6 +381,35 @@ class Accelerator:
         ray = np.repeat(np.arange(n, dtype=np.int64), counts)
         result = AllHits(ray, prim, t)
         return (result, self._stats(counters, shape)) if stats else result
+
+    def crossings(self, origins, directions, tmin=0.0, tmax=np.inf, *, threads=None):
+        """Number of times each ray crosses the surface in ``[tmin, tmax]``: a (...) int64 array whose
+        parity tells inside from outside on a closed mesh.
+
+        Unlike :meth:`count` (distinct triangles met, edges inclusive: a ray through the edge shared by
+        two triangles meets both, so ``count`` says 2), a ray through a shared edge or vertex counts
+        once here: edges follow the symbolic-perturbation rule of
+        :func:`spacetrees._kernels.triangles.tri_cross`. Computed from :meth:`intersect_all`'s hits
+        (a superset), each re-tested with that rule on the triangles as the structure stores them.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import spacetrees as st
+        >>> quad = st.Scene(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]), np.array([[0, 1, 2], [1, 3, 2]]))
+        >>> accel = st.build(quad, "bvh")
+        >>> ray = ([0.5, 0.5, 1.0], [0.0, 0.0, -1.0])        # through the diagonal both triangles share
+        >>> int(accel.count(*ray)), int(accel.crossings(*ray))
+        (2, 1)
+        """
+        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
+        every = self.intersect_all(O, D, TMIN, TMAX, threads=threads)
+        if self._stored_tris is None:
+            self._stored_tris = triangle_arrays(self.scene, self.dtype)[0]
+        ok = np.zeros(len(every.prim), bool)
+        if len(ok):
+            pair_crosses(self._stored_tris, every.prim, every.ray, O, D, TMIN, TMAX, ok)
+        return np.bincount(every.ray[ok], minlength=len(O)).astype(np.int64).reshape(shape)
 
     def blocks(self, origins, directions, prims, tmin=0.0, tmax=np.inf, *, threads=None):
         """Whether one given triangle per ray meets the ray: the test behind shadow caching.

@@ -6,6 +6,13 @@ every structure stores (in its storage precision, degenerate triangles flagged a
   float64, so the edge functions of two triangles sharing an edge are exact negations of each other and
   no ray slips through a shared edge or vertex of a closed mesh. Barycentrics are Embree's:
   ``p = (1 - u - v) * v0 + u * v1 + v * v2``.
+* :func:`tri_cross` is the same test with an edge rule for *crossing counts* (ray parity): where an
+  edge function is exactly zero (the ray meets an edge or a vertex), its sign is taken from the ray
+  origin displaced by the symbolic perturbation ``(eps, eps^2)`` in the sheared plane (Edelsbrunner
+  and Mücke's simulation of simplicity, 1990), so a ray through an edge shared by two triangles on
+  opposite sides crosses exactly one of them, and one through a shared vertex exactly one triangle of
+  the fan around it. :func:`tri_hit` (closest/any/all hits) keeps edges inclusive: there a ray through
+  an edge hits both triangles, which is what a closest-hit query wants.
 * :func:`tri_box_overlap` is Akenine-Möller's separating-axis test (2001).
 """
 
@@ -71,6 +78,69 @@ def tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax):
     if tt >= tmin and tt <= tmax:
         return tt, e1 / det, e2 / det
     return INF, 0.0, 0.0
+
+
+@inline_kernel
+def _edge_sign(e, px, py, qx, qy):
+    """Sign of the edge function ``e = px qy - py qx`` for the ray origin perturbed by ``(eps, eps^2)``:
+    ``e`` itself when non-zero, else ``py - qy``, else ``qx - px`` (0 only for a degenerate edge)."""
+    if e != 0.0:
+        return 1 if e > 0.0 else -1
+    a = py - qy
+    if a != 0.0:
+        return 1 if a > 0.0 else -1
+    b = qx - px
+    if b != 0.0:
+        return 1 if b > 0.0 else -1
+    return 0
+
+
+@inline_kernel
+def tri_cross(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax):
+    """Like :func:`tri_hit` (same arguments) but with the edge rule of crossing counts: a ray through an
+    edge or vertex counts for exactly the triangles that its perturbed copy crosses. Returns the hit
+    distance, ``inf`` when the perturbed ray misses."""
+    akx = np.float64(tris[j, kx]) - okx
+    aky = np.float64(tris[j, ky]) - oky
+    akz = np.float64(tris[j, kz]) - okz
+    bkx = np.float64(tris[j, 3 + kx]) - okx
+    bky = np.float64(tris[j, 3 + ky]) - oky
+    bkz = np.float64(tris[j, 3 + kz]) - okz
+    ckx = np.float64(tris[j, 6 + kx]) - okx
+    cky = np.float64(tris[j, 6 + ky]) - oky
+    ckz = np.float64(tris[j, 6 + kz]) - okz
+    ax = akx - sx * akz
+    ay = aky - sy * akz
+    bx = bkx - sx * bkz
+    by = bky - sy * bkz
+    cx = ckx - sx * ckz
+    cy = cky - sy * ckz
+    e0 = cx * by - cy * bx
+    e1 = ax * cy - ay * cx
+    e2 = bx * ay - by * ax
+    s0 = _edge_sign(e0, cx, cy, bx, by)
+    s1 = _edge_sign(e1, ax, ay, cx, cy)
+    s2 = _edge_sign(e2, bx, by, ax, ay)
+    if s0 == 0 or s0 != s1 or s1 != s2:
+        return INF
+    det = e0 + e1 + e2
+    if det == 0.0:
+        return INF
+    tt = (e0 * (sz * akz) + e1 * (sz * bkz) + e2 * (sz * ckz)) / det
+    if tt >= tmin and tt <= tmax:
+        return tt
+    return INF
+
+
+@kernel
+def pair_crosses(tris, prims, rays, O, D, TMIN, TMAX, out):
+    """``out[k] = True`` where ray ``rays[k]`` crosses triangle row ``prims[k]`` of ``tris`` under the
+    edge rule of :func:`tri_cross` (pairs from an all-hits query, a superset)."""
+    for k in range(prims.shape[0]):
+        i = rays[k]
+        kx, ky, kz, sx, sy, sz = ray_setup(D[i, 0], D[i, 1], D[i, 2])
+        t = tri_cross(tris, prims[k], O[i, kx], O[i, ky], O[i, kz], kx, ky, kz, sx, sy, sz, TMIN[i], TMAX[i])
+        out[k] = t < INF
 
 
 @kernel
