@@ -136,6 +136,54 @@ def run(args):
     return out
 
 
+def compat(args):
+    """Per-ray time of spacetrees.compat.trimesh's ``intersects_location`` (all hits) against trimesh's own
+    exact ``ray_triangle`` on the same random rays (rtree is not installed here: its broad phase, the
+    triangles whose boxes meet the ray's box, is answered by a NumPy box filter with the same result)."""
+    import trimesh
+    from trimesh.ray import ray_triangle
+
+    from spacetrees.compat.trimesh import RayMeshIntersector
+
+    class BoxTree:
+        def __init__(self, mesh):
+            self.lo = mesh.triangles.min(axis=1)
+            self.hi = mesh.triangles.max(axis=1)
+            self.bounds = np.concatenate([self.lo.min(axis=0), self.hi.max(axis=0)])
+
+        def intersection(self, box):
+            box = np.asarray(box, float)
+            return np.flatnonzero(np.all(self.lo <= box[3:], axis=1) & np.all(self.hi >= box[:3], axis=1)).tolist()
+
+    for name in args.scenes.split(","):
+        scene = load_scene(name)
+        mesh = trimesh.Trimesh(scene.vertices, scene.faces, process=False)
+        rng = np.random.default_rng(1)
+        lo, hi = scene.bounds
+        n = args.points
+        O = rng.uniform(lo, hi, (n, 3))
+        D = rng.normal(size=(n, 3))
+        ours = RayMeshIntersector(mesh)
+        ours.intersects_location(O[:100], D[:100])  # build + compile
+        t_ours = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            loc, ray, tri = ours.intersects_location(O, D)
+            t_ours.append((time.perf_counter() - t0) / n)
+        k = min(n, args.compat_rays)
+        tree = BoxTree(mesh)
+        t0 = time.perf_counter()
+        rt, rr, rl = ray_triangle.ray_triangle_id(mesh.triangles, O[:k], D[:k], triangles_normal=mesh.face_normals,
+                                                  tree=tree, multiple_hits=True)
+        t_ref = (time.perf_counter() - t0) / k
+        same = set(zip(rr.tolist(), rt.tolist())) == set(zip(ours.intersects_id(O[:k], D[:k], max_hits=10**6)[1].tolist(),
+                                                              ours.intersects_id(O[:k], D[:k], max_hits=10**6)[0].tolist()))
+        med = statistics.median(t_ours)
+        print(f"{name:10s} compat intersects_location: {med * 1e6:8.2f} us/ray over {n} rays ({args.threads or 'all'} threads);"
+              f" trimesh ray_triangle {t_ref * 1e6:10.1f} us/ray over {k} rays: {t_ref / med:,.0f}x; same hits: {same};"
+              f" load {os.getloadavg()[0]:.2f}", flush=True)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--points", type=int, default=1_000_000)
@@ -149,9 +197,18 @@ def main(argv=None):
     p.add_argument("--no-open3d", action="store_true")
     p.add_argument("--quick", action="store_true", help="100k points, 3 repeats")
     p.add_argument("--out", default="bench-results")
+    p.add_argument("--compat", action="store_true",
+                   help="instead: per-ray time of spacetrees.compat.trimesh against trimesh's ray_triangle")
+    p.add_argument("--compat-rays", type=int, default=200, help="rays given to trimesh's ray_triangle")
     args = p.parse_args(argv)
     if args.quick:
         args.points, args.repeats = min(args.points, 100_000), 3
+    if args.compat:
+        import numba
+
+        numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
+        compat(args)
+        return
     run(args)
 
 

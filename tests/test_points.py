@@ -230,3 +230,18 @@ def test_crossing_parity_through_vertices_agrees_with_winding_number(mesh):
     for name in ("bvh", "kdtree"):
         odd = built(scene, name, dtype="float64").crossings(O, D) % 2 == 1
         np.testing.assert_array_equal(odd, inside)
+
+
+def test_info_distance_field_png(tmp_path, capsys):
+    trimesh = pytest.importorskip("trimesh")
+    from PIL import Image
+
+    from spacetrees.cli import main
+
+    path = tmp_path / "ball.obj"
+    trimesh.creation.icosphere(subdivisions=2).export(path)
+    out = tmp_path / "slice.png"
+    assert main(["info", str(path), "--distance-field", "-o", str(out), "--size", "64x48", "--axis", "y"]) == 0
+    assert "signed distance -" in capsys.readouterr().out  # negative inside the ball
+    assert Image.open(out).size[0] > 64
+    assert main(["info", str(path), "--structure", "kdtree", "--distance-field", "-o", str(out)]) == 2

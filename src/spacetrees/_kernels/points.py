@@ -49,15 +49,39 @@ def _segment(px, py, pz, ax, ay, az, bx, by, bz):
 
 
 @inline_kernel
+def tri_edges(tris, j):
+    """Vertex ``v0`` and edges ``v1 - v0``, ``v2 - v0`` of triangle row ``j`` in float64:
+    ``(ax, ay, az, abx, aby, abz, acx, acy, acz)``."""
+    ax = np.float64(tris[j, 0])
+    ay = np.float64(tris[j, 1])
+    az = np.float64(tris[j, 2])
+    return (ax, ay, az, np.float64(tris[j, 3]) - ax, np.float64(tris[j, 4]) - ay, np.float64(tris[j, 5]) - az,
+            np.float64(tris[j, 6]) - ax, np.float64(tris[j, 7]) - ay, np.float64(tris[j, 8]) - az)
+
+
+@inline_kernel
+def _dots(abx, aby, abz, acx, acy, acz, qx, qy, qz):
+    """``(ab . q, ac . q)``."""
+    return abx * qx + aby * qy + abz * qz, acx * qx + acy * qy + acz * qz
+
+
+@inline_kernel
+def point_begin(P, i, r2):
+    """The start of a point walk: ``(px, py, pz, best_d2, best_p, best_j, u, v)`` for point ``i`` of
+    ``P`` with squared search radius ``r2`` (nothing found yet: ``best_p = best_j = -1``)."""
+    return P[i, 0], P[i, 1], P[i, 2], r2, np.int64(-1), np.int64(-1), 0.0, 0.0
+
+
+@inline_kernel
 def closest_on_triangle(tris, j, px, py, pz):
     """Closest point of triangle ``j`` of ``tris`` to the point ``p`` (exact region test, float64).
 
     Parameters
     ----------
     tris : (m, 9) float32 or float64
-        Triangle vertices ``v0, v1, v2`` flattened.
+        Rows ``v0, v1, v2`` (storage precision; read as float64).
     j : int
-        Triangle row.
+        Which row.
     px, py, pz : float
         Query point.
 
@@ -69,37 +93,20 @@ def closest_on_triangle(tris, j, px, py, pz):
         Barycentrics of the closest point ``q = (1-u-v) v0 + u v1 + v v2`` (Embree's convention, as
         for ray hits).
     """
-    ax = np.float64(tris[j, 0])
-    ay = np.float64(tris[j, 1])
-    az = np.float64(tris[j, 2])
-    abx = np.float64(tris[j, 3]) - ax
-    aby = np.float64(tris[j, 4]) - ay
-    abz = np.float64(tris[j, 5]) - az
-    acx = np.float64(tris[j, 6]) - ax
-    acy = np.float64(tris[j, 7]) - ay
-    acz = np.float64(tris[j, 8]) - az
+    ax, ay, az, abx, aby, abz, acx, acy, acz = tri_edges(tris, j)
     apx = px - ax
     apy = py - ay
     apz = pz - az
-    d1 = abx * apx + aby * apy + abz * apz
-    d2 = acx * apx + acy * apy + acz * apz
+    d1, d2 = _dots(abx, aby, abz, acx, acy, acz, apx, apy, apz)
     if d1 <= 0.0 and d2 <= 0.0:  # vertex region of v0
         return _at(ax, ay, az, abx, aby, abz, acx, acy, acz, 0.0, 0.0, px, py, pz)
-    bpx = apx - abx
-    bpy = apy - aby
-    bpz = apz - abz
-    d3 = abx * bpx + aby * bpy + abz * bpz
-    d4 = acx * bpx + acy * bpy + acz * bpz
+    d3, d4 = _dots(abx, aby, abz, acx, acy, acz, apx - abx, apy - aby, apz - abz)
     if d3 >= 0.0 and d4 <= d3:  # vertex region of v1
         return _at(ax, ay, az, abx, aby, abz, acx, acy, acz, 1.0, 0.0, px, py, pz)
     vc = d1 * d4 - d3 * d2
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:  # edge v0 v1
         return _at(ax, ay, az, abx, aby, abz, acx, acy, acz, d1 / (d1 - d3), 0.0, px, py, pz)
-    cpx = apx - acx
-    cpy = apy - acy
-    cpz = apz - acz
-    d5 = abx * cpx + aby * cpy + abz * cpz
-    d6 = acx * cpx + acy * cpy + acz * cpz
+    d5, d6 = _dots(abx, aby, abz, acx, acy, acz, apx - acx, apy - acy, apz - acz)
     if d6 >= 0.0 and d5 <= d6:  # vertex region of v2
         return _at(ax, ay, az, abx, aby, abz, acx, acy, acz, 0.0, 1.0, px, py, pz)
     vb = d5 * d2 - d1 * d6
@@ -143,6 +150,17 @@ def closer_point(d2, p, best_d2, best_p):
 
 
 @inline_kernel
+def take_nearer(tris, prim_ids, j, px, py, pz, best_d2, best_p, best_j, bu, bv):
+    """Test triangle row ``j`` (scene id ``prim_ids[j]``) against the best so far ``(best_d2, best_p,
+    best_j, bu, bv)`` by :func:`closer_point`; returns the updated best."""
+    d2, u, v = closest_on_triangle(tris, j, px, py, pz)
+    p = prim_ids[j]
+    if closer_point(d2, p, best_d2, best_p):
+        return d2, p, j, u, v
+    return best_d2, best_p, best_j, bu, bv
+
+
+@inline_kernel
 def box_dist2(lox, loy, loz, hix, hiy, hiz, px, py, pz):
     """Squared distance from ``p`` to the box ``[lo, hi]`` (0 inside; ``inf`` for an inverted empty box
     with infinite corners)."""
@@ -157,15 +175,12 @@ def solid_angle(tris, j, px, py, pz):
     """Signed solid angle of triangle ``j`` seen from ``p`` (van Oosterom and Strackee 1983), in
     ``[-2 pi, 2 pi]``: positive when ``p`` lies behind the triangle (on the side opposite its normal
     ``(v1-v0) x (v2-v0)``); 0 for a point in the triangle's plane."""
-    ax = np.float64(tris[j, 0]) - px
-    ay = np.float64(tris[j, 1]) - py
-    az = np.float64(tris[j, 2]) - pz
-    bx = np.float64(tris[j, 3]) - px
-    by = np.float64(tris[j, 4]) - py
-    bz = np.float64(tris[j, 5]) - pz
-    cx = np.float64(tris[j, 6]) - px
-    cy = np.float64(tris[j, 7]) - py
-    cz = np.float64(tris[j, 8]) - pz
+    ax, ay, az, abx, aby, abz, acx, acy, acz = tri_edges(tris, j)
+    ax -= px
+    ay -= py
+    az -= pz
+    bx, by, bz = ax + abx, ay + aby, az + abz
+    cx, cy, cz = ax + acx, ay + acy, az + acz
     la = np.sqrt(ax * ax + ay * ay + az * az)
     lb = np.sqrt(bx * bx + by * by + bz * bz)
     lc = np.sqrt(cx * cx + cy * cy + cz * cz)
@@ -194,12 +209,8 @@ def dipole(nx, ny, nz, cx, cy, cz, px, py, pz):
 @inline_kernel
 def point_on(tris, j, u, v):
     """The point ``(1-u-v) v0 + u v1 + v v2`` of triangle ``j`` (as :func:`closest_on_triangle` forms it)."""
-    ax = np.float64(tris[j, 0])
-    ay = np.float64(tris[j, 1])
-    az = np.float64(tris[j, 2])
-    return (ax + u * (np.float64(tris[j, 3]) - ax) + v * (np.float64(tris[j, 6]) - ax),
-            ay + u * (np.float64(tris[j, 4]) - ay) + v * (np.float64(tris[j, 7]) - ay),
-            az + u * (np.float64(tris[j, 5]) - az) + v * (np.float64(tris[j, 8]) - az))
+    ax, ay, az, abx, aby, abz, acx, acy, acz = tri_edges(tris, j)
+    return ax + u * abx + v * acx, ay + u * aby + v * acy, az + u * abz + v * acz
 
 
 @inline_kernel

@@ -28,6 +28,25 @@ from .rays import ray_setup
 
 
 @inline_kernel
+def _sheared(tris, j, okx, oky, okz, kx, ky, kz, sx, sy):
+    """Vertices of triangle ``j`` relative to the ray origin, permuted and sheared (Woop et al. 2013):
+    ``(ax, ay, bx, by, cx, cy, akz, bkz, ckz)``, the same arithmetic as :func:`tri_hit`'s (kept written
+    out there, in the hot loop of every traversal); the same floating-point values for a vertex whatever
+    triangle it belongs to, which is what makes the test watertight."""
+    akx = np.float64(tris[j, kx]) - okx
+    aky = np.float64(tris[j, ky]) - oky
+    akz = np.float64(tris[j, kz]) - okz
+    bkx = np.float64(tris[j, 3 + kx]) - okx
+    bky = np.float64(tris[j, 3 + ky]) - oky
+    bkz = np.float64(tris[j, 3 + kz]) - okz
+    ckx = np.float64(tris[j, 6 + kx]) - okx
+    cky = np.float64(tris[j, 6 + ky]) - oky
+    ckz = np.float64(tris[j, 6 + kz]) - okz
+    return (akx - sx * akz, aky - sy * akz, bkx - sx * bkz, bky - sy * bkz, ckx - sx * ckz, cky - sy * ckz,
+            akz, bkz, ckz)
+
+
+@inline_kernel
 def tri_hit(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax):
     """Watertight intersection of one ray with triangle ``j`` of ``tris``.
 
@@ -100,21 +119,7 @@ def tri_cross(tris, j, okx, oky, okz, kx, ky, kz, sx, sy, sz, tmin, tmax):
     """Like :func:`tri_hit` (same arguments) but with the edge rule of crossing counts: a ray through an
     edge or vertex counts for exactly the triangles that its perturbed copy crosses. Returns the hit
     distance, ``inf`` when the perturbed ray misses."""
-    akx = np.float64(tris[j, kx]) - okx
-    aky = np.float64(tris[j, ky]) - oky
-    akz = np.float64(tris[j, kz]) - okz
-    bkx = np.float64(tris[j, 3 + kx]) - okx
-    bky = np.float64(tris[j, 3 + ky]) - oky
-    bkz = np.float64(tris[j, 3 + kz]) - okz
-    ckx = np.float64(tris[j, 6 + kx]) - okx
-    cky = np.float64(tris[j, 6 + ky]) - oky
-    ckz = np.float64(tris[j, 6 + kz]) - okz
-    ax = akx - sx * akz
-    ay = aky - sy * akz
-    bx = bkx - sx * bkz
-    by = bky - sy * bkz
-    cx = ckx - sx * ckz
-    cy = cky - sy * ckz
+    ax, ay, bx, by, cx, cy, akz, bkz, ckz = _sheared(tris, j, okx, oky, okz, kx, ky, kz, sx, sy)
     e0 = cx * by - cy * bx
     e1 = ax * cy - ay * cx
     e2 = bx * ay - by * ax

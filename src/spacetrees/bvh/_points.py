@@ -18,8 +18,8 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, kernel, parallel_kernel
-from .._kernels.points import (INV_4PI, PRUNE, box_dist2, closer_point, closest_on_triangle, dipole,
-                               solid_angle, write_point)
+from .._kernels.points import (INV_4PI, PRUNE, box_dist2, dipole, point_begin, take_nearer,
+                               solid_angle, tri_edges, write_point)
 from ._traverse import STACK_SIZE, WIDTH
 
 #: Barill et al.'s accuracy parameter: a cluster is approximated when the point is farther than
@@ -41,19 +41,11 @@ def _closest(root, nodes, refs, tris, prim_ids, P, r2, out_d, out_prim, out_u, o
         ss = np.empty(W, np.int64)
         warm = -1
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            px = P[i, 0]
-            py = P[i, 1]
-            pz = P[i, 2]
-            best_d2 = r2
-            best_p = -1
-            best_j = -1
-            bu = 0.0
-            bv = 0.0
+            px, py, pz, best_d2, best_p, best_j, bu, bv = point_begin(P, i, r2)
             sp = 0
             if warm >= 0:  # the previous point's triangle bounds the distance (points come in Morton order)
-                d2, u, v = closest_on_triangle(tris, warm, px, py, pz)
-                if closer_point(d2, prim_ids[warm], best_d2, best_p):
-                    best_d2, best_p, best_j, bu, bv = d2, prim_ids[warm], warm, u, v
+                best_d2, best_p, best_j, bu, bv = take_nearer(tris, prim_ids, warm, px, py, pz, best_d2, best_p, best_j,
+                                                              bu, bv)
             if rows > 0:
                 stack_r[0] = 0
                 stack_d[0] = box_dist2(np.float64(root[0]), np.float64(root[1]), np.float64(root[2]),
@@ -89,10 +81,8 @@ def _closest(root, nodes, refs, tris, prim_ids, P, r2, out_d, out_prim, out_u, o
                     if cnt > 0 and sd[q] <= best_d2 * PRUNE:
                         first = refs[row, 6 * W + 2 * s]
                         for j in range(first, first + cnt):
-                            d2, u, v = closest_on_triangle(tris, j, px, py, pz)
-                            p = prim_ids[j]
-                            if closer_point(d2, p, best_d2, best_p):
-                                best_d2, best_p, best_j, bu, bv = d2, p, j, u, v
+                            best_d2, best_p, best_j, bu, bv = take_nearer(tris, prim_ids, j, px, py, pz, best_d2, best_p,
+                                                                                 best_j, bu, bv)
                 for q in range(k - 1, -1, -1):  # interior children, farthest pushed first
                     s = ss[q]
                     if refs[row, 6 * W + 2 * s + 1] == 0 and sd[q] <= best_d2 * PRUNE:
@@ -120,15 +110,7 @@ def _clusters(nodes, refs, tris, out):
             area = 0.0
             if cnt > 0:
                 for j in range(idx, idx + cnt):
-                    ax = np.float64(tris[j, 0])
-                    ay = np.float64(tris[j, 1])
-                    az = np.float64(tris[j, 2])
-                    ux = np.float64(tris[j, 3]) - ax
-                    uy = np.float64(tris[j, 4]) - ay
-                    uz = np.float64(tris[j, 5]) - az
-                    vx = np.float64(tris[j, 6]) - ax
-                    vy = np.float64(tris[j, 7]) - ay
-                    vz = np.float64(tris[j, 8]) - az
+                    ax, ay, az, ux, uy, uz, vx, vy, vz = tri_edges(tris, j)
                     tx = 0.5 * (uy * vz - uz * vy)
                     ty = 0.5 * (uz * vx - ux * vz)
                     tz = 0.5 * (ux * vy - uy * vx)

@@ -14,7 +14,7 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, kernel, parallel_kernel
-from .._kernels.points import PRUNE, box_dist2, closer_point, closest_on_triangle, write_point
+from .._kernels.points import PRUNE, box_dist2, point_begin, take_nearer, write_point
 
 
 @kernel
@@ -30,11 +30,8 @@ def _cell(occupied, cells, list_start, list_box, items, tris, prim_ids, c, px, p
     if d > best_d2 * PRUNE:
         return best_d2, best_p, best_j, bu, bv
     for q in range(list_start[r], list_start[r + 1]):
-        j = items[q]
-        d2, u, v = closest_on_triangle(tris, j, px, py, pz)
-        p = prim_ids[j]
-        if closer_point(d2, p, best_d2, best_p):
-            best_d2, best_p, best_j, bu, bv = d2, p, j, u, v
+        best_d2, best_p, best_j, bu, bv = take_nearer(tris, prim_ids, items[q], px, py, pz, best_d2, best_p, best_j,
+                                                      bu, bv)
     return best_d2, best_p, best_j, bu, bv
 
 
@@ -50,13 +47,8 @@ def _closest(box, dims, occupied, cells, list_start, list_box, items, tris, prim
     margin = 1e-9 * (max(abs(box[0]), max(abs(box[1]), abs(box[2]))) + max(abs(box[3]), max(abs(box[4]), abs(box[5]))))
     for ch in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
         for i in range(ch * RAY_CHUNK, min(n, (ch + 1) * RAY_CHUNK)):
-            p3 = (P[i, 0], P[i, 1], P[i, 2])
-            px, py, pz = p3
-            best_d2 = r2
-            best_p = -1
-            best_j = -1
-            bu = 0.0
-            bv = 0.0
+            px, py, pz, best_d2, best_p, best_j, bu, bv = point_begin(P, i, r2)
+            p3 = (px, py, pz)
             i0 = min(nx - 1, max(0, int(np.floor((px - lo[0]) / cs[0])))) if px == px else 0
             j0 = min(ny - 1, max(0, int(np.floor((py - lo[1]) / cs[1])))) if py == py else 0
             k0 = min(nz - 1, max(0, int(np.floor((pz - lo[2]) / cs[2])))) if pz == pz else 0

@@ -14,7 +14,7 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, parallel_kernel
-from .._kernels.points import PRUNE, box_dist2, closer_point, closest_on_triangle, write_point
+from .._kernels.points import PRUNE, box_dist2, point_begin, take_nearer, write_point
 from ._traverse import STACK_SIZE
 
 
@@ -25,14 +25,10 @@ def _closest(box, words, planes, tris, prim_ids, P, r2, out_d, out_prim, out_u, 
     for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
         stack_k = np.empty(STACK_SIZE + 4, np.int64)
         stack_b = np.empty((STACK_SIZE + 4, 7))
+        parent = np.empty(7)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            pt = (P[i, 0], P[i, 1], P[i, 2])
-            px, py, pz = pt
-            best_d2 = r2
-            best_p = -1
-            best_j = -1
-            bu = 0.0
-            bv = 0.0
+            px, py, pz, best_d2, best_p, best_j, bu, bv = point_begin(P, i, r2)
+            pt = (px, py, pz)
             sp = 0
             if not empty:
                 stack_k[0] = 0
@@ -49,50 +45,27 @@ def _closest(box, words, planes, tris, prim_ids, P, r2, out_d, out_prim, out_u, 
                 if code < 0:
                     first = words[2 * k]
                     for j in range(first, first - 1 - code):
-                        d2, u, v = closest_on_triangle(tris, j, px, py, pz)
-                        p = prim_ids[j]
-                        if closer_point(d2, p, best_d2, best_p):
-                            best_d2, best_p, best_j, bu, bv = d2, p, j, u, v
+                        best_d2, best_p, best_j, bu, bv = take_nearer(tris, prim_ids, j, px, py, pz, best_d2, best_p,
+                                                                             best_j, bu, bv)
                     continue
                 axis = code & 3
                 child = code >> 4
                 split = np.float64(planes[2 * k])
-                b0 = stack_b[sp, 0]
-                b1 = stack_b[sp, 1]
-                b2 = stack_b[sp, 2]
-                b3 = stack_b[sp, 3]
-                b4 = stack_b[sp, 4]
-                b5 = stack_b[sp, 5]
+                for q in range(7):
+                    parent[q] = stack_b[sp, q]
                 lo_first = pt[axis] < split
                 for side in range(2):  # the far child first, so the near one is popped next
                     high = lo_first if side == 0 else not lo_first
                     if (code >> (3 if high else 2)) & 1:
                         continue  # an empty leaf
-                    c0, c1, c2, c3, c4, c5 = b0, b1, b2, b3, b4, b5
-                    if high:
-                        if axis == 0:
-                            c0 = split
-                        elif axis == 1:
-                            c1 = split
-                        else:
-                            c2 = split
-                    else:
-                        if axis == 0:
-                            c3 = split
-                        elif axis == 1:
-                            c4 = split
-                        else:
-                            c5 = split
-                    d = box_dist2(c0, c1, c2, c3, c4, c5, px, py, pz)
+                    for q in range(6):
+                        stack_b[sp, q] = parent[q]
+                    stack_b[sp, axis if high else 3 + axis] = split  # the high child starts at the plane
+                    d = box_dist2(stack_b[sp, 0], stack_b[sp, 1], stack_b[sp, 2], stack_b[sp, 3], stack_b[sp, 4],
+                                  stack_b[sp, 5], px, py, pz)
                     if d > best_d2 * PRUNE:
                         continue
                     stack_k[sp] = child + (1 if high else 0)
-                    stack_b[sp, 0] = c0
-                    stack_b[sp, 1] = c1
-                    stack_b[sp, 2] = c2
-                    stack_b[sp, 3] = c3
-                    stack_b[sp, 4] = c4
-                    stack_b[sp, 5] = c5
                     stack_b[sp, 6] = d
                     sp += 1
             write_point(tris, i, best_j, best_p, best_d2, bu, bv, out_d, out_prim, out_u, out_v, out_q)

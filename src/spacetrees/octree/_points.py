@@ -12,7 +12,7 @@ import numpy as np
 from numba import prange
 
 from .._config import RAY_CHUNK, parallel_kernel
-from .._kernels.points import PRUNE, box_dist2, closer_point, closest_on_triangle, write_point
+from .._kernels.points import PRUNE, box_dist2, point_begin, take_nearer, write_point
 from ._traverse import MAX_DEPTH
 
 #: Stack entries: at most 8 pushes per level.
@@ -29,14 +29,7 @@ def _closest(cube, nodes, leaf_ids, tris, prim_ids, P, r2, out_d, out_prim, out_
         kd = np.empty(8)
         kb = np.empty(8, np.int64)
         for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            px = P[i, 0]
-            py = P[i, 1]
-            pz = P[i, 2]
-            best_d2 = r2
-            best_p = -1
-            best_j = -1
-            bu = 0.0
-            bv = 0.0
+            px, py, pz, best_d2, best_p, best_j, bu, bv = point_begin(P, i, r2)
             sp = 0
             if not empty:
                 h = cube[3]
@@ -57,11 +50,8 @@ def _closest(cube, nodes, leaf_ids, tris, prim_ids, P, r2, out_d, out_prim, out_
                 b = nodes[k, 1]
                 if b >= 0:
                     for q in range(a, a + b):
-                        j = leaf_ids[q]
-                        d2, u, v = closest_on_triangle(tris, j, px, py, pz)
-                        p = prim_ids[j]
-                        if closer_point(d2, p, best_d2, best_p):
-                            best_d2, best_p, best_j, bu, bv = d2, p, j, u, v
+                        best_d2, best_p, best_j, bu, bv = take_nearer(tris, prim_ids, leaf_ids[q], px, py, pz, best_d2, best_p,
+                                                                             best_j, bu, bv)
                     continue
                 cx = stack_b[sp, 0]
                 cy = stack_b[sp, 1]
