@@ -569,7 +569,7 @@ class Accelerator:
         Examples
         --------
         >>> import spacetrees as st
-        >>> accel = st.build(st.demo_scene("sphere"), "bvh")
+        >>> accel = st.build(st.demo_scene("sphere", triangles=1280), "bvh")
         >>> accel.contains([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]]).tolist()
         [True, False]
         """
