@@ -22,10 +22,12 @@ from ._validate import as_float_array, check_dtype, check_float, check_options
 from ._kernels.hits import package_hits
 from ._kernels.queries import ANY, CLOSEST, COUNT, FILL, no_outputs
 from ._kernels.rays import prepare_rays
-from ._kernels.triangles import prim_blocks, triangle_arrays
+from ._kernels.triangles import pair_crosses, prim_blocks, triangle_arrays
 from .scene import Scene
 
 FORMAT_VERSION = 1
+#: Point queries of at least this many points are answered in Morton order (then put back in order).
+_MORTON_MIN = 4096
 
 
 class Hits(NamedTuple):
@@ -56,6 +58,29 @@ class Hits(NamedTuple):
     def hit(self):
         """(...) bool: where a ray hit something."""
         return self.prim >= 0
+
+
+class ClosestPoints(NamedTuple):
+    """Closest points of the mesh to a batch of query points of shape ``(...)``; unpacks as
+    ``points, distance, prim, u, v``.
+
+    Attributes
+    ----------
+    points : (..., 3) float64
+        Closest point on the mesh (NaN where nothing lies within ``max_distance``).
+    distance : (...) float64
+        Euclidean distance to it (``inf`` where nothing lies within ``max_distance``).
+    prim : (...) int64
+        Scene triangle holding it, ``-1`` for none; among equally near triangles the smallest id.
+    u, v : (...) float64
+        Its barycentrics on that triangle: ``point = (1-u-v)*v0 + u*v1 + v*v2`` (0 for none).
+    """
+
+    points: np.ndarray
+    distance: np.ndarray
+    prim: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
 
 
 class AllHits(NamedTuple):
@@ -143,6 +168,8 @@ class RefitStats(NamedTuple):
 #: Rule of ``refit(..., rebuild="auto")``: rebuild when the refitted tree's SAH cost exceeds this
 #: multiple of the cost the tree had when it was last built.
 REBUILD_RATIO = 1.5
+
+
 class FrustumStats(NamedTuple):
     """Work of one view-frustum query (:meth:`Accelerator.frustum`).
 
@@ -180,6 +207,13 @@ STRUCTURES = {
 
 #: Queries every ray accelerator answers; structures declare extra ones in ``CAPABILITIES``.
 RAY_QUERIES = frozenset({"intersect", "occluded", "count", "intersect_all"})
+#: Point queries (:meth:`Accelerator.closest_point`, :meth:`~Accelerator.distance`): a structure that
+#: declares them has a ``point_kernels`` module with ``closest(accel, P, r2, out_d, out_prim, out_u,
+#: out_v, out_q)``.
+POINT_QUERIES = frozenset({"closest_point", "distance"})
+#: Inside/outside queries (:meth:`Accelerator.contains`, :meth:`~Accelerator.signed_distance`): the
+#: ``point_kernels`` module also has ``winding(accel, P, out_w, exact)``.
+INSIDE_QUERIES = frozenset({"contains", "signed_distance", "winding_number"})
 
 _CLASSES: dict[str, type] = {}
 
@@ -419,6 +453,35 @@ class Accelerator:
         result = AllHits(ray, prim, t)
         return (result, self._stats(counters, shape)) if stats else result
 
+    def crossings(self, origins, directions, tmin=0.0, tmax=np.inf, *, threads=None):
+        """Number of times each ray crosses the surface in ``[tmin, tmax]``: a (...) int64 array whose
+        parity tells inside from outside on a closed mesh.
+
+        Unlike :meth:`count` (distinct triangles met, edges inclusive: a ray through the edge shared by
+        two triangles meets both, so ``count`` says 2), a ray through a shared edge or vertex counts
+        once here: edges follow the symbolic-perturbation rule of
+        :func:`spacetrees._kernels.triangles.tri_cross`. Computed from :meth:`intersect_all`'s hits
+        (a superset), each re-tested with that rule on the triangles as the structure stores them.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import spacetrees as st
+        >>> quad = st.Scene(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]), np.array([[0, 1, 2], [1, 3, 2]]))
+        >>> accel = st.build(quad, "bvh")
+        >>> ray = ([0.5, 0.5, 1.0], [0.0, 0.0, -1.0])        # through the diagonal both triangles share
+        >>> int(accel.count(*ray)), int(accel.crossings(*ray))
+        (2, 1)
+        """
+        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
+        every = self.intersect_all(O, D, TMIN, TMAX, threads=threads)
+        if self._stored_tris is None:
+            self._stored_tris = triangle_arrays(self.scene, self.dtype)[0]
+        ok = np.zeros(len(every.prim), bool)
+        if len(ok):
+            pair_crosses(self._stored_tris, every.prim, every.ray, O, D, TMIN, TMAX, ok)
+        return np.bincount(every.ray[ok], minlength=len(O)).astype(np.int64).reshape(shape)
+
     def blocks(self, origins, directions, prims, tmin=0.0, tmax=np.inf, *, threads=None):
         """Whether one given triangle per ray meets the ray: the test behind shadow caching.
 
@@ -550,6 +613,8 @@ class Accelerator:
     def _refit(self, scene):  # pragma: no cover - structures that refit override it
         """Refit the structure to ``scene`` in place; return ``(done, reason)``."""
         return False, f"{self.NAME} cannot refit"
+
+    # ------------------------------------------------------------------ view-frustum culling
     def frustum(self, camera, geoms=False, *, near=0.0, far=np.inf, exact=True, stats=False):
         """Triangles that may be visible from ``camera``: hierarchical view-frustum culling.
 
@@ -619,6 +684,132 @@ class Accelerator:
 
     def _frustum_cull(self, planes, tol, exact, mark, counters):  # pragma: no cover - structures override
         raise NotImplementedError
+
+    # ------------------------------------------------------------------ point queries
+    #: Module with the structure's point kernels (see :data:`POINT_QUERIES`), or None.
+    point_kernels = None
+    #: Winding numbers in ``(LOW, HIGH)`` from the hierarchical approximation are recomputed exactly.
+    _WINDING_BAND = (0.2, 0.8)
+
+    def _points(self, points, capability):
+        if not self.supports(capability):
+            able = ", ".join(structures(capability))
+            raise TypeError(f"structure {self.NAME!r} does not answer {capability}(); structures that do: {able}")
+        P = as_float_array(points, "points", last_dim=3)
+        return np.ascontiguousarray(P.reshape(-1, 3)), P.shape[:-1]
+
+    def closest_point(self, points, max_distance=np.inf, *, threads=None):
+        """Closest point of the mesh to each query point (exact point/triangle distance, float64).
+
+        points : (..., 3) float
+            Query points (finite; NaN/inf is a ``ValueError`` naming ``points``).
+        max_distance : float
+            Search radius (closed): points with no triangle within it get the sentinels below, and
+            the walk is pruned by it (faster).
+        threads : int, optional
+            Numba threads for this query (default: all).
+
+        ClosestPoints
+            ``(points, distance, prim, u, v)``: ``(..., 3)`` closest points, ``(...)`` distances,
+            triangle ids and barycentrics; ``nan``, ``inf``, ``-1``, ``0``, ``0`` where nothing lies
+            within ``max_distance``.
+
+        >>> accel = st.build(st.demo_scene("cornell"), "bvh", dtype="float64")
+        >>> near = accel.closest_point([[0.3, 0.1, 0.05]])  # nearest: a face of the tall block, at x = -0.1
+        >>> near.points.round(6).tolist(), near.distance.round(6).tolist(), int(near.prim[0])
+        ([[-0.1, 0.1, 0.05]], [0.4], 23)
+        P, shape = self._points(points, "closest_point")
+        r = check_float("max_distance", max_distance, 0.0) if max_distance != np.inf else np.inf
+        n = len(P)
+        d = np.empty(n)
+        prim = np.empty(n, np.int64)
+        u = np.empty(n)
+        v = np.empty(n)
+        q = np.empty((n, 3))
+        if n:
+            order = None
+            if n >= _MORTON_MIN:  # nearby points in turn: they share nodes in cache and warm-start each other
+                from .neighbors._build import morton_order
+
+                order = morton_order(P, P.min(axis=0), P.max(axis=0))
+                P = np.ascontiguousarray(P[order])
+            previous = _config.set_threads(threads)
+            try:
+                self.point_kernels.closest(self, P, r * r, d, prim, u, v, q)
+            finally:
+                if threads is not None:
+                    _config.set_threads(previous)
+            if order is not None:
+                back = np.empty_like(order)
+                back[order] = np.arange(n)
+                d, prim, u, v, q = d[back], prim[back], u[back], v[back], q[back]
+        return ClosestPoints(q.reshape(shape + (3,)), d.reshape(shape), prim.reshape(shape), u.reshape(shape),
+                             v.reshape(shape))
+
+    def distance(self, points, max_distance=np.inf, *, threads=None):
+        """Unsigned distance from each point to the mesh: ``(...)`` float64 (``inf`` beyond
+        ``max_distance``); see :meth:`closest_point`."""
+        return self.closest_point(points, max_distance, threads=threads).distance
+
+    def winding_number(self, points, *, exact=False, threads=None):
+        """Generalized winding number of the mesh at each point (Jacobson et al. 2013): 1 inside a
+        closed outward-oriented mesh, 0 outside, fractional near holes of an open one.
+
+        The BVH evaluates it hierarchically (Barill et al. 2018, first order, ``beta = 2``) and
+        recomputes exactly (every triangle's solid angle) the points whose approximate value lies
+        within 0.3 of 1/2, so its rounding to 0 or 1 is the exact sum's; ``exact=True`` sums every
+        solid angle for all points. Returns ``(...)`` float64.
+        P, shape = self._points(points, "winding_number")
+        w = np.empty(len(P))
+        if len(P):
+            previous = _config.set_threads(threads)
+            try:
+                self.point_kernels.winding(self, P, w, exact)
+                lo, hi = self._WINDING_BAND
+                unsure = np.flatnonzero((w > lo) & (w < hi)) if not exact else np.empty(0, np.int64)
+                if len(unsure):
+                    again = np.empty(len(unsure))
+                    self.point_kernels.winding(self, np.ascontiguousarray(P[unsure]), again, True)
+                    w[unsure] = again
+            finally:
+                if threads is not None:
+                    _config.set_threads(previous)
+        return w.reshape(shape)
+
+    def contains(self, points, *, threads=None):
+        """Whether each point lies inside the mesh: winding number > 1/2 (see :meth:`winding_number`).
+
+        Meant for closed (watertight) meshes; on an open mesh the winding number still gives a
+        sensible answer away from the holes, and a ``UserWarning`` says the mesh is not closed.
+        Returns ``(...)`` bool.
+
+        >>> accel = st.build(st.demo_scene("sphere", triangles=1280), "bvh")
+        >>> accel.contains([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]]).tolist()
+        [True, False]
+        self._points(np.zeros((0, 3)), "contains")
+        self._warn_open()
+        return self.winding_number(points, threads=threads) > 0.5
+
+    def signed_distance(self, points, *, threads=None):
+        """Signed distance to the mesh: ``(...)`` float64, **negative inside**, positive outside (the
+        usual signed distance field convention; ``trimesh.proximity.signed_distance`` and
+        :func:`spacetrees.compat.trimesh.signed_distance` use the opposite sign). The magnitude is
+        :meth:`distance`, the sign :meth:`contains`'s."""
+        self._points(np.zeros((0, 3)), "signed_distance")
+        self._warn_open()
+        d = self.closest_point(points, threads=threads).distance
+        inside = self.winding_number(points, threads=threads) > 0.5
+        return np.where(inside, -d, d)
+
+    def _warn_open(self):
+        closed = getattr(self, "_closed", None)
+        if closed is None:
+            closed = self._closed = _is_closed(self.scene.faces)
+        if not closed:
+            import warnings
+
+            warnings.warn("the mesh is not closed (some edge is not shared by exactly two triangles): inside/outside "
+                          "is the winding number's guess near its holes", UserWarning, stacklevel=3)
 
     # ------------------------------------------------------------------ helpers
     def _query(self, mode, origins, directions, tmin, tmax, stats, threads):
@@ -794,3 +985,17 @@ def load_structure(path):
     except KeyError as exc:
         raise ValueError(f"{path!r} is corrupt: missing array {exc}") from None
     return cls._from_saved(scene, meta["options"], layout, meta.get("build_seconds", float("nan")))
+
+
+def _is_closed(faces):
+    """True when every edge of ``faces`` is used by exactly two triangles, once in each direction."""
+    if len(faces) == 0:
+        return False
+    f = np.asarray(faces, np.int64)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    key = e[:, 0] * (int(f.max()) + 1) + e[:, 1]
+    rev = e[:, 1] * (int(f.max()) + 1) + e[:, 0]
+    key.sort()
+    if len(np.unique(key)) != len(key):
+        return False
+    return bool(np.array_equal(key, np.sort(rev)))

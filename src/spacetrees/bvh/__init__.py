@@ -6,10 +6,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..accel import Accelerator
+from ..accel import Accelerator, INSIDE_QUERIES, POINT_QUERIES, RAY_QUERIES
 from .._kernels.triangles import triangle_arrays, triangle_boxes, valid_triangles
 from .._validate import check_choice, check_cost_split, check_int
-from . import _build, _frustum, _refit, _traverse
+from . import _build, _frustum, _points, _refit, _traverse
 
 
 class BVHLayout(NamedTuple):
@@ -60,6 +60,10 @@ class BVH(Accelerator):
     """
 
     NAME = "bvh"
+    #: Point queries through :mod:`._points` (closest point, distance, winding number), view-frustum
+    #: culling (:mod:`._frustum`) and refitting (:mod:`._refit`).
+    CAPABILITIES = RAY_QUERIES | POINT_QUERIES | INSIDE_QUERIES | {"frustum", "refit"}
+    point_kernels = _points
     #: 2: rows store the child boxes plane-major (structure of arrays); 1 (slot-major) files are refused.
     LAYOUT_VERSION = 2
     OPTIONS = {
@@ -68,7 +72,6 @@ class BVH(Accelerator):
     }
     Layout = BVHLayout
     kernels = _traverse
-    CAPABILITIES = Accelerator.CAPABILITIES | {"frustum"}
 
     def _build(self, scene, o):
         use_sah, leaf, ct, ci = check_cost_split(o, 1 << 16)
@@ -146,9 +149,6 @@ class BVH(Accelerator):
         }
 
     # ------------------------------------------------------------------ refit (dynamic scenes)
-    #: The BVH refits its boxes to moved vertices (:meth:`Accelerator.refit`).
-    CAPABILITIES = Accelerator.CAPABILITIES | {"refit"}
-
     def _tree_cost(self):
         """SAH cost of the tree as traversed (:func:`_refit.wide_cost`), from the stored boxes."""
         L = self.layout
