@@ -169,10 +169,11 @@ class RefitStats(NamedTuple):
 #: multiple of the cost the tree had when it was last built.
 REBUILD_RATIO = 1.5
 
-
 class FrustumStats(NamedTuple):
     """Work of one view-frustum query (:meth:`Accelerator.frustum`).
 
+    Attributes
+    ----------
     outside, inside, partial : int
         Nodes (boxes or cells) whose test answered outside (skipped), inside (subtree taken without
         further tests) or partial (recursed into with the straddled planes only).
@@ -180,6 +181,7 @@ class FrustumStats(NamedTuple):
         Nodes inside a subtree answered inside, taken without a test.
     tests : int
         Triangle/frustum tests.
+    """
 
     outside: int
     inside: int
@@ -614,7 +616,6 @@ class Accelerator:
         """Refit the structure to ``scene`` in place; return ``(done, reason)``."""
         return False, f"{self.NAME} cannot refit"
 
-    # ------------------------------------------------------------------ view-frustum culling
     def frustum(self, camera, geoms=False, *, near=0.0, far=np.inf, exact=True, stats=False):
         """Triangles that may be visible from ``camera``: hierarchical view-frustum culling.
 
@@ -628,6 +629,8 @@ class Accelerator:
         tolerance (planes moved out by it), so no triangle that meets the frustum is missed, and
         octree leaves test only the planes their cell straddles.
 
+        Parameters
+        ----------
         camera : spacetrees.Camera
             Its pyramid: four side planes and the ``near`` plane (through the eye by default).
         geoms : bool
@@ -641,6 +644,8 @@ class Accelerator:
         stats : bool
             Also return :class:`FrustumStats` (nodes per answer, triangle tests).
 
+        Returns
+        -------
         tris : (k,) int64
             Sorted scene triangle ids (degenerate triangles are never returned).
         geom_ids : (g,) int64
@@ -648,12 +653,18 @@ class Accelerator:
         stats : FrustumStats
             When ``stats``.
 
+        Examples
+        --------
+        >>> import spacetrees as st
+        >>> scene = st.demo_scene("cornell")
+        >>> accel = st.build(scene, "bvh")
         >>> cam = st.Camera((0.0, -0.9, 0.0), (0.0, 0.0, 0.0), fov=30, width=64, height=48)
         >>> tris, objects = accel.frustum(cam, geoms=True)
         >>> bool(0 < len(tris) < scene.n_triangles), tris.dtype.name
         (True, 'int64')
         >>> st.structures("frustum")
         ['brute', 'bvh', 'octree']
+        """
         from .camera import Camera
         from ._kernels.frustums import N_COUNTERS
 
@@ -701,6 +712,8 @@ class Accelerator:
     def closest_point(self, points, max_distance=np.inf, *, threads=None):
         """Closest point of the mesh to each query point (exact point/triangle distance, float64).
 
+        Parameters
+        ----------
         points : (..., 3) float
             Query points (finite; NaN/inf is a ``ValueError`` naming ``points``).
         max_distance : float
@@ -709,15 +722,21 @@ class Accelerator:
         threads : int, optional
             Numba threads for this query (default: all).
 
+        Returns
+        -------
         ClosestPoints
             ``(points, distance, prim, u, v)``: ``(..., 3)`` closest points, ``(...)`` distances,
             triangle ids and barycentrics; ``nan``, ``inf``, ``-1``, ``0``, ``0`` where nothing lies
             within ``max_distance``.
 
+        Examples
+        --------
+        >>> import spacetrees as st
         >>> accel = st.build(st.demo_scene("cornell"), "bvh", dtype="float64")
         >>> near = accel.closest_point([[0.3, 0.1, 0.05]])  # nearest: a face of the tall block, at x = -0.1
         >>> near.points.round(6).tolist(), near.distance.round(6).tolist(), int(near.prim[0])
         ([[-0.1, 0.1, 0.05]], [0.4], 23)
+        """
         P, shape = self._points(points, "closest_point")
         r = check_float("max_distance", max_distance, 0.0) if max_distance != np.inf else np.inf
         n = len(P)
@@ -759,6 +778,7 @@ class Accelerator:
         recomputes exactly (every triangle's solid angle) the points whose approximate value lies
         within 0.3 of 1/2, so its rounding to 0 or 1 is the exact sum's; ``exact=True`` sums every
         solid angle for all points. Returns ``(...)`` float64.
+        """
         P, shape = self._points(points, "winding_number")
         w = np.empty(len(P))
         if len(P):
@@ -783,9 +803,13 @@ class Accelerator:
         sensible answer away from the holes, and a ``UserWarning`` says the mesh is not closed.
         Returns ``(...)`` bool.
 
+        Examples
+        --------
+        >>> import spacetrees as st
         >>> accel = st.build(st.demo_scene("sphere", triangles=1280), "bvh")
         >>> accel.contains([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]]).tolist()
         [True, False]
+        """
         self._points(np.zeros((0, 3)), "contains")
         self._warn_open()
         return self.winding_number(points, threads=threads) > 0.5
