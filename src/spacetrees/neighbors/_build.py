@@ -51,15 +51,15 @@ SAMPLE = 31
 
 
 @kernel
-def _select(pts, perm, d, s, e, k):
+def _select(pts, perm, d, s, e, k, samp):
     """Reorder rows ``s:e`` so that row ``k`` holds the ``k - s``-th smallest coordinate ``d`` and rows
-    before (after) it are not larger (smaller): Hoare's selection (FIND), whose pivot on large ranges is
+    before (after) it are not larger (smaller): Hoare's selection (FIND) over branch-free partitions
+    (:func:`_partition`), whose pivot on large ranges is
     the element of an evenly spaced sample at the rank of ``k`` in the range (as in Floyd and Rivest's
     SELECT), so that each partition pass leaves only a small range around ``k``; median of three on
-    small ranges. Expected O(e - s)."""
+    small ranges. ``samp`` ((SAMPLE,) float64) is scratch. Expected O(e - s)."""
     lo = s
     hi = e - 1
-    samp = np.empty(SAMPLE)
     while hi > lo:
         size = hi - lo + 1
         if size > SAMPLE_ABOVE:
@@ -85,23 +85,37 @@ def _select(pts, perm, d, s, e, k):
             if a > b:
                 b = a
             pivot = b
-        i = lo
-        j = hi
-        while i <= j:
-            while pts[i, d] < pivot:
-                i += 1
-            while pts[j, d] > pivot:
-                j -= 1
-            if i <= j:
-                _swap_rows(pts, perm, i, j)
-                i += 1
-                j -= 1
-        if k <= j:
-            hi = j
-        elif k >= i:
-            lo = i
-        else:
-            break
+        m = _partition(pts, perm, d, lo, hi + 1, pivot, True)
+        if k < m:
+            hi = m - 1  # the pivot's row is not below it: the range shrinks
+        elif m > lo:
+            lo = m
+        else:  # the pivot is the least value: split off the rows equal to it
+            m = _partition(pts, perm, d, lo, hi + 1, pivot, False)
+            if k < m:
+                break  # row k holds the pivot, rows before are equal, rows after larger
+            lo = m
+
+
+@kernel
+def _partition(pts, perm, d, s, e, pivot, strict):
+    """Lomuto's partition of rows ``s:e`` on coordinate ``d``: rows with a coordinate below ``pivot``
+    (``strict``; at most ``pivot`` otherwise) first, in one pass without branches (every row is
+    swapped with the first row of the upper part, which then grows by the comparison), which beats
+    Hoare's scans on data whose order is random (no mispredicted branches). Returns the first row of
+    the upper part."""
+    m = s
+    if strict:
+        for i in range(s, e):
+            v = pts[i, d]
+            _swap_rows(pts, perm, i, m)
+            m += v < pivot
+    else:
+        for i in range(s, e):
+            v = pts[i, d]
+            _swap_rows(pts, perm, i, m)
+            m += v <= pivot
+    return m
 
 
 @kernel
@@ -154,6 +168,7 @@ def _grow(pts, perm, lo, hi, start, end, child, split_dim, split, level, root, b
     top = 1
     tlo = np.empty(m)
     thi = np.empty(m)
+    samp = np.empty(SAMPLE)
     while top > 0:
         top -= 1
         node = stack[top]
@@ -196,22 +211,11 @@ def _grow(pts, perm, lo, hi, start, end, child, split_dim, split, level, root, b
             continue  # every point equal: a leaf, whatever its size
         if balanced:
             mid = s + (e - s) // 2
-            _select(pts, perm, d, s, e, mid)
+            _select(pts, perm, d, s, e, mid, samp)
             sv = np.float64(pts[mid, d])
         else:
             sv = 0.5 * (lo[node, d] + hi[node, d])
-            i = s
-            j = e - 1
-            while i <= j:
-                if pts[i, d] < sv:
-                    i += 1
-                elif pts[j, d] >= sv:
-                    j -= 1
-                else:
-                    _swap_rows(pts, perm, i, j)
-                    i += 1
-                    j -= 1
-            mid = i
+            mid = _partition(pts, perm, d, s, e, sv, True)
             if mid == s:  # slide to the smallest coordinate
                 jmin = s
                 for r in range(s + 1, e):
@@ -273,7 +277,7 @@ SUBTREES_BALANCED = 1
 SUBTREES_SLIDING = 8
 
 
-def build_tree(pts, perm, leafsize, balanced, compact):
+def build_tree(pts, perm, leafsize, balanced, compact, root_box=None):
     """Build the tree over ``pts`` ((n, m), reordered in place together with ``perm``).
 
     The top levels are split serially until about :data:`SUBTREES_BALANCED` (or
@@ -292,6 +296,8 @@ def build_tree(pts, perm, leafsize, balanced, compact):
         Median split (True) or sliding midpoint split (False).
     compact : bool
         Node boxes are the bounds of their points (True) or the cells cut by the splits (False).
+    root_box : tuple of two (m,) float64, optional
+        ``(mins, maxes)`` of the points when known (saves a pass over them).
 
     Returns
     -------
@@ -315,8 +321,9 @@ def build_tree(pts, perm, leafsize, balanced, compact):
     per_leaf = (leafsize + 1) // 2 if balanced else 1
 
     def alloc(cap):
-        return (np.zeros((cap, m)), np.zeros((cap, m)), np.zeros(cap, np.int64), np.zeros(cap, np.int64),
-                np.full(cap, -1, np.int64), np.full(cap, -1, np.int64), np.zeros(cap), np.ones(cap, np.int64))
+        # every entry of a node is written when its parent splits (the root's here): nothing to clear
+        return (np.empty((cap, m)), np.empty((cap, m)), np.empty(cap, np.int64), np.empty(cap, np.int64),
+                np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap), np.empty(cap, np.int64))
 
     threads = numba.get_num_threads()
     subtrees = threads * (SUBTREES_BALANCED if balanced else SUBTREES_SLIDING)
@@ -324,9 +331,15 @@ def build_tree(pts, perm, leafsize, balanced, compact):
     cap = 2 * (n // per_leaf) + 1 if stop == 0 else 4 * subtrees * (1 + leafsize) + 1
     arrays = alloc(cap)
     lo, hi, start, end = arrays[:4]
+    start[0] = 0
     end[0] = n
-    if n:
+    arrays[7][0] = 1
+    if root_box is not None:
+        lo[0], hi[0] = root_box
+    elif n:
         _bounds(pts, 0, n, lo, hi, 0)
+    else:
+        lo[0] = hi[0] = 0.0
     count = _grow(pts, perm, *arrays, 0, 1, leafsize, balanced, compact, stop)
     if stop:
         child = arrays[4]
@@ -357,24 +370,25 @@ def build_tree(pts, perm, leafsize, balanced, compact):
 
 
 @kernel
-def all_finite(values):
-    """Whether every entry of ``values`` ((k,) float) is finite (one pass, no temporary array)."""
-    for i in range(values.shape[0]):
-        v = values[i]
-        if not (v - v == 0.0):  # NaN and +-inf give NaN
-            return False
-    return True
-
-
-def data_bounds(arr):
-    """``(maxes, mins)`` ((m,) float64) of the points ``arr`` ((n, m)); zeros when ``n == 0``."""
+def copy_checked(arr, out, lo, hi):
+    """Copy the points ``arr`` ((n, m), C order) into ``out`` (same shape and dtype) and their bounds
+    into ``lo``, ``hi`` ((m,) float64) in one pass; returns whether every coordinate is finite (the
+    bounds are then meaningless). ``n`` must be at least 1."""
     n, m = arr.shape
-    if n == 0:
-        return np.zeros(m), np.zeros(m)
-    lo = np.empty((1, m))
-    hi = np.empty((1, m))
-    _bounds(np.ascontiguousarray(arr), 0, n, lo, hi, 0)
-    return hi[0], lo[0]
+    for c in range(m):
+        lo[c] = np.float64(arr[0, c])
+        hi[c] = lo[c]
+    ok = True
+    for i in range(n):
+        for c in range(m):
+            v = arr[i, c]
+            out[i, c] = v
+            w = np.float64(v)
+            if not (w - w == 0.0):  # NaN and +-inf give NaN
+                ok = False
+            lo[c] = min(lo[c], w)
+            hi[c] = max(hi[c], w)
+    return ok
 
 
 def morton_order(x, lo, hi):

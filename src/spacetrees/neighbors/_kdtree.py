@@ -287,7 +287,10 @@ class KDTree:
         arr = _as_points(data, "data")
         if arr.ndim != 2:
             raise ValueError("data must be of shape (n, m), where there are n points of dimension m")
-        if arr.size and not _build.all_finite(arr.reshape(-1)):
+        # the tree's own copy of the points, their bounds and the finiteness check: one pass
+        pts = np.empty(arr.shape, arr.dtype)
+        self.mins, self.maxes = np.zeros(arr.shape[1]), np.zeros(arr.shape[1])
+        if arr.size and not _build.copy_checked(np.ascontiguousarray(arr), pts, self.mins, self.maxes):
             raise ValueError("data must be finite, check for nan or inf values")
         if isinstance(leafsize, bool) or not isinstance(leafsize, (int, np.integer)):
             raise TypeError(f"leafsize must be an int, got {type(leafsize).__name__}")
@@ -300,7 +303,6 @@ class KDTree:
         self.leafsize = int(leafsize)
         self.compact_nodes = bool(compact_nodes)
         self.balanced_tree = bool(balanced_tree)
-        self.maxes, self.mins = _build.data_bounds(arr)
         if boxsize is None:
             self.boxsize = None
             self._box = np.zeros(self.m)
@@ -320,10 +322,9 @@ class KDTree:
                     raise ValueError("Negative input data are outside of the periodic box (boxsize).")
             self.boxsize = box
             self._box = np.where(periodic, box, 0.0)
-        pts = np.array(arr, copy=True, order="C")
         perm = np.arange(self.n, dtype=np.int64)
         lo, hi, start, end, child, split_dim, split, depth = _build.build_tree(
-            pts, perm, self.leafsize, self.balanced_tree, self.compact_nodes)
+            pts, perm, self.leafsize, self.balanced_tree, self.compact_nodes, (self.mins, self.maxes))
         self.layout = KDTreeLayout(pts, perm, lo, hi, start, end, child, split_dim, split,
                                    np.array([depth], np.int64))
         self.size = int(len(child))
