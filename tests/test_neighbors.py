@@ -206,24 +206,111 @@ DEGENERATE = {
 }
 
 
+def assert_sparse(got, want):
+    assert got.keys() == want.keys()
+    np.testing.assert_allclose([got[key] for key in want], list(want.values()), rtol=1e-12)
+
+
 @pytest.mark.parametrize("case", sorted(DEGENERATE))
 def test_degenerate_inputs(case):
+    """Every method and option against scipy's on duplicates, equal points, one point, no point and a
+    lattice (whose distances fall exactly on the radii), for both split rules and both node boxes."""
     data = DEGENERATE[case]
     x = np.concatenate([np.random.default_rng(4).random((50, 3)) * 6,
                         np.stack(np.meshgrid(*[np.arange(0.0, 6.0, 0.5)] * 3, indexing="ij"), -1).reshape(-1, 3)])
-    for balanced in (True, False):
-        tree, ref = KDTree(data, leafsize=2, balanced_tree=balanced), cKD(data, leafsize=2)
+    w = np.random.default_rng(6).random(len(data))
+    xt, xref = KDTree(x[:60], leafsize=3), cKD(x[:60], leafsize=3)
+    for balanced, compact in ((True, True), (False, True), (True, False)):
+        tree = KDTree(data, leafsize=2, balanced_tree=balanced, compact_nodes=compact)
+        ref = cKD(data, leafsize=2)
         assert tree.n == ref.n and tree.size >= 1
-        for p in (1, 2, np.inf):
+        for p in (1, 2, 3.5, np.inf):
             assert_knn(tree.query(x, k=[1, 3, 9], p=p), ref.query(x, k=[1, 3, 9], p=p), data, x, p)
             for r in (0.0, 0.5, 1.0, 1.5):  # lattice distances fall exactly on these radii
                 assert_lists(tree.query_ball_point(x, r, p=p), ref.query_ball_point(x, r, p=p))
+            assert_sparse(tree.sparse_distance_matrix(xt, 1.0, p=p, output_type="dict"),
+                          ref.sparse_distance_matrix(xref, 1.0, p=p, output_type="dict"))
+        assert_knn(tree.query(x, k=4, distance_upper_bound=1.0), ref.query(x, k=4, distance_upper_bound=1.0),
+                   data, x, 2)
+        assert np.array_equal(tree.query_ball_point(x, 1.0, return_length=True),
+                              ref.query_ball_point(x, 1.0, return_length=True))
+        assert_lists(tree.query_ball_tree(xt, 1.0), ref.query_ball_tree(xref, 1.0))
+        assert_lists(xt.query_ball_tree(tree, 1.0), xref.query_ball_tree(ref, 1.0))
         assert tree.query_pairs(1.0) == ref.query_pairs(1.0)
-        assert np.array_equal(tree.count_neighbors(tree, [0.0, 1.0, 2.0]), ref.count_neighbors(ref, [0.0, 1.0, 2.0]))
-        assert tree.sparse_distance_matrix(tree, 1.0, output_type="dict").keys() == \
-            ref.sparse_distance_matrix(ref, 1.0, output_type="dict").keys()
+        pairs, want = tree.query_pairs(1.0, output_type="ndarray"), ref.query_pairs(1.0, output_type="ndarray")
+        assert pairs.dtype == want.dtype and pairs.shape == want.shape  # scipy's rows are in its tree order
+        assert np.array_equal(pairs, want[np.lexsort((want[:, 1], want[:, 0]))].reshape(-1, 2))
+        r = [0.0, 1.0, 2.0]
+        assert np.array_equal(tree.count_neighbors(tree, r), ref.count_neighbors(ref, r))
+        assert np.array_equal(tree.count_neighbors(xt, r, cumulative=False),
+                              ref.count_neighbors(xref, r, cumulative=False))
+        if len(data):
+            np.testing.assert_allclose(tree.count_neighbors(tree, r, weights=w),
+                                       ref.count_neighbors(ref, r, weights=w), rtol=1e-12)
+        else:  # scipy 1.x reads past its buffer on an empty weighted tree (IndexError)
+            assert tree.count_neighbors(tree, r, weights=w).tolist() == [0.0, 0.0, 0.0]
+        assert_sparse(tree.sparse_distance_matrix(tree, 1.0, output_type="dict"),
+                      ref.sparse_distance_matrix(ref, 1.0, output_type="dict"))
+    # periodic box: every case lies in [0, 6)
+    tree, ref = KDTree(data, leafsize=2, boxsize=6.0), cKD(data, leafsize=2, boxsize=6.0)
+    assert_knn(tree.query(x, k=[1, 3, 9]), ref.query(x, k=[1, 3, 9]), data, np.mod(x, 6.0), 2, box=6.0)
+    assert_lists(tree.query_ball_point(x, 1.0), ref.query_ball_point(x, 1.0))
+    assert tree.query_pairs(1.0) == ref.query_pairs(1.0)
+    # float32 points: the distances of the same points widened to float64
+    data32 = data.astype(np.float32)
+    assert_knn(KDTree(data32, leafsize=2).query(x, k=[1, 3]), cKD(data32.astype(np.float64)).query(x, k=[1, 3]),
+               data32, x, 2)
     if case == "all_equal":
         assert KDTree(data, leafsize=1).size == 1
+
+
+def _select_cases():
+    rng = np.random.default_rng(8)
+    for n in (1, 2, 3, 17, 600, 3000):
+        yield rng.random((n, 2))
+        yield rng.integers(0, 3, (n, 2)).astype(np.float64)  # a few values, many ties
+        yield np.full((n, 2), 0.5)
+        yield np.sort(rng.random((n, 2)), axis=0)
+        yield np.sort(rng.random((n, 2)), axis=0)[::-1].copy()
+        yield np.abs(np.arange(n) - n // 2)[:, None].astype(np.float64).repeat(2, axis=1)  # organ pipe
+
+
+def test_selection_against_a_sort():
+    """The median selection puts the k-th smallest coordinate at row k (rows before not larger, after
+    not smaller) and moves each row with its index, on ties, sorted, reversed and organ-pipe data."""
+    rng = np.random.default_rng(9)
+    samp = np.empty(_build.SAMPLE)
+    for data in _select_cases():
+        n = len(data)
+        for _ in range(3):
+            s = int(rng.integers(0, n))
+            e = int(rng.integers(s + 1, n + 1))
+            k = int(rng.integers(s, e))
+            pts, perm = data.copy(), np.arange(n, dtype=np.int64)
+            _build._select(pts, perm, 1, s, e, k, samp)
+            assert np.array_equal(data[perm], pts)
+            assert np.array_equal(perm[:s], np.arange(s)) and np.array_equal(perm[e:], np.arange(e, n))
+            v = pts[k, 1]
+            assert v == np.sort(data[s:e, 1])[k - s]
+            assert (pts[s:k, 1] <= v).all() and (pts[k:e, 1] >= v).all()
+
+
+@pytest.mark.parametrize("balanced", [True, False])
+def test_parallel_build_on_degenerate_inputs(monkeypatch, balanced):
+    """The parallel build (forced on small inputs) on ties at every size of node: duplicates, a 2-D
+    lattice (50 values per axis), equal points, sorted points; same k-NN as scipy."""
+    monkeypatch.setattr(_build, "PARALLEL_BUILD", 100)
+    rng = np.random.default_rng(10)
+    lattice = np.stack(np.meshgrid(np.arange(50.0), np.arange(50.0), indexing="ij"), -1).reshape(-1, 2)
+    cases = [np.repeat(rng.random((500, 2)), 4, axis=0), lattice, np.full((2000, 2), 3.0),
+             np.sort(rng.random((2500, 2)), axis=0)]
+    x = rng.random((300, 2)) * 50
+    for data in cases:
+        tree = KDTree(data, leafsize=4, balanced_tree=balanced)
+        assert np.array_equal(np.sort(tree.indices), np.arange(len(data)))
+        assert np.array_equal(tree.layout.points, data[tree.indices])
+        assert_knn(tree.query(x, k=[1, 5], workers=2), cKD(data).query(x, k=[1, 5]), data, x, 2)
+        assert_lists(tree.query_ball_point(x[:50], 2.0), cKD(data).query_ball_point(x[:50], 2.0))
 
 
 def test_attributes_pickle_workers(clouds):
@@ -334,6 +421,17 @@ def test_postoffice_command_writes_the_map(tmp_path, capsys):
     offices = np.array([[0.25, 0.5], [0.75, 0.5]])
     nearest, stats = _cli.post_office_map(offices, (8, 2))
     assert nearest.tolist() == [[0] * 4 + [1] * 4] * 2 and stats["queries_per_s"] > 0
+
+
+def test_bench_neighbors_skips_open3d_that_does_not_import(monkeypatch):
+    import sys
+
+    from spacetrees.bench.neighbors import _libraries
+
+    monkeypatch.setitem(sys.modules, "open3d", None)  # "import open3d" raises ImportError
+    libs, skipped = _libraries(1)
+    assert "open3d.KDTreeFlann" not in libs and "open3d" in skipped["open3d.KDTreeFlann"]
+    assert "spacetrees.KDTree" in libs
 
 
 def test_bench_neighbors_rows_agree_with_scipy():

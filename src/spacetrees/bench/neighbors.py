@@ -25,15 +25,6 @@ KS = (1, 8)
 OPEN3D_QUERIES = 20000
 
 
-def _median_time(fn, repeats):
-    times, out = [], None
-    for _ in range(max(1, repeats)):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return float(np.median(times)), out
-
-
 def _libraries(threads):
     """``name -> (build(data), query(tree, x, k) -> (d, i), note)`` for the libraries that import."""
     from ..neighbors import KDTree, PointGrid
@@ -101,33 +92,53 @@ def run_neighbors(points=1_000_000, queries=1_000_000, dims=(3, 2), distribution
     set_threads(threads)
     libs, skipped = _libraries(threads)
     rows = []
+    load = [os.getloadavg()[0]]
     for m in dims:
         for dist in distributions:
             data = sample_points(points, m, dist, seed).astype(dtype)
             x = sample_points(queries, m, "uniform" if dist == "uniform" else dist, seed + 1)
-            ref = {}
-            for name, (build, query, note) in libs.items():
-                if name.startswith("open3d") and m != 3:
-                    continue
-                xs = x[:OPEN3D_QUERIES] if name.startswith("open3d") else x
-                build(data[:64])  # compile or load kernels outside the timings
-                query(build(data[:64]), xs[:8], max(ks))
-                build_s, tree = _median_time(lambda: build(data), repeats)
+            names = [name for name in libs if m == 3 or not name.startswith("open3d")]
+            xs = {name: x[:OPEN3D_QUERIES] if name.startswith("open3d") else x for name in names}
+            for name in names:  # compile or load kernels outside the timings
+                build, query, _ = libs[name]
+                query(build(data[:64]), xs[name][:8], max(ks))
+            # the libraries take turns in every repeat, so that a change of the machine's load
+            # between them shows in every library's median alike
+            times = {(name, k): [] for name in names for k in (None,) + tuple(ks)}
+            ref, agrees = {}, {}
+            for rep in range(max(1, repeats)):
+                for name in names:
+                    build, query, _ = libs[name]
+                    t = time.perf_counter()
+                    tree = build(data)
+                    times[name, None].append(time.perf_counter() - t)
+                    for k in ks:
+                        if name.startswith("open3d") and rep:
+                            continue  # one Python call per query: one run is long enough
+                        t = time.perf_counter()
+                        d = query(tree, xs[name], k)[0]
+                        times[name, k].append(time.perf_counter() - t)
+                        if rep == 0:  # scipy's answers (its row comes first) are the reference
+                            d = np.asarray(d, np.float64)
+                            if name == "scipy.cKDTree":
+                                ref[k] = d
+                            agrees[name, k] = None if k not in ref else bool(np.allclose(
+                                d, ref[k][: len(d)], rtol=1e-12, atol=0 if dtype == "float64" else 1e-6))
+                        del d
+                    del tree
+            for name in names:
                 for k in ks:
-                    query_s, (d, i) = _median_time(lambda: query(tree, xs, k), 1 if name.startswith("open3d") else repeats)
-                    d = np.asarray(d, np.float64)
-                    if name == "scipy.cKDTree":
-                        ref[k] = d
-                    agrees = None
-                    if k in ref:
-                        r = ref[k][: len(d)]
-                        agrees = bool(np.allclose(d, r, rtol=1e-12, atol=0 if dtype == "float64" else 1e-6))
+                    build_s = float(np.median(times[name, None]))
+                    query_s = float(np.median(times[name, k]))
                     row = dict(library=name, dims=m, distribution=dist, k=k, build_s=build_s, query_s=query_s,
-                               queries=len(xs), queries_per_s=len(xs) / query_s, agrees=agrees, note=note)
+                               queries=len(xs[name]), queries_per_s=len(xs[name]) / query_s,
+                               agrees=agrees[name, k], note=libs[name][2])
                     rows.append(row)
                     progress(format_row(row))
+    load.append(os.getloadavg()[0])
     return {"config": dict(points=points, queries=queries, dims=list(dims), distributions=list(distributions),
-                           ks=list(ks), threads=threads, repeats=repeats, seed=seed, dtype=dtype),
+                           ks=list(ks), threads=threads, repeats=repeats, seed=seed, dtype=dtype,
+                           load_before_after=load, cpus=os.cpu_count()),
             "skipped": skipped, "rows": rows}
 
 
@@ -151,6 +162,11 @@ def format_report(results):
             if p:
                 lines.append(f"KDTree / {peer:<13} {m}-D {dist:<9} k={k}: queries/s x{r['queries_per_s'] / p['queries_per_s']:.2f}, "
                              f"build time x{r['build_s'] / p['build_s']:.2f}")
+    cfg = results["config"]
+    if "load_before_after" in cfg:
+        lines.append(f"{cfg['threads']} threads each, {cfg['repeats']} repeats (medians), 1-minute load average "
+                     f"{cfg['load_before_after'][0]:.1f} before, {cfg['load_before_after'][1]:.1f} after, "
+                     f"{cfg['cpus']} CPUs")
     for name, why in results["skipped"].items():
         lines.append(f"skipped {name}: {why}")
     return "\n".join(lines)
