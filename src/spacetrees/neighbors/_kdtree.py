@@ -613,6 +613,10 @@ class KDTree:
     def count_neighbors(self, other, r, p=2.0, weights=None, cumulative=True):
         """Number (or weight) of pairs ``(x in self, y in other)`` with ``distance(x, y) <= r``.
 
+        The two trees are walked together (:func:`~spacetrees.neighbors._query.dual_hist`): node pairs
+        whose pairs all fall into one radius bin count at once. With a periodic ``boxsize`` each point
+        of ``other`` is searched in this tree instead.
+
         Parameters
         ----------
         other : KDTree
@@ -655,7 +659,14 @@ class KDTree:
         flat = rr.reshape(-1)
         order = np.argsort(flat, kind="stable")
         rbins = np.ascontiguousarray(_power(flat[order], pmode, pp), np.float64)
-        if len(flat) and self.n and other.n:
+        if len(flat) and self.n and other.n and not (self._box > 0).any():
+            hist = np.zeros(len(flat))
+            A, B = self.layout, other.layout
+            wa, wb = w_self[A.indices], w_other[B.indices]
+            _query.dual_hist(A.points, A.lo, A.hi, A.start, A.end, A.child, wa, self._node_weights(wa),
+                             B.points, B.lo, B.hi, B.start, B.end, B.child, wb, other._node_weights(wb),
+                             int(A.params[0] + B.params[0]), rbins, pmode, pp, hist)
+        elif len(flat) and self.n and other.n:  # periodic: one ball search per point of other
             xs = other._own_queries(self)
             hist = self._ball(xs, np.full(len(xs), rbins[-1]), pmode, pp, 1.0, _query.HIST, 1,
                               rbins=rbins, wpts=w_self, wq=w_other)
@@ -711,6 +722,11 @@ class KDTree:
 
         coo = scipy.sparse.coo_matrix((out_d, (rows, cols)), shape=(self.n, other.n))
         return coo if output_type == "coo_matrix" else coo.todok()
+
+    def _node_weights(self, w):
+        """Sum of the weights ``w`` ((n,) float64, in tree order) over each node ((size,) float64)."""
+        cum = np.concatenate([[0.0], np.cumsum(w)])
+        return cum[self.layout.end] - cum[self.layout.start]
 
     def _build_weights(self, weights):
         """Sum of ``weights`` ((n,)) over each node, nodes in depth-first pre-order (as scipy's)."""

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .._config import inline_kernel, parallel_kernel
+from .._config import inline_kernel, kernel, parallel_kernel
 
 #: Queries per parallel task.
 CHUNK = 64
@@ -351,6 +351,12 @@ def knn(pts, perm, lo, hi, start, end, child, depth, xs, order, kmax, pmode, p, 
                 out_i[q, t] = n
 
 
+@inline_kernel
+def _first_bin(rbins, d, a, b):
+    """First bin ``i`` in ``a..b`` with ``d <= rbins[i]`` (``b`` when none below ``b``)."""
+    return a + np.searchsorted(rbins[a:b], d)
+
+
 @parallel_kernel
 def ball(pts, perm, lo, hi, start, end, child, depth, xs, order, radius, pmode, p, epsfac, box, mode,
          offsets, counts, out_i, out_d, rbins, wpts, wq, hist, chunk):
@@ -442,15 +448,107 @@ def ball(pts, perm, lo, hi, start, end, child, depth, xs, order, radius, pmode, 
                             out_d[w] = _finish(d, pmode, p)
                             w += 1
                         else:
-                            a = 0
-                            b = nb
-                            while a < b:  # first bin with d <= rbins[bin]
-                                mid = (a + b) >> 1
-                                if rbins[mid] < d:
-                                    a = mid + 1
-                                else:
-                                    b = mid
+                            a = _first_bin(rbins, d, 0, nb)
                             if a < nb:
                                 hist[ch, a] += wq[q] * wpts[perm[j]]
             if mode == COUNT:
                 counts[q] = cnt
+
+
+@kernel
+def dual_hist(pa, loa, hia, sa, ea, ca, wa, cwa, pb, lob, hib, sb, eb, cb, wb, cwb, depth, rbins, pmode, p,
+              hist):
+    """Weighted pair counts of two trees into distance bins by a dual-tree walk (A. G. Gray and A. W.
+    Moore, "'N-Body' Problems in Statistical Learning", NIPS 2000): a pair of nodes whose every
+    point pair falls into one bin (the bins of the smallest and the largest distance between their
+    boxes agree) adds the product of the nodes' weights at once, a pair farther apart than the
+    largest radius is dropped, and only pairs of leaves that straddle a bin edge are compared point
+    by point. Not periodic.
+
+    Parameters
+    ----------
+    pa, loa, hia, sa, ea, ca : arrays of tree A
+        Points in tree order, node boxes, node rows and first children (as :func:`knn`'s).
+    wa : (na,) float64
+        Weight of each row of ``pa`` (tree order).
+    cwa : (sa,) float64
+        Sum of the weights of each node.
+    pb, lob, hib, sb, eb, cb, wb, cwb
+        The same for tree B.
+    depth : int
+        Sum of the two trees' levels (bounds the walk's stack).
+    rbins : (nb,) float64
+        Bin edges, ascending ``p``-th powers; a pair at ``d`` goes to the first bin with ``d <= rbins[i]``.
+    hist : (nb,) float64
+        Receives the sums.
+    """
+    m = pa.shape[1]
+    nbin = rbins.shape[0]
+    if pa.shape[0] == 0 or pb.shape[0] == 0 or nbin == 0:
+        return
+    cap = 4 * depth + 8
+    sna = np.empty(cap, np.int64)
+    snb = np.empty(cap, np.int64)
+    sbl = np.empty(cap, np.int64)
+    sbh = np.empty(cap, np.int64)
+    sna[0] = 0
+    snb[0] = 0
+    sbl[0] = 0
+    sbh[0] = nbin
+    top = 1
+    while top > 0:
+        top -= 1
+        na = sna[top]
+        nb = snb[top]
+        bl = sbl[top]
+        bh = sbh[top]
+        dmin = 0.0
+        dmax = 0.0
+        for c in range(m):
+            gap = max(lob[nb, c] - hia[na, c], loa[na, c] - hib[nb, c], 0.0)
+            far = max(hib[nb, c] - loa[na, c], hia[na, c] - lob[nb, c])
+            dmin = _acc(dmin, gap, pmode, p)
+            dmax = _acc(dmax, far, pmode, p)
+        lo_bin = _first_bin(rbins, dmin, bl, bh)
+        if lo_bin >= nbin:
+            continue  # every pair beyond the largest radius
+        hi_bin = _first_bin(rbins, dmax, lo_bin, bh)
+        if hi_bin == lo_bin:
+            hist[lo_bin] += cwa[na] * cwb[nb]
+            continue
+        kida = ca[na]
+        kidb = cb[nb]
+        if kida < 0 and kidb < 0:
+            # each point of the first leaf against the second's box, then point by point
+            bh = hi_bin + 1 if hi_bin < nbin else nbin
+            for i in range(sa[na], ea[na]):
+                pmin = 0.0
+                pmax = 0.0
+                for c in range(m):
+                    v = np.float64(pa[i, c])
+                    pmin = _acc(pmin, max(lob[nb, c] - v, v - hib[nb, c], 0.0), pmode, p)
+                    pmax = _acc(pmax, max(hib[nb, c] - v, v - lob[nb, c]), pmode, p)
+                b0 = _first_bin(rbins, pmin, lo_bin, bh)
+                if b0 >= nbin:
+                    continue
+                b1 = _first_bin(rbins, pmax, b0, bh)
+                if b1 == b0:
+                    hist[b0] += wa[i] * cwb[nb]
+                    continue
+                b1 = b1 + 1 if b1 < nbin else nbin
+                for j in range(sb[nb], eb[nb]):
+                    d = 0.0
+                    for c in range(m):
+                        d = _acc(d, abs(np.float64(pa[i, c]) - np.float64(pb[j, c])), pmode, p)
+                    b = _first_bin(rbins, d, b0, b1)
+                    if b < nbin:
+                        hist[b] += wa[i] * wb[j]
+            continue
+        # split the node with more points (a leaf is never split)
+        split_a = kidb < 0 or (kida >= 0 and ea[na] - sa[na] >= eb[nb] - sb[nb])
+        for t in range(2):
+            sna[top] = kida + t if split_a else na
+            snb[top] = nb if split_a else kidb + t
+            sbl[top] = lo_bin
+            sbh[top] = hi_bin + 1 if hi_bin < nbin else nbin
+            top += 1
