@@ -9,7 +9,10 @@ on Computational Geometry, 1999.
 The builder reorders a copy of the points in place (rows move with their original index), so that every
 node owns the contiguous rows ``start:end`` and a leaf's points are read sequentially by the queries.
 A node is split on the axis of largest spread of its box; the median split is an in-place Hoare
-selection (``nth_element``, expected O(n) per node), so the build is O(n log n) without any sort.
+selection (``nth_element``, expected O(n) per node), so the build is O(n log n) without any sort. Its
+partition passes (and the sliding midpoint's) are Lomuto's, without branches: every row is swapped
+with the first row of the upper part, which grows by the comparison's result; on points in random
+order this is about twice as fast as Hoare's scans, whose branches mispredict half the time.
 """
 
 from __future__ import annotations
