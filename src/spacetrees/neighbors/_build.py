@@ -145,6 +145,21 @@ def _bounds(pts, s, e, lo, hi, node):
         hi[node, 1] = hy
         hi[node, 2] = hz
         return
+    if m == 2:
+        lx = hx = np.float64(pts[s, 0])
+        ly = hy = np.float64(pts[s, 1])
+        for i in range(s + 1, e):
+            vx = np.float64(pts[i, 0])
+            vy = np.float64(pts[i, 1])
+            lx = min(lx, vx)
+            hx = max(hx, vx)
+            ly = min(ly, vy)
+            hy = max(hy, vy)
+        lo[node, 0] = lx
+        lo[node, 1] = ly
+        hi[node, 0] = hx
+        hi[node, 1] = hy
+        return
     for c in range(m):
         v = np.float64(pts[s, c])
         lo[node, c] = v
