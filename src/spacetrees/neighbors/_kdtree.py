@@ -287,7 +287,10 @@ class KDTree:
         arr = _as_points(data, "data")
         if arr.ndim != 2:
             raise ValueError("data must be of shape (n, m), where there are n points of dimension m")
-        if arr.size and not _build.all_finite(arr.reshape(-1)):
+        # the tree's own copy of the points, their bounds and the finiteness check: one pass
+        pts = np.empty(arr.shape, arr.dtype)
+        self.mins, self.maxes = np.zeros(arr.shape[1]), np.zeros(arr.shape[1])
+        if arr.size and not _build.copy_checked(np.ascontiguousarray(arr), pts, self.mins, self.maxes):
             raise ValueError("data must be finite, check for nan or inf values")
         if isinstance(leafsize, bool) or not isinstance(leafsize, (int, np.integer)):
             raise TypeError(f"leafsize must be an int, got {type(leafsize).__name__}")
@@ -300,7 +303,6 @@ class KDTree:
         self.leafsize = int(leafsize)
         self.compact_nodes = bool(compact_nodes)
         self.balanced_tree = bool(balanced_tree)
-        self.maxes, self.mins = _build.data_bounds(arr)
         if boxsize is None:
             self.boxsize = None
             self._box = np.zeros(self.m)
@@ -320,10 +322,9 @@ class KDTree:
                     raise ValueError("Negative input data are outside of the periodic box (boxsize).")
             self.boxsize = box
             self._box = np.where(periodic, box, 0.0)
-        pts = np.array(arr, copy=True, order="C")
         perm = np.arange(self.n, dtype=np.int64)
         lo, hi, start, end, child, split_dim, split, depth = _build.build_tree(
-            pts, perm, self.leafsize, self.balanced_tree, self.compact_nodes)
+            pts, perm, self.leafsize, self.balanced_tree, self.compact_nodes, (self.mins, self.maxes))
         self.layout = KDTreeLayout(pts, perm, lo, hi, start, end, child, split_dim, split,
                                    np.array([depth], np.int64))
         self.size = int(len(child))
@@ -612,6 +613,10 @@ class KDTree:
     def count_neighbors(self, other, r, p=2.0, weights=None, cumulative=True):
         """Number (or weight) of pairs ``(x in self, y in other)`` with ``distance(x, y) <= r``.
 
+        The two trees are walked together (:func:`~spacetrees.neighbors._query.dual_hist`): node pairs
+        whose pairs all fall into one radius bin count at once. With a periodic ``boxsize`` each point
+        of ``other`` is searched in this tree instead.
+
         Parameters
         ----------
         other : KDTree
@@ -654,7 +659,14 @@ class KDTree:
         flat = rr.reshape(-1)
         order = np.argsort(flat, kind="stable")
         rbins = np.ascontiguousarray(_power(flat[order], pmode, pp), np.float64)
-        if len(flat) and self.n and other.n:
+        if len(flat) and self.n and other.n and not (self._box > 0).any():
+            hist = np.zeros(len(flat))
+            A, B = self.layout, other.layout
+            wa, wb = w_self[A.indices], w_other[B.indices]
+            _query.dual_hist(A.points, A.lo, A.hi, A.start, A.end, A.child, wa, self._node_weights(wa),
+                             B.points, B.lo, B.hi, B.start, B.end, B.child, wb, other._node_weights(wb),
+                             int(A.params[0] + B.params[0]), rbins, pmode, pp, hist)
+        elif len(flat) and self.n and other.n:  # periodic: one ball search per point of other
             xs = other._own_queries(self)
             hist = self._ball(xs, np.full(len(xs), rbins[-1]), pmode, pp, 1.0, _query.HIST, 1,
                               rbins=rbins, wpts=w_self, wq=w_other)
@@ -710,6 +722,11 @@ class KDTree:
 
         coo = scipy.sparse.coo_matrix((out_d, (rows, cols)), shape=(self.n, other.n))
         return coo if output_type == "coo_matrix" else coo.todok()
+
+    def _node_weights(self, w):
+        """Sum of the weights ``w`` ((n,) float64, in tree order) over each node ((size,) float64)."""
+        cum = np.concatenate([[0.0], np.cumsum(w)])
+        return cum[self.layout.end] - cum[self.layout.start]
 
     def _build_weights(self, weights):
         """Sum of ``weights`` ((n,)) over each node, nodes in depth-first pre-order (as scipy's)."""
