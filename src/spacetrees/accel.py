@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import _config
+from . import _config, _dask
 from ._validate import check_dtype, check_options
 from ._kernels.hits import package_hits
 from ._kernels.queries import ANY, CLOSEST, COUNT, FILL, no_outputs
@@ -281,6 +281,8 @@ class Accelerator:
         >>> hits.t.tolist(), hits.geom.tolist(), bool((stats.tests > 0).all())
         ([1.0, 1.0], [0, 0], True)
         """
+        if _dask.is_lazy(origins, directions, tmin, tmax):  # Dask arrays in, lazy Dask arrays out
+            return _dask.map_rows(self, "intersect", (origins, 1), (directions, 1), (tmin, 0), (tmax, 0), stats=stats, threads=threads)
         t, prim, u, v, counters, shape = self._query(CLOSEST, origins, directions, tmin, tmax, stats, threads)
         hits = self._package(t, prim, u, v, shape)
         return (hits, self._stats(counters, shape)) if stats else hits
@@ -298,6 +300,8 @@ class Accelerator:
         >>> accel.occluded([0.3, 0.1, 0.0], [[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]], tmax=[0.5, 2.0]).tolist()
         [False, True]
         """
+        if _dask.is_lazy(origins, directions, tmin, tmax):  # Dask arrays in, lazy Dask arrays out
+            return _dask.map_rows(self, "occluded", (origins, 1), (directions, 1), (tmin, 0), (tmax, 0), stats=stats, threads=threads)
         _, prim, _, _, counters, shape = self._query(ANY, origins, directions, tmin, tmax, stats, threads)
         result = (prim >= 0).reshape(shape)
         return (result, self._stats(counters, shape)) if stats else result
@@ -317,6 +321,8 @@ class Accelerator:
         >>> accel.count([0.3, 0.1, -2.0], [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]).tolist()  # floor + ceiling; nothing
         [2, 0]
         """
+        if _dask.is_lazy(origins, directions, tmin, tmax):  # Dask arrays in, lazy Dask arrays out
+            return _dask.map_rows(self, "count", (origins, 1), (directions, 1), (tmin, 0), (tmax, 0), stats=stats, threads=threads)
         _, out, _, _, counters, shape = self._query(COUNT, origins, directions, tmin, tmax, stats, threads)
         result = out.reshape(shape)
         return (result, self._stats(counters, shape)) if stats else result

@@ -66,8 +66,14 @@ class Camera:
         self.right = right / np.linalg.norm(right)
         self.true_up = np.cross(self.right, self.forward)
 
-    def rays(self, dtype=np.float64):
+    def rays(self, dtype=np.float64, rows=None):
         """Primary rays through the pixel centres.
+
+        Parameters
+        ----------
+        dtype : dtype
+        rows : slice, optional
+            Only these image rows (a tile of the image; the rays are those of the whole image's rows).
 
         Returns
         -------
@@ -79,7 +85,7 @@ class Camera:
         h, w = self.height, self.width
         half = np.tan(np.radians(self.fov) / 2)
         aspect = w / h
-        ys = (1 - 2 * (np.arange(h) + 0.5) / h) * half
+        ys = (1 - 2 * (np.arange(h)[rows if rows is not None else slice(None)] + 0.5) / h) * half
         xs = (2 * (np.arange(w) + 0.5) / w - 1) * half * aspect
         d = (self.forward[None, None, :] + xs[None, :, None] * self.right[None, None, :]
              + ys[:, None, None] * self.true_up[None, None, :]).reshape(-1, 3)

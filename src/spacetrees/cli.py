@@ -33,6 +33,10 @@ def build_parser():
     p.add_argument("--size", type=_size, default=(512, 512))
     p.add_argument("--bounces", type=int, default=1, help="mirror bounces of the recursive tracer")
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--dask", metavar="SCHEDULER|local", default=None,
+                   help="render in tiles on a Dask cluster: a scheduler address, or 'local' for a LocalCluster "
+                        "(one worker process per core, one thread each); needs the dask extra")
+    p.add_argument("--tile-rows", type=int, default=256, help="image rows per Dask tile (default 256)")
     p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("info", help="describe a mesh and the structures built over it")
@@ -62,7 +66,7 @@ def _cmd_render(args):
     from .render import render_to_file
 
     scene = _scene_arg(args.mesh)
-    render_to_file(scene, args.output, args.structure, args.size, args.bounces, args.threads)
+    render_to_file(scene, args.output, args.structure, args.size, args.bounces, args.threads, args.dask, args.tile_rows)
 
 
 def _cmd_info(args):

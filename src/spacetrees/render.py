@@ -16,6 +16,9 @@ from __future__ import annotations
 import time
 
 import numpy as np
+
+from . import _dask
+from ._validate import check_int
 from .camera import Camera, from_z_up
 
 _PALETTE = np.array([
@@ -39,7 +42,7 @@ def default_lights(scene):
 
 
 def render(accel, camera, *, lights=None, shadows=True, shadow_cache=True, bounces=1, reflectivity=None,
-           threads=None, background=(0.08, 0.09, 0.12)):
+           threads=None, background=(0.08, 0.09, 0.12), client=None, tile_rows=256):
     """Ray trace ``accel.scene`` through ``camera``.
 
     Parameters
@@ -59,12 +62,20 @@ def render(accel, camera, *, lights=None, shadows=True, shadow_cache=True, bounc
         Mirror reflectivity per geometry id, in [0, 1] (default: 0.25 for a geometry named like a
         floor or field, else 0).
     threads : int, optional
+        Numba threads (on a Dask worker: default the worker's threads).
+    client : distributed.Client, optional
+        Render on this Dask cluster: bands of ``tile_rows`` image rows are rendered on the workers
+        (the structure shipped to each once, see :mod:`spacetrees._dask`) and stitched; the image is
+        the local render's, pixel for pixel.
+    tile_rows : int
+        Rows per band with ``client``.
 
     Returns
     -------
     image : (height, width, 3) uint8
     stats : dict
-        Ray counts per kind, shadow-cache hits, timings.
+        Ray counts per kind, shadow-cache hits, timings (with ``client``: summed over the tiles,
+        ``seconds["total"]`` the wall time, and ``tiles``).
 
     Examples
     --------
@@ -74,6 +85,19 @@ def render(accel, camera, *, lights=None, shadows=True, shadow_cache=True, bounc
     >>> image.shape, image.dtype.name, stats["primary_rays"]
     ((24, 32, 3), 'uint8', 768)
     """
+    options = dict(lights=lights, shadows=shadows, shadow_cache=shadow_cache, bounces=bounces,
+                   reflectivity=reflectivity, threads=threads, background=background)
+    if client is not None:  # bands of rows on the Dask workers, stitched
+        t0 = time.perf_counter()
+        image, stats = _dask.render_tiles(_render_rows, accel, camera, client, check_int("tile_rows", tile_rows, 1), options)
+        stats["seconds"]["workers_total"] = stats["seconds"].pop("total", 0.0)
+        stats["seconds"]["total"] = time.perf_counter() - t0
+        return image, stats
+    return _render_rows(accel, camera, 0, camera.height, **options)
+
+
+def _render_rows(accel, camera, r0, r1, *, lights, shadows, shadow_cache, bounces, reflectivity, threads, background):
+    """:func:`render` of image rows ``r0:r1`` only (a band: the same pixels as in the whole image)."""
     scene = accel.scene
     if lights is None:
         lights = default_lights(scene)
@@ -87,8 +111,8 @@ def render(accel, camera, *, lights=None, shadows=True, shadow_cache=True, bounc
     colours = _PALETTE[np.arange(max(len(scene.names), 1)) % len(_PALETTE)]
     lo, hi = scene.bounds
     eps = 1e-5 * max(float(np.linalg.norm(hi - lo)), 1e-9)
-    h, w = camera.height, camera.width
-    O, D = camera.rays()
+    h, w = r1 - r0, camera.width
+    O, D = camera.rays(rows=slice(r0, r1))
     n = len(O)
     pixel = np.arange(n)
     weight = np.ones(n)
@@ -189,13 +213,27 @@ def save_image(image, path):
     Image.fromarray(image).save(path)
 
 
-def render_to_file(scene, path, structure="bvh", size=(512, 512), bounces=1, threads=None):
-    """``spacetrees render``: build ``structure`` over ``scene``, render it, write ``path``."""
+def render_to_file(scene, path, structure="bvh", size=(512, 512), bounces=1, threads=None, dask=None, tile_rows=256):
+    """``spacetrees render``: build ``structure`` over ``scene``, render it, write ``path``.
+
+    ``dask`` is a scheduler address, or ``"local"`` for a new ``LocalCluster`` (one worker process
+    per core, one thread each): the image is rendered in bands of ``tile_rows`` rows on its workers.
+    """
     from .accel import build
 
     accel = build(scene, structure)
     cam = Camera.default_for(scene, width=size[0], height=size[1])
-    image, stats = render(accel, cam, bounces=bounces, threads=threads)
+    if dask is None:
+        image, stats = render(accel, cam, bounces=bounces, threads=threads)
+    else:
+        client = _dask.client(dask)
+        try:
+            print(f"dask: {_dask.describe(client)}")
+            image, stats = render(accel, cam, bounces=bounces, threads=threads, client=client, tile_rows=tile_rows)
+        finally:
+            _dask.close(client, dask)
+        print(f"dask: {stats['tiles']} tiles of {tile_rows} rows; structure copies per worker "
+              f"{sorted(stats.get('transfers', {}).values())}")
     save_image(image, path)
     s = stats["seconds"]
     print(f"{structure}: built in {accel.build_seconds:.3f} s; rendered {size[0]}x{size[1]} in {s['total']:.3f} s "

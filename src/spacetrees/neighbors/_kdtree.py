@@ -7,6 +7,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .. import _dask
 from .._config import set_threads
 from . import _build, _query
 
@@ -435,6 +436,8 @@ class KDTree:
             On a wrong shape, non-finite ``x``, ``k < 1``, ``p < 1``, ``eps < 0``, a negative
             ``distance_upper_bound`` or ``workers`` not ``-1`` or positive.
         """
+        if _dask.is_lazy(x):  # Dask arrays in, lazy Dask arrays out
+            return _dask.map_rows(self, "query", (x, 1), threads_arg=None, k=k, eps=eps, p=p, distance_upper_bound=distance_upper_bound, workers=workers)
         if np.ndim(k) == 0:
             if k is None or isinstance(k, bool) or not float(k) == int(k):
                 raise ValueError(f"k must be an integer or a sequence of integers (>= 1), got {k!r}")
