@@ -21,6 +21,7 @@ True
 from .accel import (
     RAY_QUERIES, STRUCTURES, AllHits, Accelerator, Hits, RayStats, build, load_structure, structure_class, structures,
 )
+from ._dask import client as dask_client, ship, transfers
 from .bsp import BSPTree
 from .camera import Camera
 from .demo import demo_scene, demo_scenes
@@ -32,6 +33,6 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Accelerator", "AllHits", "BSPTree", "Camera", "Hits", "RAY_QUERIES", "RayStats", "STRUCTURES", "Scene",
-    "build", "default_lights", "demo_scene", "demo_scenes", "load", "load_structure", "paint", "render",
-    "structure_class", "structures", "__version__",
+    "build", "dask_client", "default_lights", "demo_scene", "demo_scenes", "load", "load_structure", "paint", "render",
+    "ship", "structure_class", "structures", "transfers", "__version__",
 ]

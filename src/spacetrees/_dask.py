@@ -15,15 +15,18 @@ own result (a ``Hits`` of Dask arrays, a bool Dask array, a ``(d, i)`` pair...) 
 Its structure, dtypes and item shapes come from one call of the method on zero rows, on the client:
 argument errors are raised there, at once, as on NumPy input.
 
-The structure travels to each worker once: with a ``distributed`` client it is scattered to every
-worker (``broadcast=True``) the first time it is used there, and each task gets the one copy the
-worker holds; :func:`ship` with ``path=`` instead makes every worker process read a saved structure
+The structure travels to each worker once: with a ``distributed`` client it is registered as a
+worker plugin (:class:`spacetrees._dask_plugin.Shipped`) the first time it is queried there, so the
+scheduler hands one copy to every worker process, also to one that joins or is restarted later, and
+each task receives only a token naming that copy (a scattered future would not do: Dask's active
+memory manager drops "extra" replicas, and a worker then fetches the structure again). :func:`ship`
+with ``path=`` instead makes every worker process read a saved structure
 (:meth:`spacetrees.Accelerator.save`) from a shared file once (a file that cannot be read there is a
 ``ValueError`` naming the file and the worker). :func:`transfers` counts the copies each worker
-received. Without a ``distributed`` client the graph holds the structure itself (Dask's local
-schedulers share the process's memory). A worker that dies mid-job is replaced by its nanny and its
-tasks re-run elsewhere (the scattered copy lives on every worker), so the result is complete and
-identical (the kernels are deterministic).
+process received. Without a ``distributed`` client (Dask's local schedulers) the graph holds the
+structure itself, shared in the process's memory. A worker that dies mid-job is replaced by its
+nanny and its lost chunks re-run on the workers left (every one holds the structure), so the result
+is complete and identical (the kernels are deterministic).
 
 ``dask`` and ``distributed`` are optional (``pip install -e ".[dask]"``); this module imports them
 only when called.
@@ -143,8 +146,9 @@ def _where():
 def ship(obj, client=None, *, path=None):
     """Send ``obj`` (a structure, a ``KDTree``...) to every worker of ``client`` once, for later queries.
 
-    Queries with Dask input call this themselves (scattering) on first use; call it to choose the
-    file route or to ship ahead of time.
+    Queries with Dask input call this themselves on first use; call it to choose the file route or
+    to ship ahead of time. The copy stays on the workers while ``client`` lives (or until
+    :func:`forget`).
 
     Parameters
     ----------
@@ -158,7 +162,7 @@ def ship(obj, client=None, *, path=None):
     Returns
     -------
     handle
-        What each task receives (a future of the scattered structure, or the file reference).
+        What each task receives (the token of the workers' copy, or the file reference).
     """
     client = client or _current_client()
     if client is None:
@@ -173,6 +177,14 @@ def ship(obj, client=None, *, path=None):
         handle = _Registered(token)
     _SHIPPED.setdefault(obj, {})[client.id] = (handle, token)
     return handle
+
+
+def forget(obj, client=None):
+    """Drop the workers' copies of ``obj`` (shipped with :func:`ship`); a later query ships it again."""
+    client = client or _current_client()
+    known = _SHIPPED.get(obj, {}).pop(client.id, None) if client is not None else None
+    if known is not None and not isinstance(known[0], _SavedFile):
+        client.unregister_worker_plugin(f"spacetrees-{known[1]}")
 
 
 def _handle(obj, client):
@@ -194,7 +206,7 @@ def _received(dask_worker=None):
 
 
 def transfers(obj, client=None):
-    """How many copies of ``obj`` each worker process received (scattered or read from its file).
+    """How many copies of ``obj`` each worker process received (as a plugin, or read from its file).
 
     Returns
     -------
