@@ -78,7 +78,7 @@ def main(argv=None):
           f"{len(sizes)} chunks; local {local_threads} threads; {out['load_before']}")
 
     cluster = LocalCluster(n_workers=args.workers, threads_per_worker=args.threads, processes=True,
-                           dashboard_address=None)
+                           dashboard_address=":0")
     client = Client(cluster)
     print(f"dask: {_dask.describe(client)}")
     try:

@@ -376,7 +376,7 @@ def client(address=None, *, n_workers=None, threads_per_worker=1):
     if address in (None, "local"):
         n = n_workers or os.cpu_count() or 1
         cluster = LocalCluster(n_workers=n, threads_per_worker=threads_per_worker, processes=True,
-                               dashboard_address=None)
+                               dashboard_address=":0")
         return Client(cluster)
     return Client(address)
 
