@@ -395,7 +395,7 @@ def describe(client):
     workers = info.get("workers", {})
     threads = sorted({w.get("nthreads", 0) for w in workers.values()})
     t = "/".join(str(x) for x in threads) or "0"
-    return f"{len(workers)} workers x {t} threads at {client.scheduler.address}"
+    return f"{len(workers)} workers x {t} thread{'' if t == '1' else 's'} at {client.scheduler.address}"
 
 
 def _render_band(band_fn, handle, camera, r0, r1, kwargs):
