@@ -37,6 +37,11 @@ def build_parser():
     from .whitted._cli import add_render_arguments
 
     add_render_arguments(p)
+
+    p.add_argument("--dask", metavar="SCHEDULER|local", default=None,
+                   help="render in tiles on a Dask cluster: a scheduler address, or 'local' for a LocalCluster "
+                        "(one worker process per core, one thread each); needs the dask extra")
+    p.add_argument("--tile-rows", type=int, default=256, help="image rows per Dask tile (default 256)")
     p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("info", help="describe a mesh and the structures built over it")
@@ -76,7 +81,7 @@ def _cmd_render(args):
     from .render import render_to_file
 
     scene = _scene_arg(args.mesh)
-    render_to_file(scene, args.output, args.structure, args.size, args.bounces, args.threads)
+    render_to_file(scene, args.output, args.structure, args.size, args.bounces, args.threads, args.dask, args.tile_rows)
 
 
 def _cmd_info(args):
