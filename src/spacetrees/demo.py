@@ -37,6 +37,16 @@ def _merge(parts):
     return Scene(np.concatenate(verts), np.concatenate(faces), np.concatenate(geom), names)
 
 
+#: Object radius relative to the enclosure of the default :func:`stadium` (a teapot ~1.2 units in
+#: radius in a stadium ~120 in radius).
+STADIUM_SCALE = 0.01
+
+
+def _scaled(parts, prefix, factor):
+    """``parts`` with the vertices of those named ``prefix...`` scaled by ``factor`` about the origin."""
+    return [(n, v * factor if n.startswith(prefix) else v, f) for n, v, f in parts]
+
+
 def sphere(triangles=1_300_000):
     """One finely tessellated unit sphere (an icosphere with about ``triangles`` triangles).
 
@@ -51,14 +61,21 @@ def sphere(triangles=1_300_000):
     return s
 
 
-def stadium(triangles=200_000, seed=0):
+def stadium(triangles=200_000, seed=0, scale=STADIUM_SCALE):
     """The lecture's "teapot in a stadium": a dense small object inside a large, sparse enclosure.
+
+    ``scale`` is the object's radius relative to the enclosure's (default :data:`STADIUM_SCALE`,
+    0.01); the teapot and the default view are scaled about the centre of the field, which the
+    teapot stands on (e.g. ``scale=1e-6``: a teapot 10,000 times smaller, filling the same view).
 
     A bumpy "teapot" blob of radius ~1 with most of the triangles sits at the centre of a stadium
     about 200 units across (field, tiered stands and four floodlight towers), a few thousand large
     triangles.
     """
     triangles = check_int("triangles", triangles, 1000, 10_000_000)
+    scale = check_float("scale", scale, 1e-9)
+    if scale > 1.0:
+        raise ValueError(f"scale must be <= 1 (the object inside its enclosure), got {scale}")
     rng = np.random.default_rng(seed)
     parts = []
     # the field
@@ -109,8 +126,9 @@ def stadium(triangles=200_000, seed=0):
         ring = 0.45 + 0.09 * np.cos(v)
         handle = np.column_stack([-1.35 + ring * np.cos(u), 0.09 * np.sin(v), 1.0 + ring * np.sin(u)])
         parts.append(("teapot_handle", handle, tf))
-    s = _merge(parts)
-    s.default_view = {"eye": (7.0, -9.0, 4.5), "target": (0.0, 0.0, 1.0), "fov": 40.0}
+    k = scale / STADIUM_SCALE
+    s = _merge(_scaled(parts, "teapot", k))
+    s.default_view = {"eye": (7.0 * k, -9.0 * k, 4.5 * k), "target": (0.0, 0.0, 1.0 * k), "fov": 40.0}
     _ = rng
     return s
 

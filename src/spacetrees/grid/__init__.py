@@ -34,7 +34,9 @@ class GridLayout(NamedTuple):
     grid_box : (g, 6) float64
         Box ``lox, loy, loz, hix, hiy, hiz`` of each grid; grid 0 is the root. Cell ``(i, j, k)`` of
         a grid spans ``lo + (i, j, k) * cs`` to ``lo + (i+1, j+1, k+1) * cs`` with
-        ``cs = (hi - lo) / (nx, ny, nz)``; a child grid's box is the cell box of its parent cell.
+        ``cs = (hi - lo) / (nx, ny, nz)``; a child grid's box lies inside the cell box of its parent
+        cell (since 2026-12-15 it covers only the bounds of that cell's triangles, clipped to the
+        cell; the parent cell's space outside it is empty).
     grid_dims : (g, 4) int64
         ``nx, ny, nz, first``: the grid's resolution and its first cell in the cell arrays (cells of a
         grid are consecutive, x fastest: ``first + (k*ny + j)*nx + i``).
@@ -239,12 +241,17 @@ class NestedGrid(_GridBase):
     resolution, density : optional
         Of the root grid, as for :class:`Grid` (default density :data:`NestedGrid.DEFAULT_DENSITY`).
     threshold : int
-        A cell listing more than this many triangles gets a finer grid (while ``max_depth`` allows).
+        A cell listing more than this many triangles gets a finer grid over the bounds of its own
+        triangles (unless the cell it refines held as many: nothing separates; or its cells would be
+        under 256 ulps of the scale; or ``max_cells`` is spent).
     sub_density : float
-        Cells per triangle of a refined cell's own grid.
-    max_depth : int
-        Levels of refinement below the root (0 = a uniform grid); at most
-        ``spacetrees.grid._traverse.MAX_LEVELS - 1``.
+        Cells per triangle of a refined cell's own grid, counting the cell's triangles outside dense
+        clusters (the root rule again, so clusters are found at every level), at least 64 cells.
+    max_depth : int or None
+        Optional cap on the levels of refinement below the root (0 = a uniform grid); ``None``: up to
+        ``spacetrees.grid._traverse.MAX_LEVELS - 1``, as the content asks.
+    max_sub_cells : int or None
+        Most cells of one refined cell's grid.
     max_cells, mailbox, dtype
         As for :class:`Grid` (``max_cells`` counts the cells of all levels).
     """
@@ -252,7 +259,7 @@ class NestedGrid(_GridBase):
     NAME = "nested_grid"
     DEFAULT_DENSITY = 1.0
     SPREAD_ROOT = True
-    OPTIONS = {"resolution": None, "density": None, "threshold": 16, "sub_density": 2.0, "max_depth": 3,
+    OPTIONS = {"resolution": None, "density": None, "threshold": 16, "sub_density": 2.0, "max_depth": None,
                "max_sub_cells": 512, "max_cells": DEFAULT_MAX_CELLS, "mailbox": 64, "dtype": "float32"}
 
     def _nesting(self, o):
@@ -260,7 +267,8 @@ class NestedGrid(_GridBase):
         if not sub > 0:
             raise ValueError(f"sub_density must be > 0, got {o['sub_density']!r}")
         threshold = check_int("threshold", o["threshold"], 1)
-        depth = check_int("max_depth", o["max_depth"], 0, _traverse.MAX_LEVELS - 1)
+        cap = _traverse.MAX_LEVELS - 1
+        depth = cap if o["max_depth"] is None else check_int("max_depth", o["max_depth"], 0, cap)
         max_sub = o.get("max_sub_cells")
         max_sub = None if max_sub is None else check_int("max_sub_cells", max_sub, 1)
         return sub, threshold, depth, max_sub

@@ -28,7 +28,7 @@ from ._traverse import CHILD0, EMPTY
 
 #: Cell boxes are enlarged by this fraction of the cell size...
 REL_PAD = 1e-6
-#: ...plus this fraction of the scene's scale (largest absolute coordinate of the root box).
+#: ...plus this fraction of the grid's scale (largest absolute coordinate of its box, :func:`grid_scales`).
 ABS_PAD = 1e-9
 #: Triangle references allowed per allowed cell (the pair arrays cost 12 bytes per reference).
 REFS_PER_CELL = 4
@@ -39,6 +39,18 @@ PROBE_TRIANGLES_PER_CELL = 16
 #: ...and a probe cell holding more than this many times the mean count of the non-empty probe cells
 #: is a cluster, whose triangles the root resolution leaves to finer levels.
 CLUSTER_FACTOR = 8.0
+#: A refined cell's own grid has at least this many cells (when its triangles are clustered, the
+#: cluster's cell is refined again, so the grid shrinks by at least ~4x per axis per level).
+MIN_SUB_CELLS = 64
+#: A cell is refined only while its child grid's cells stay larger than this many binning pads
+#: (``ABS_PAD`` times the largest coordinate of the child's box): the resolution limit on depth.
+MIN_CELL_PADS = 64.0
+
+
+def grid_scales(grid_box):
+    """Scale of each grid, ``(g,)``: its box's largest absolute coordinate (a grid's binning pad is
+    ``ABS_PAD`` times it, so a small object near the origin gets cells as fine as its own size)."""
+    return np.ascontiguousarray(np.abs(grid_box).max(axis=1))
 
 
 @inline_kernel
@@ -68,7 +80,7 @@ def _range(lo, hi, glo, cs, n, e):
 
 
 @kernel
-def _bin(tris, j, grid_box, grid_dims, g, scale, write, out_cell, out_tri, start):
+def _bin(tris, j, grid_box, grid_dims, g, scales, write, out_cell, out_tri, start):
     """Count (or, when ``write``, store from ``start``) the cells of grid ``g`` that triangle row ``j``
     overlaps."""
     glx = grid_box[g, 0]
@@ -81,6 +93,7 @@ def _bin(tris, j, grid_box, grid_dims, g, scale, write, out_cell, out_tri, start
     csx = (grid_box[g, 3] - glx) / nx
     csy = (grid_box[g, 4] - gly) / ny
     csz = (grid_box[g, 5] - glz) / nz
+    scale = scales[g]
     ex = cell_pad(csx, scale)
     ey = cell_pad(csy, scale)
     ez = cell_pad(csz, scale)
@@ -110,14 +123,14 @@ def _bin(tris, j, grid_box, grid_dims, g, scale, write, out_cell, out_tri, start
 
 
 @parallel_kernel
-def bin_tasks(tris, task_tri, task_grid, grid_box, grid_dims, scale, write, offsets, out_cell, out_tri):
+def bin_tasks(tris, task_tri, task_grid, grid_box, grid_dims, scales, write, offsets, out_cell, out_tri):
     """Both passes over the tasks (triangle row ``task_tri[k]`` into grid ``task_grid[k]``), one kernel so
     that it and :func:`_bin` compile once: ``write`` False counts the cells task ``k`` overlaps into
     ``offsets[k + 1]``; ``write`` True stores its (global cell, triangle row) pairs in
     ``out_cell, out_tri[offsets[k]:offsets[k+1]]`` (``offsets`` holding the running sums by then)."""
     for k in prange(task_tri.shape[0]):
         start = offsets[k] if write else 0
-        c = _bin(tris, task_tri[k], grid_box, grid_dims, task_grid[k], scale, write, out_cell, out_tri, start)
+        c = _bin(tris, task_tri[k], grid_box, grid_dims, task_grid[k], scales, write, out_cell, out_tri, start)
         if not write:
             offsets[k + 1] = c
 
@@ -226,6 +239,65 @@ def first_reference_order(items, m):
     for q in range(items.shape[0]):
         out[q] = new[items[q]]
     return perm, out
+
+
+@kernel
+def group_spread(cent, rows, run, cnt, box, probe):
+    """Triangles of each group outside dense clusters (the root rule, per child grid).
+
+    Group ``g`` is ``rows[run[g]:run[g]+cnt[g]]`` (triangle rows, centroids ``cent``) inside box
+    ``box[g]``; its centroids are counted in the ``probe[g]`` grid, and those of probe cells holding
+    more than ``CLUSTER_FACTOR`` times the mean count of the non-empty probe cells are left out.
+    """
+    k = cnt.shape[0]
+    out = np.empty(k, np.int64)
+    for g in range(k):
+        nx = probe[g, 0]
+        ny = probe[g, 1]
+        nz = probe[g, 2]
+        counts = np.zeros(nx * ny * nz, np.int64)
+        for q in range(run[g], run[g] + cnt[g]):
+            j = rows[q]
+            f = 0
+            mul = 1
+            for a in range(3):
+                n = probe[g, a]
+                x = np.floor((cent[j, a] - box[g, a]) / (box[g, a + 3] - box[g, a]) * n)
+                i = 0 if not x >= 0.0 else (n - 1 if x >= n - 1 else int(x))
+                f += i * mul
+                mul *= n
+            counts[f] += 1
+        nonempty = 0
+        for c in range(counts.shape[0]):
+            if counts[c] > 0:
+                nonempty += 1
+        mean = cnt[g] / max(1, nonempty)
+        kept = 0
+        for c in range(counts.shape[0]):
+            if counts[c] <= CLUSTER_FACTOR * mean:
+                kept += counts[c]
+        out[g] = max(1, kept)
+    return out
+
+
+def child_boxes(tlo, thi, rows, run, clo, chi):
+    """Boxes of the child grids of crowded cells: the bounds of each cell's triangles (group ``g``:
+    ``rows[run[g]:...]``) clipped to the cell ``clo[g], chi[g]``, with a tiny margin and a minimum
+    thickness on flat axes (:data:`MIN_THICKNESS` of the largest extent), kept inside the cell."""
+    lo = np.minimum.reduceat(tlo[rows], run, axis=0)
+    hi = np.maximum.reduceat(thi[rows], run, axis=0)
+    lo = np.maximum(lo, clo)
+    hi = np.minimum(hi, chi)
+    hi = np.maximum(hi, lo)
+    ext = hi - lo
+    big = ext.max(axis=1, keepdims=True)
+    margin = 1e-6 * big + 4.0 * ABS_PAD * np.maximum(np.abs(clo), np.abs(chi)).max(axis=1, keepdims=True)
+    need = np.maximum(ext, MIN_THICKNESS * big) + 2.0 * margin
+    mid = 0.5 * (lo + hi)
+    lo = np.maximum(mid - 0.5 * need, clo)
+    hi = np.minimum(lo + need, chi)
+    lo = np.maximum(np.minimum(lo, hi - need), clo)
+    return lo, hi
 
 
 # ---------------------------------------------------------------------- resolution rules
@@ -352,8 +424,19 @@ _NO_ROWS = np.zeros(0, np.int32)
 
 
 def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, max_sub_cells=None):
-    """Bin ``tris`` into a root grid of ``resolution`` and, while ``max_depth`` allows, a finer grid in
-    every cell listing more than ``threshold`` triangles (``sub_density`` cells per triangle of it).
+    """Bin ``tris`` into a root grid of ``resolution`` and, while the content asks for it, a finer grid in
+    every cell listing more than ``threshold`` triangles.
+
+    A refined cell's grid covers the bounds of the cell's own triangles (clipped to the cell:
+    :func:`child_boxes`), so a small object deep inside a large cell gets a grid of its own size at
+    once, whatever the scale; its resolution is ``sub_density`` cells per triangle of the cell that is
+    not in a dense cluster (:func:`group_spread`, the root rule applied again inside the cell), at least
+    :data:`MIN_SUB_CELLS` and at most ``max_sub_cells``, and the cluster's cell is refined in turn.
+    Refinement stops where a cell holds at most ``threshold`` triangles, where it did not separate
+    anything (a cell listing as many triangles as the cell it refines), where the child's cells would
+    be under :data:`MIN_CELL_PADS` binning pads, at ``max_depth`` levels (at most
+    ``MAX_LEVELS - 1``), and where the cells would exceed ``max_cells`` (then crowded cells keep their
+    lists).
 
     Returns the layout arrays ``grid_box, grid_dims, cells, list_start, list_box, items`` (see
     :class:`~spacetrees.grid.GridLayout`; triangle rows as in ``tris``) and the number of levels built.
@@ -364,8 +447,14 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, 
     res = np.asarray(resolution, np.int64)
     total = int(np.prod(res))
     check_cells(total, max_cells, f"a {res[0]}x{res[1]}x{res[2]} grid")
+    t64 = tris.astype(np.float64).reshape(m, 3, 3)
+    tlo = t64.min(axis=1)
+    thi = t64.max(axis=1)
+    cent = np.ascontiguousarray(t64.mean(axis=1))
+    del t64
     boxes = [np.concatenate([lo, hi])[None, :]]
     dims = [np.array([[res[0], res[1], res[2], 0]], np.int64)]
+    parent_count = [np.array([m + 1], np.int64)]  # triangles of the cell each grid refines
     task_tri = np.arange(m, dtype=np.int32)
     task_grid = np.zeros(m, np.int64)
     level_grids = np.array([0], np.int64)  # grids of the level being binned
@@ -377,7 +466,8 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, 
         grid_box = np.ascontiguousarray(np.concatenate(boxes))
         grid_dims = np.ascontiguousarray(np.concatenate(dims))
         offsets = np.zeros(len(task_tri) + 1, np.int64)
-        bin_tasks(tris, task_tri, task_grid, grid_box, grid_dims, scale, False, offsets, _NO_CELLS, _NO_ROWS)
+        scales = grid_scales(grid_box)
+        bin_tasks(tris, task_tri, task_grid, grid_box, grid_dims, scales, False, offsets, _NO_CELLS, _NO_ROWS)
         np.cumsum(offsets, out=offsets)
         refs = int(offsets[-1])
         if refs > REFS_PER_CELL * max_cells:
@@ -387,43 +477,63 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, 
             )
         pair_cell = np.empty(refs, np.int64)
         pair_tri = np.empty(refs, np.int32)
-        bin_tasks(tris, task_tri, task_grid, grid_box, grid_dims, scale, True, offsets, pair_cell, pair_tri)
+        bin_tasks(tris, task_tri, task_grid, grid_box, grid_dims, scales, True, offsets, pair_cell, pair_tri)
         c0, c1 = level_cells
         cell_counts, items = sort_pairs(pair_cell, pair_tri, c0, c1 - c0)
         del pair_cell, pair_tri
         child = np.full(c1 - c0, -1, np.int32)
-        crowded = np.flatnonzero(cell_counts > threshold) if levels <= max_depth else np.zeros(0, np.int64)
         per_level.append([cell_counts, items, child])
-        if len(crowded) == 0:
+        if levels > max_depth:
             break
-        # the crowded cells' boxes become the next level's grids
+        crowded = np.flatnonzero(cell_counts > threshold)
         firsts = grid_dims[level_grids, 3]
         owner = level_grids[np.searchsorted(firsts, crowded + c0, side="right") - 1]
+        pcount = np.concatenate(parent_count)
+        progress = cell_counts[crowded] < pcount[owner]  # the level separated something
+        crowded, owner = crowded[progress], owner[progress]
+        if len(crowded) == 0:
+            break
+        # the crowded cells' triangles' bounds (inside the cells) become the next level's grids
         local = crowded + c0 - grid_dims[owner, 3]
         n = grid_dims[owner, :3]
         idx = np.stack([local % n[:, 0], (local // n[:, 0]) % n[:, 1], local // (n[:, 0] * n[:, 1])], 1)
         glo = grid_box[owner, :3]
         cs = (grid_box[owner, 3:] - glo) / n
-        clo = glo + idx * cs
-        chi = glo + (idx + 1) * cs
-        want = sub_density * cell_counts[crowded]
+        starts = np.concatenate([[0], np.cumsum(cell_counts)[:-1]])[crowded]
+        cnt = cell_counts[crowded]
+        run = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+        rows = np.ascontiguousarray(items[np.repeat(starts - run, cnt) + np.arange(int(cnt.sum()))])
+        clo, chi = child_boxes(tlo, thi, rows, run, glo + idx * cs, glo + (idx + 1) * cs)
+        ext = chi - clo
+        want = sub_density * cnt.astype(np.float64)
+        big = cnt >= CLUSTER_FACTOR * PROBE_TRIANGLES_PER_CELL
+        if big.any():
+            probe = auto_resolution(ext[big], cnt[big] / PROBE_TRIANGLES_PER_CELL)
+            want[big] = sub_density * group_spread(cent, rows, run[big], cnt[big],
+                                                   np.ascontiguousarray(np.concatenate([clo[big], chi[big]], 1)), probe)
+        want = np.maximum(want, MIN_SUB_CELLS)
         if max_sub_cells is not None:
             want = np.minimum(want, max_sub_cells)
-        sub = auto_resolution(chi - clo, want)
+        sub = auto_resolution(ext, want)
+        local = np.maximum(np.abs(clo), np.abs(chi)).max(axis=1)
+        fine = np.all(ext / sub >= MIN_CELL_PADS * ABS_PAD * local[:, None], axis=1)  # the resolution limit
         n_sub = np.prod(sub, axis=1)
-        check_cells(total + int(n_sub.sum()), max_cells, f"a nested grid of {levels + 1} levels")
+        fits = total + np.cumsum(np.where(fine, n_sub, 0)) <= max_cells  # the memory budget, in cell order
+        keep = fine & fits
+        if not keep.any():
+            break
+        if not keep.all():
+            rows = rows[np.repeat(keep, cnt)]
+        crowded, clo, chi, sub, n_sub, cnt = (a[keep] for a in (crowded, clo, chi, sub, n_sub, cnt))
         first_grid = len(grid_dims)
         new_ids = first_grid + np.arange(len(crowded), dtype=np.int64)
         child[crowded] = new_ids
         sub_first = total + np.concatenate([[0], np.cumsum(n_sub)[:-1]])
         boxes.append(np.concatenate([clo, chi], axis=1))
         dims.append(np.concatenate([sub, sub_first[:, None]], axis=1).astype(np.int64))
+        parent_count.append(cnt.astype(np.int64))
         # tasks: the triangles of each crowded cell, binned into its child grid
-        starts = np.concatenate([[0], np.cumsum(cell_counts)[:-1]])[crowded]
-        cnt = cell_counts[crowded]
-        run = np.concatenate([[0], np.cumsum(cnt)[:-1]])
-        pos = np.repeat(starts - run, cnt) + np.arange(int(cnt.sum()))
-        task_tri = np.ascontiguousarray(items[pos])
+        task_tri = rows
         task_grid = np.repeat(new_ids, cnt)
         level_grids = new_ids
         level_cells = (total, total + int(n_sub.sum()))
@@ -451,11 +561,11 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, 
     np.cumsum(counts[listed], out=list_start[1:])
     list_box = np.empty((len(listed), 6))
     if len(listed):
-        list_boxes(tris, items, list_start, _padded_cell_boxes(grid_box, grid_dims, listed, scale), list_box)
+        list_boxes(tris, items, list_start, _padded_cell_boxes(grid_box, grid_dims, listed), list_box)
     return grid_box, grid_dims, cells, list_start, list_box, items, levels
 
 
-def _padded_cell_boxes(grid_box, grid_dims, cells, scale):
+def _padded_cell_boxes(grid_box, grid_dims, cells):
     """Boxes ``(k, 6)`` of global cells ``cells``, enlarged on every side by twice the binning pad
     (:func:`cell_pad`), so that they hold every point a cell's list was binned for."""
     owner = np.searchsorted(grid_dims[:, 3], cells, side="right") - 1
@@ -464,5 +574,5 @@ def _padded_cell_boxes(grid_box, grid_dims, cells, scale):
     idx = np.stack([local % n[:, 0], (local // n[:, 0]) % n[:, 1], local // (n[:, 0] * n[:, 1])], 1)
     lo = grid_box[owner, :3]
     cs = (grid_box[owner, 3:] - lo) / n
-    pad = 2.0 * (REL_PAD * cs + ABS_PAD * scale)
+    pad = 2.0 * (REL_PAD * cs + ABS_PAD * grid_scales(grid_box)[owner][:, None])
     return np.ascontiguousarray(np.concatenate([lo + idx * cs - pad, lo + (idx + 1) * cs + pad], axis=1))

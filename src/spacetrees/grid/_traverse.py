@@ -8,7 +8,8 @@ once per grid; a step updates one cell coordinate and the flat cell index, and r
 axis' next boundary distance from the cell index (``(lo + (i + off) * cs - o) / d``) rather than
 accumulating it, so no drift builds up over long walks. A cell that holds a finer grid (nested grids)
 is entered by pushing the current DDA state on a stack bounded by :data:`MAX_LEVELS` and starting a
-DDA in the child over the parent cell's t-range.
+DDA in the child over the part of the parent cell's t-range inside the child's box (which covers only
+the cell's triangles: a ray that misses it skips the whole child grid with one box test).
 
 Occupancy: a bit per cell (``occupied``, 1/32 of the cell array, so it stays in cache) says whether
 the cell is empty; the cell's entry is only loaded for the few cells that are not.
@@ -49,7 +50,7 @@ from numba import prange
 
 from .._kernels import queries
 from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
-from .._kernels.floats import INF, widen
+from .._kernels.floats import INF, t_err, widen
 from .._kernels.hits import no_hit, sort_hits, take_closer
 from .._kernels.queries import count_work, record
 from .._kernels.rays import ray_begin, ray_watertight
@@ -57,7 +58,7 @@ from .._kernels.triangles import tri_hit
 from .._kernels.volumes import ray_interval_box, slab
 
 #: Grid levels a walk can descend through (root included); builders cap ``max_depth`` below it.
-MAX_LEVELS = 8
+MAX_LEVELS = 24
 #: ``cells`` value of an empty cell; a value ``<= CHILD0`` holds the finer grid ``CHILD0 - value``.
 EMPTY = -1
 CHILD0 = -2
@@ -318,6 +319,16 @@ def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, ite
                                 stop = True
                                 break
                     elif r <= CHILD0 and lev + 1 < MAX_LEVELS:  # the cell holds a finer grid: walk it first
+                        # (over the part of the cell's t-range inside the child's box)
+                        gc = CHILD0 - r
+                        inside, ca, cb = ray_interval_box(
+                            (grid_box[gc, 0], grid_box[gc, 1], grid_box[gc, 2]),
+                            (grid_box[gc, 3], grid_box[gc, 4], grid_box[gc, 5]),
+                            ox, oy, oz, ivx, ivy, ivz, t_in, t_out, slack)
+                        if not inside:
+                            if last:
+                                break
+                            continue
                         si[lev, 0] = g
                         si[lev, 1] = cx
                         si[lev, 2] = cy
@@ -330,9 +341,9 @@ def _trace_chunk(grid_box, grid_dims, cells, occupied, list_start, list_box, ite
                         sf[lev, 3] = tend
                         sf[lev, 4] = tcur
                         lev += 1
-                        g = CHILD0 - r
-                        ta = t_in
-                        tend = t_out
+                        g = gc
+                        ta = max(t_in, ca - t_err(ca, slack))
+                        tend = min(t_out, cb)
                         fresh = True
                         break
                     if last:

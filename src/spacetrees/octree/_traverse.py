@@ -43,10 +43,10 @@ from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
 from .._kernels.volumes import ray_interval_box
 from .._kernels.planes import plane_split
-from ._build import child_center
+from ._build import DEPTH_LIMIT, child_center
 
-#: Largest accepted depth bound.
-MAX_DEPTH = 24
+#: Largest accepted depth bound (no tree gets deeper: cells stop at 256 ulps of the scale first).
+MAX_DEPTH = DEPTH_LIMIT
 #: Traversal stack entries (three per level).
 STACK_SIZE = 3 * MAX_DEPTH + 4
 
@@ -67,7 +67,7 @@ def _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
 
 
 @inline_kernel
-def _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack,
+def _descend(nodes, jump, jumps, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz, ix, iy, iz, tn, tf, slack,
              st_i, st_f, sp):
     """Walk down from a (cell, mid-plane level) state to the next leaf, pushing far sides.
 
@@ -79,6 +79,20 @@ def _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy, dz, ix
             visits += 1
             if nodes[node, 1] >= 0:
                 return node, tn, tf, sp, visits, True
+            r = jump[node]
+            if r >= 0:  # a narrow chain: straight to the cell below it that splits, if the ray meets it
+                cx = jumps[r, 1]
+                cy = jumps[r, 2]
+                cz = jumps[r, 3]
+                h = jumps[r, 4]
+                ok, t0, t1 = ray_interval_box((cx - h, cy - h, cz - h), (cx + h, cy + h, cz + h), ox, oy, oz, ix,
+                                              iy, iz, tn, tf, slack)
+                if not ok:
+                    return node, tn, tf, sp, visits, False
+                tn = max(tn, t0 - t_err(t0, slack))
+                tf = t1
+                node = np.int64(jumps[r, 0])
+                continue
         elif level == 3:
             first = nodes[node, 0]
             cx = child_center(cx, h, bits & 1)
@@ -125,7 +139,7 @@ CLOSEST, ANY, ALL = 0, 1, 2
 
 
 @inline_kernel
-def _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, mode, out_t, out_prim, out_u, out_v,
+def _walk(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c, mode, out_t, out_prim, out_u, out_v,
           out_count, offsets, counters):
     """Ordered walk of the rays of chunk ``c`` through the octree, with the chunk's scratch (stack,
     mailbox, hit buffers), writing the mode's outputs (inlined, ``mode`` a constant at each call site).
@@ -176,7 +190,7 @@ def _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, mode, out_
             h = cube[3]
             sp = 0
             while True:
-                node, tn, tf, sp, vis, live = _descend(nodes, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy,
+                node, tn, tf, sp, vis, live = _descend(nodes, jump, jumps, node, level, bits, cx, cy, cz, h, ox, oy, oz, dx, dy,
                                                        dz, ix, iy, iz, tn, tf, slack, st_i, st_f, sp)
                 visits += vis
                 if live:
@@ -245,10 +259,10 @@ def _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, mode, out_
 
 
 @kernel
-def _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, out_count, offsets, out_prim, out_t,
+def _walk_all(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c, out_count, offsets, out_prim, out_t,
               counters):
     """:func:`_walk` of chunk ``c`` in mode ``ALL``, compiled once for ``count`` and ``fill``."""
-    _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, ALL, out_t, out_prim, out_t, out_t, out_count,
+    _walk(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c, ALL, out_t, out_prim, out_t, out_t, out_count,
           offsets, counters)
 
 
@@ -261,35 +275,35 @@ def _chunks(O):
 # empty arrays.
 
 @parallel_kernel
-def closest(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
+def closest(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
     none = np.empty(0, np.int64)
     for c in prange(_chunks(O)):
-        _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, CLOSEST, out_t, out_prim, out_u, out_v,
+        _walk(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c, CLOSEST, out_t, out_prim, out_u, out_v,
               none, none, counters)
 
 
 @parallel_kernel
-def any_hit(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
+def any_hit(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, out_prim, counters):
     none = np.empty(0, np.int64)
     no_t = np.empty(0)
     for c in prange(_chunks(O)):
-        _walk(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, c, ANY, no_t, out_prim, no_t, no_t, none,
+        _walk(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c, ANY, no_t, out_prim, no_t, no_t, none,
               none, counters)
 
 
 @parallel_kernel
-def count(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
+def count(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, out_count, counters):
     none = np.empty(0, np.int64)
     for c in prange(_chunks(O)):
-        _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, np.int64(c), out_count, none, none,
+        _walk_all(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, np.int64(c), out_count, none, none,
                   np.empty(0), counters)
 
 
 @parallel_kernel
-def fill(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
+def fill(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, offsets, out_prim, out_t):
     none = np.empty(0, np.int64)
     for c in prange(_chunks(O)):
-        _walk_all(cube, nodes, leaf_ids, tris, prim_ids, O, D, TMIN, TMAX, np.int64(c), none, offsets, out_prim,
+        _walk_all(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, np.int64(c), none, offsets, out_prim,
                   out_t, np.empty((0, 3), np.int64))
 
 
