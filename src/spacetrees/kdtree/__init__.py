@@ -64,7 +64,9 @@ class KDTree(Accelerator):
         planar-event handling, empty-space bonus and SAH leaf termination. ``"median"``: the middle
         of the node's longest axis, until ``max_leaf_size``.
     max_depth : int or None
-        Depth bound; ``None`` means ``8 + 1.3 log2(N)`` (at most :data:`MAX_DEPTH`).
+        Bound on the splits that separate triangles along any path (cuts of empty space are free, so
+        a small object far inside a large enclosure costs none of it); ``None`` means
+        ``8 + 1.3 log2(N)``. No tree is deeper than :data:`MAX_DEPTH` in all (the traversal stack).
     max_leaf_size : int
         Leaf size of the median build (the SAH decides leaves by cost).
     traversal_cost, intersection_cost : float
@@ -107,7 +109,7 @@ class KDTree(Accelerator):
         ref_cap = 64 * m + (1 << 20)
         split, meta, leaf_ids, deepest = _build.build(
             np.ascontiguousarray(tris.astype(np.float64)), pos, code, off, root, use_sah, depth, leaf,
-            ct, ci, bonus, ref_cap, pad,
+            ct, ci, bonus, ref_cap, pad, MAX_DEPTH,
         )
         self.depth = int(deepest)
         self.layout = KDLayout(root, pack_nodes(split, meta), np.ascontiguousarray(tris[leaf_ids]),

@@ -20,7 +20,9 @@ IEEE Symposium on Interactive Ray Tracing, 2006.
   child. No list is re-sorted as a whole, hence O(N log N) overall.
 * A node becomes a leaf when no split is cheaper than ``C_i * N``, at the depth bound, when it holds
   no triangle, or (safety net against adversarial input) when the references already written reach a
-  cap; every node of the tree therefore lies within ``max_depth`` of the root.
+  cap. Cuts of empty space (one child without triangles) do not count against the depth bound, so
+  deep narrow chains (a small object far inside a large enclosure) cost none of it; every node lies
+  within ``max_depth`` separating splits, and within the traversal's stack bound, of the root.
 
 The ``median`` method uses the same machinery with the plane at the middle of the node's longest axis,
 until ``max_leaf_size`` triangles or the depth bound; a split that separates nothing becomes a leaf.
@@ -254,8 +256,13 @@ def _child_lists(tris, pos, code, off, side, keep, both, nb, ext, cbox, poly, pa
 
 
 @kernel
-def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, cost_i, bonus, ref_cap, pad):
+def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, cost_i, bonus, ref_cap, pad,
+          hard_depth):
     """Build a k-d tree over ``tris`` ((m, 9)) from the root events (:func:`initial_events`).
+
+    ``max_depth`` bounds the splits that separate triangles; a cut of empty space (a child with no
+    triangle) does not count against it, so a small object deep inside a large empty node costs no
+    depth budget (at most ``hard_depth`` levels in all: the traversal stack).
 
     Returns
     -------
@@ -267,7 +274,7 @@ def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, c
     leaf_ids : (r,) int32
         Triangle rows referenced by the leaves.
     depth : int
-        Depth of the deepest node (root = 0).
+        Depth of the deepest node (root = 0), empty cuts included.
     """
     m = tris.shape[0]
     cap = 2 * m + 16
@@ -281,15 +288,17 @@ def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, c
     side = np.zeros(m, np.int8)
     poly = np.empty((2, 12, 3))
     ext1 = np.empty(6)
-    S = max_depth + 4
+    S = hard_depth + 4
     st_node = np.empty(S, np.int64)
     st_depth = np.empty(S, np.int64)
+    st_real = np.empty(S, np.int64)
     st_box = np.empty((S, 6))
     st_off = np.empty((S, 4), np.int64)
     L_pos = List.empty_list(types.float64[::1])
     L_code = List.empty_list(types.int64[::1])
     st_node[0] = 0
     st_depth[0] = 0
+    st_real[0] = 0
     st_box[0, :] = root
     st_off[0, :] = off0
     L_pos.append(pos0)
@@ -300,18 +309,19 @@ def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, c
         sp -= 1
         node = st_node[sp]
         depth = st_depth[sp]
+        real = st_real[sp]
         for q in range(6):
             box[q] = st_box[sp, q]
         off = st_off[sp].copy()
         pos = L_pos.pop()
         code = L_code.pop()
-        if depth > deepest:
-            deepest = depth
+        if real > deepest:
+            deepest = real
         n = 0
         for i in range(off[0], off[1]):
             if (code[i] & 3) != END:
                 n += 1
-        leaf = n == 0 or depth >= max_depth or n_refs >= ref_cap
+        leaf = n == 0 or depth >= max_depth or real >= hard_depth or n_refs >= ref_cap
         best_k = -1
         best_p = 0.0
         best_left = True
@@ -490,15 +500,18 @@ def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, c
         posR, codeR, offR = _child_lists(tris, pos, code, off, side, RIGHT, both, nb, extR, rbox, poly, pad)
         posL, codeL, offL = _child_lists(tris, pos, code, off, side, LEFT, both, nb, extL, lbox, poly, pad)
         # push right then left: the left child is popped (laid out) first
+        counted = depth if (nl == 0 or nr == 0) else depth + 1  # empty cuts are free
         st_node[sp] = left + 1
-        st_depth[sp] = depth + 1
+        st_depth[sp] = counted
+        st_real[sp] = real + 1
         st_box[sp, :] = rbox
         st_off[sp, :] = offR
         L_pos.append(posR)
         L_code.append(codeR)
         sp += 1
         st_node[sp] = left
-        st_depth[sp] = depth + 1
+        st_depth[sp] = counted
+        st_real[sp] = real + 1
         st_box[sp, :] = lbox
         st_off[sp, :] = offL
         L_pos.append(posL)

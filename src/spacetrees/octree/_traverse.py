@@ -25,8 +25,13 @@ ran 1.35-2.2x the ns per ray of closest and any hit, and a compiled (not inlined
 the mode as a literal 1.15-2.2x; an extra inlined level between the kernel and the walk cost 6-10 s more
 CPU time to compile per kernel (Numba's inlining pass), for the same machine code.
 
-The stack holds at most three entries per level (one per mid-plane), so ``STACK_SIZE >= 3 * max_depth
-+ 1`` (checked at build and on load) means it never overflows. ``counters[:, 0]`` counts cells entered.
+Narrow chains (cells with one non-empty child and seven empty leaves, e.g. the cells around a small
+object deep inside a large enclosure) are crossed with one box test: a chain's first cell names, in
+``jump``, the first cell below it that splits, and the walk clips the ray to that cell and goes on
+there (or leaves the chain at once when the ray misses it), so depth costs nothing where nothing
+splits. The stack holds at most three entries per level (one per mid-plane) and no tree is deeper
+than :data:`MAX_DEPTH` (cells stop at 256 ulps of the scale first), so ``STACK_SIZE = 3 * MAX_DEPTH
++ 4`` never overflows (depth checked on load). ``counters[:, 0]`` counts cells entered.
 """
 
 from __future__ import annotations
