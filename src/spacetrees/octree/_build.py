@@ -51,6 +51,26 @@ def child_center(c, h, bit):
 
 
 @kernel
+def child_cube(cx, cy, cz, h, b):
+    """Centre and half size of child ``b`` (bits ``bx + 2 by + 4 bz``) of the cell ``cx, cy, cz, h``."""
+    return (child_center(cx, h, b & 1), child_center(cy, h, (b >> 1) & 1), child_center(cz, h, (b >> 2) & 1),
+            0.5 * h)
+
+
+@kernel
+def _children(nodes, node, first, cap):
+    """Make ``node`` interior with its eight children at ``first`` (growing ``nodes``, capacity ``cap``)."""
+    if first + 8 > cap:
+        cap = 2 * cap
+        grown = np.zeros((cap, 2), np.int32)
+        grown[:first] = nodes[:first]
+        nodes = grown
+    nodes[node, 0] = first
+    nodes[node, 1] = -1
+    return nodes, cap
+
+
+@kernel
 def build(tris, tlo, thi, cube, max_leaf, max_depth, ref_cap, pad, min_half):
     """Build the octree over ``tris`` ((m, 9) float64) with boxes ``tlo, thi`` and root ``cube``.
 
@@ -110,13 +130,7 @@ def build(tris, tlo, thi, cube, max_leaf, max_depth, ref_cap, pad, min_half):
         if chain >= 0:
             first = n_nodes
             n_nodes += 8
-            if n_nodes > cap:
-                cap = 2 * cap
-                grown = np.zeros((cap, 2), np.int32)
-                grown[:first] = nodes[:first]
-                nodes = grown
-            nodes[node, 0] = first
-            nodes[node, 1] = -1
+            nodes, cap = _children(nodes, node, first, cap)
             for b in range(8):
                 if b != chain:
                     nodes[first + b, 0] = n_refs
@@ -164,13 +178,7 @@ def build(tris, tlo, thi, cube, max_leaf, max_depth, ref_cap, pad, min_half):
             else:
                 first = n_nodes
                 n_nodes += 8
-                if n_nodes > cap:
-                    cap = 2 * cap
-                    grown = np.zeros((cap, 2), np.int32)
-                    grown[:first] = nodes[:first]
-                    nodes = grown
-                nodes[node, 0] = first
-                nodes[node, 1] = -1
+                nodes, cap = _children(nodes, node, first, cap)
                 # push children in reverse so child 0 is popped (laid out) first
                 for b in range(7, -1, -1):
                     sub = np.empty(counts[b], np.int32)
@@ -283,12 +291,8 @@ def chains(nodes, cube):
             b = _only_child(nodes, node)
             if b < 0:
                 break
-            first = nodes[node, 0]
-            cx = child_center(cx, h, b & 1)
-            cy = child_center(cy, h, (b >> 1) & 1)
-            cz = child_center(cz, h, (b >> 2) & 1)
-            h = 0.5 * h
-            node = first + b
+            node = nodes[node, 0] + b
+            cx, cy, cz, h = child_cube(cx, cy, cz, h, b)
             moved = True
             if nodes[node, 1] >= 0:
                 break

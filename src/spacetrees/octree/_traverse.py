@@ -48,7 +48,7 @@ from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
 from .._kernels.volumes import ray_interval_box
 from .._kernels.planes import plane_split
-from ._build import DEPTH_LIMIT, child_center
+from ._build import DEPTH_LIMIT, child_cube
 
 #: Largest accepted depth bound (no tree gets deeper: cells stop at 256 ulps of the scale first).
 MAX_DEPTH = DEPTH_LIMIT
@@ -99,12 +99,8 @@ def _descend(nodes, jump, jumps, node, level, bits, cx, cy, cz, h, ox, oy, oz, d
                 node = np.int64(jumps[r, 0])
                 continue
         elif level == 3:
-            first = nodes[node, 0]
-            cx = child_center(cx, h, bits & 1)
-            cy = child_center(cy, h, (bits >> 1) & 1)
-            cz = child_center(cz, h, (bits >> 2) & 1)
-            h = 0.5 * h
-            node = first + bits
+            node = nodes[node, 0] + bits
+            cx, cy, cz, h = child_cube(cx, cy, cz, h, bits)
             level = 0
             bits = 0
             continue
