@@ -314,8 +314,10 @@ def test_options_are_validated():
         st.build(scene, "grid", resolution=(1000, 1000, 1000))
     with pytest.raises(ValueError, match="max_cells"):
         st.build(scene, "grid", density=1e9)
+    # the nested grid's refinement stops at the budget (its root alone must fit)
+    assert len(st.build(scene_by_name("stadium"), "nested_grid", max_cells=5000).layout.cells) <= 5000
     with pytest.raises(ValueError, match="max_cells"):
-        st.build(scene_by_name("stadium"), "nested_grid", max_cells=5000)
+        st.build(scene_by_name("stadium"), "nested_grid", max_cells=5)
     with pytest.raises(ValueError, match="not both"):
         st.build(scene, "grid", resolution=(2, 2, 2), density=1.0)
     with pytest.raises(ValueError, match="mailbox"):
@@ -329,7 +331,7 @@ def test_options_are_validated():
     with pytest.raises(ValueError, match="density"):
         st.build(scene, "grid", density=0.0)
     with pytest.raises(ValueError, match="max_depth"):
-        st.build(scene, "nested_grid", max_depth=8)
+        st.build(scene, "nested_grid", max_depth=24)
     with pytest.raises(ValueError, match="unknown option"):
         st.build(scene, "grid", threshold=3)
     assert st.build(scene, "grid", resolution=3).info()["resolution"] == [3, 3, 3]

@@ -153,7 +153,7 @@ def test_depth_bound_and_stack_on_nested_scales():
     scene = _soup(tri)
     assert STACK_SIZE >= 3 * MAX_DEPTH + 1
     accel = st.build(scene, "octree", max_depth=MAX_DEPTH, max_leaf_size=1, dtype="float64")
-    assert MAX_DEPTH - 4 <= accel.info()["depth"] <= MAX_DEPTH  # reached, never exceeded
+    assert 36 <= accel.info()["depth"] <= MAX_DEPTH  # far past the old fixed cap (16), never exceeded
     oracle = st.build(scene, "brute", dtype="float64")
     o, d = random_rays(scene, 400, seed=5)
     rng = np.random.default_rng(6)

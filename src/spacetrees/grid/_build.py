@@ -433,7 +433,8 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, 
     not in a dense cluster (:func:`group_spread`, the root rule applied again inside the cell), at least
     :data:`MIN_SUB_CELLS` and at most ``max_sub_cells``, and the cluster's cell is refined in turn.
     Refinement stops where a cell holds at most ``threshold`` triangles, where it did not separate
-    anything (a cell listing as many triangles as the cell it refines), where the child's cells would
+    anything (a cell listing as many triangles as the cell it refines, and at most ``threshold`` of
+    them smaller than half the cell), where the child's cells would
     be under :data:`MIN_CELL_PADS` binning pads, at ``max_depth`` levels (at most
     ``MAX_LEVELS - 1``), and where the cells would exceed ``max_cells`` (then crowded cells keep their
     lists).
@@ -443,7 +444,6 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, 
     """
     m = len(tris)
     lo, hi = root_box(tris)
-    scale = float(np.abs(np.concatenate([lo, hi])).max())
     res = np.asarray(resolution, np.int64)
     total = int(np.prod(res))
     check_cells(total, max_cells, f"a {res[0]}x{res[1]}x{res[2]} grid")
@@ -489,8 +489,6 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, 
         firsts = grid_dims[level_grids, 3]
         owner = level_grids[np.searchsorted(firsts, crowded + c0, side="right") - 1]
         pcount = np.concatenate(parent_count)
-        progress = cell_counts[crowded] < pcount[owner]  # the level separated something
-        crowded, owner = crowded[progress], owner[progress]
         if len(crowded) == 0:
             break
         # the crowded cells' triangles' bounds (inside the cells) become the next level's grids
@@ -504,6 +502,11 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, 
         run = np.concatenate([[0], np.cumsum(cnt)[:-1]])
         rows = np.ascontiguousarray(items[np.repeat(starts - run, cnt) + np.arange(int(cnt.sum()))])
         clo, chi = child_boxes(tlo, thi, rows, run, glo + idx * cs, glo + (idx + 1) * cs)
+        # progress: the level separated something, or the cell holds more than threshold triangles
+        # smaller than half the cell (a small object among large triangles), which a finer grid can
+        # separate; copies of one triangle, or slivers through one point, stop here
+        small = np.all(thi[rows] - tlo[rows] < 0.5 * np.repeat(cs, cnt, axis=0), axis=1)
+        progress = (cnt < pcount[owner]) | (np.add.reduceat(small.astype(np.int64), run) > threshold)
         ext = chi - clo
         want = sub_density * cnt.astype(np.float64)
         big = cnt >= CLUSTER_FACTOR * PROBE_TRIANGLES_PER_CELL
@@ -518,8 +521,8 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, 
         local = np.maximum(np.abs(clo), np.abs(chi)).max(axis=1)
         fine = np.all(ext / sub >= MIN_CELL_PADS * ABS_PAD * local[:, None], axis=1)  # the resolution limit
         n_sub = np.prod(sub, axis=1)
-        fits = total + np.cumsum(np.where(fine, n_sub, 0)) <= max_cells  # the memory budget, in cell order
-        keep = fine & fits
+        fits = total + np.cumsum(np.where(fine & progress, n_sub, 0)) <= max_cells  # the memory budget, in cell order
+        keep = fine & fits & progress
         if not keep.any():
             break
         if not keep.all():
