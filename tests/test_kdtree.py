@@ -196,7 +196,7 @@ def test_median_and_sah_differ_and_info():
         info = a.info()
         for key in ("depth", "nodes", "leaves", "references", "mean_leaf_size", "max_depth"):
             assert key in info
-        assert info["depth"] <= info["max_depth"]
+        assert info["depth"] <= MAX_DEPTH  # (max_depth bounds the splits that separate triangles)
     assert sah.info()["nodes"] != med.info()["nodes"]
     o, d = st.Camera.default_for(scene, 32, 24).rays()
     _, s1 = sah.intersect(o, d, stats=True)

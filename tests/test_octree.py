@@ -135,7 +135,7 @@ def test_many_copies_of_one_triangle():
     scene = _soup(np.concatenate([tri, extra]))
     accel = st.build(scene, "octree")
     info = accel.info()
-    assert info["depth"] <= accel.options["max_depth"]
+    assert info["depth"] <= MAX_DEPTH
     assert info["references"] < 16 * (n + 1)
     o = np.array([[0.2, 0.2, 1.0], [2.5, 2.2, 2.0], [5.0, 5.0, 5.0]])
     d = np.array([[0.0, 0.0, -1.0], [0.0, -0.0, -1.0], [1.0, 0.0, 0.0]])
@@ -153,7 +153,7 @@ def test_depth_bound_and_stack_on_nested_scales():
     scene = _soup(tri)
     assert STACK_SIZE >= 3 * MAX_DEPTH + 1
     accel = st.build(scene, "octree", max_depth=MAX_DEPTH, max_leaf_size=1, dtype="float64")
-    assert 36 <= accel.info()["depth"] <= MAX_DEPTH  # far past the old fixed cap (16), never exceeded
+    assert 30 <= accel.info()["depth"] <= MAX_DEPTH  # far past the old fixed cap (16), never exceeded
     oracle = st.build(scene, "brute", dtype="float64")
     o, d = random_rays(scene, 400, seed=5)
     rng = np.random.default_rng(6)

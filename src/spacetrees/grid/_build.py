@@ -518,6 +518,13 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, 
         if max_sub_cells is not None:
             want = np.minimum(want, max_sub_cells)
         sub = auto_resolution(ext, want)
+        if max_sub_cells is not None:  # rounding may exceed the cap: take cells off the longest axis
+            for _ in range(3 * 64):
+                over = np.flatnonzero(np.prod(sub, axis=1) > max_sub_cells)
+                if len(over) == 0:
+                    break
+                ax = np.argmax(sub[over], axis=1)
+                sub[over, ax] = np.maximum(sub[over, ax] - 1, 1)
         local = np.maximum(np.abs(clo), np.abs(chi)).max(axis=1)
         fine = np.all(ext / sub >= MIN_CELL_PADS * ABS_PAD * local[:, None], axis=1)  # the resolution limit
         n_sub = np.prod(sub, axis=1)
