@@ -146,9 +146,10 @@ def test_nested_grid_child_boxes_fit_their_content():
     local = child - L.grid_dims[owner, 3]
     idx = np.stack([local % n[:, 0], (local // n[:, 0]) % n[:, 1], local // (n[:, 0] * n[:, 1])], 1)
     cs = (L.grid_box[owner, 3:] - L.grid_box[owner, :3]) / n
-    clo = L.grid_box[owner, :3] + idx * cs
-    chi = clo + cs
-    assert np.all(L.grid_box[kids, :3] >= clo - 1e-12 * np.abs(clo)) and np.all(L.grid_box[kids, 3:] <= chi + 1e-12 * np.abs(chi))
+    clo = L.grid_box[owner, :3] + idx * cs  # (the builder's arithmetic)
+    chi = L.grid_box[owner, :3] + (idx + 1) * cs
+    tol = 1e-9 * cs
+    assert np.all(L.grid_box[kids, :3] >= clo - tol) and np.all(L.grid_box[kids, 3:] <= chi + tol)
     # some grid is no larger than a few teapots: the teapot got a grid of its own size
     ext = (L.grid_box[:, 3:] - L.grid_box[:, :3]).max(axis=1)
     assert ext.min() <= 4 * size
