@@ -7,7 +7,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import _grid_query, _query
-from ._kdtree import _as_points, _epsfac, _pmode, _power, _workers, KDTree
+from ._kdtree import _as_points, _epsfac, _pmode, _power, KDTree
 
 #: Default mean number of points per cell.
 POINTS_PER_CELL = 2.0

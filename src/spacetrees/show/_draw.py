@@ -149,7 +149,7 @@ def heatmap_picture(accel, camera, counter="nodes"):
     values : (H, W) int64
         The counter per pixel.
     """
-    from matplotlib import cm, colors
+    from matplotlib import colors
 
     if counter not in ("nodes", "tests"):
         raise ValueError(f"counter must be 'nodes' or 'tests', got {counter!r}")
