@@ -9,7 +9,7 @@ import numpy as np
 from ..accel import Accelerator
 from .._kernels.triangles import triangle_boxes, valid_triangles
 from .._validate import check_choice, check_cost_split, check_int
-from . import _build, _traverse
+from . import _build, _traverse, _traverse_volumes, _volumes
 
 
 class BVHLayout(NamedTuple):
@@ -57,6 +57,10 @@ class BVH(Accelerator):
         ``C_t`` and ``C_i`` of the SAH.
     dtype : {"float32", "float64"}
         Storage precision of boxes and triangles (arithmetic is float64 either way).
+    volume : {"aabb", "sphere", "obb"}
+        Bounding volume the ray queries test per node: the boxes of the rows, or a sphere (Ritter
+        1990) or oriented box (Gottschalk, Lin and Manocha 1996) fitted to every slot of the same tree
+        (:mod:`spacetrees.bvh._volumes`). Collision and distance queries use the same volumes.
     """
 
     NAME = "bvh"
@@ -64,7 +68,7 @@ class BVH(Accelerator):
     LAYOUT_VERSION = 2
     OPTIONS = {
         "method": "sah", "max_leaf_size": 8, "max_depth": 64, "bins": 16, "width": 4,
-        "traversal_cost": 1.0, "intersection_cost": 1.0, "dtype": "float32",
+        "traversal_cost": 1.0, "intersection_cost": 1.0, "dtype": "float32", "volume": "aabb",
     }
     Layout = BVHLayout
     kernels = _traverse
@@ -98,9 +102,38 @@ class BVH(Accelerator):
             np.ascontiguousarray(tris[order]), np.ascontiguousarray(ids[order]),
         )
         self.depth = _row_depth(nodes)
+        self._set_volume()
+
+    def _set_volume(self):
+        """Check the ``volume`` option; fit sphere or OBB volumes over the tree (boxes: on first use)."""
+        volume = check_choice("volume", self.options["volume"], tuple(_volumes.KINDS))
+        self._volumes = None
+        if volume != "aabb":
+            self.kernels = _traverse_volumes
+            self.volumes  # fit now: part of the build
+        else:
+            self.kernels = _traverse
+
+    @property
+    def volumes(self):
+        """The per-slot volumes of the tree (:class:`spacetrees.bvh._volumes.VolumeLayout`), fitted on
+        first use for ``volume="aabb"`` (collision queries use them)."""
+        if self._volumes is None:
+            L = self.layout
+            self._volumes = _volumes.fit_volumes(L.root, L.nodes, L.nodes.view(_int_type(L.nodes.dtype)), L.tris,
+                                                 self.options["volume"])
+        return self._volumes
+
+    def fit(self, per_level=64):
+        """The lecture's fit measure of the tree's volumes: object volume (convex hull of the vertices
+        under a node) over bounding-volume volume, per level (see :func:`._volumes.fit_report`)."""
+        return _volumes.fit_report(self.layout.tris, self.volumes, self.options["volume"], per_level)
 
     def _kernel_args(self):
         L = self.layout
+        if self.options["volume"] != "aabb":
+            V = self.volumes
+            return (L.root, L.tris, L.prim_ids, _volumes.KINDS[self.options["volume"]], V.vrefs, V.spheres, V.obbs)
         return (L.root, L.nodes, L.nodes.view(_int_type(L.nodes.dtype)), L.tris, L.prim_ids)
 
     def _restore(self):
@@ -122,6 +155,8 @@ class BVH(Accelerator):
         self.depth = _row_depth(L.nodes)
         self.binary_depth = None
         self._sah = None
+        self.options.setdefault("volume", "aabb")
+        self._set_volume()
 
     def _info(self):
         L = self.layout
@@ -139,6 +174,8 @@ class BVH(Accelerator):
             "sah_cost": self._sah,
             "sah_cost_wide": _wide_sah(L.root, L.nodes, refs, real, float(self.options["traversal_cost"]),
                                        float(self.options["intersection_cost"])),
+            "volume": self.options["volume"],
+            "fit": self.fit(),
         }
 
 
