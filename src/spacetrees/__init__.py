@@ -22,6 +22,7 @@ from .accel import (
     RAY_QUERIES, STRUCTURES, AllHits, Accelerator, Hits, RayStats, build, load_structure, structure_class, structures,
 )
 from .bsp import BSPTree
+from .collide import Collision, Distance, collide, collide_many, distance, self_collide
 from .camera import Camera
 from .demo import demo_scene, demo_scenes
 from .render import default_lights, render
@@ -31,7 +32,8 @@ from .painter import paint
 __version__ = "0.1.0"
 
 __all__ = [
-    "Accelerator", "AllHits", "BSPTree", "Camera", "Hits", "RAY_QUERIES", "RayStats", "STRUCTURES", "Scene",
+    "Accelerator", "AllHits", "BSPTree", "Camera", "Collision", "Distance", "collide", "collide_many", "distance",
+    "self_collide", "Hits", "RAY_QUERIES", "RayStats", "STRUCTURES", "Scene",
     "build", "default_lights", "demo_scene", "demo_scenes", "load", "load_structure", "paint", "render",
     "structure_class", "structures", "__version__",
 ]

@@ -1,0 +1,383 @@
+"""Primitive tests of the collision and distance queries, on 3-tuples (no allocation in the loops).
+
+* Triangle/triangle intersection: T. Moller, "A fast triangle-triangle intersection test", Journal
+  of Graphics Tools 2(2), 1997 (interval overlap on the line of the two planes; coplanar triangles by
+  edge/edge and point-in-triangle tests in the plane of largest projection). No epsilon: the sign
+  tests are exact on the float64 inputs, so every structure and the brute force agree pair for pair.
+* Triangle/triangle distance: for disjoint triangles the closest pair is an edge/edge pair (9 segment
+  pairs, C. Ericson, *Real-Time Collision Detection*, 2005, 5.1.9) or a vertex over the other's face
+  (6 projections); intersecting triangles are at distance 0 (a point where an edge crosses the other
+  triangle is reported).
+* OBB/OBB separating axis test, 15 axes (S. Gottschalk, M. C. Lin, D. Manocha, "OBBTree", SIGGRAPH
+  1996), with a small epsilon on the rotation terms for near-parallel edges (conservative); its six
+  face axes also give a lower bound of the distance between the boxes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._config import inline_kernel
+
+#: Added to the absolute rotation terms of the SAT (near-parallel edge pairs give a zero cross axis).
+SAT_EPS = 1e-12
+
+
+@inline_kernel
+def sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+@inline_kernel
+def dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@inline_kernel
+def cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@inline_kernel
+def axpy(a, s, b):
+    """``a + s b``."""
+    return (a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2])
+
+
+@inline_kernel
+def vertex(tris, j, k):
+    """Vertex ``k`` of row ``j`` of a ``(m, 9)`` triangle array, as float64."""
+    return (np.float64(tris[j, 3 * k]), np.float64(tris[j, 3 * k + 1]), np.float64(tris[j, 3 * k + 2]))
+
+
+@inline_kernel
+def transform(R, t, p):
+    """``R p + t`` for a ``(3, 3)`` rotation and ``(3,)`` translation."""
+    return (R[0, 0] * p[0] + R[0, 1] * p[1] + R[0, 2] * p[2] + t[0],
+            R[1, 0] * p[0] + R[1, 1] * p[1] + R[1, 2] * p[2] + t[1],
+            R[2, 0] * p[0] + R[2, 1] * p[1] + R[2, 2] * p[2] + t[2])
+
+
+# ---------------------------------------------------------------- triangle / triangle intersection
+@inline_kernel
+def _orient2(ax, ay, bx, by, cx, cy):
+    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+
+@inline_kernel
+def _seg2(p1x, p1y, p2x, p2y, q1x, q1y, q2x, q2y):
+    """Do two closed 2-D segments meet?"""
+    o1 = _orient2(p1x, p1y, p2x, p2y, q1x, q1y)
+    o2 = _orient2(p1x, p1y, p2x, p2y, q2x, q2y)
+    o3 = _orient2(q1x, q1y, q2x, q2y, p1x, p1y)
+    o4 = _orient2(q1x, q1y, q2x, q2y, p2x, p2y)
+    if o1 == 0.0 and o2 == 0.0:  # collinear: overlap of the projections on both axes
+        return (min(p1x, p2x) <= max(q1x, q2x) and min(q1x, q2x) <= max(p1x, p2x)
+                and min(p1y, p2y) <= max(q1y, q2y) and min(q1y, q2y) <= max(p1y, p2y))
+    return ((o1 <= 0.0 <= o2) or (o2 <= 0.0 <= o1)) and ((o3 <= 0.0 <= o4) or (o4 <= 0.0 <= o3))
+
+
+@inline_kernel
+def _in_tri2(px, py, ax, ay, bx, by, cx, cy):
+    d1 = _orient2(ax, ay, bx, by, px, py)
+    d2 = _orient2(bx, by, cx, cy, px, py)
+    d3 = _orient2(cx, cy, ax, ay, px, py)
+    neg = d1 < 0.0 or d2 < 0.0 or d3 < 0.0
+    pos = d1 > 0.0 or d2 > 0.0 or d3 > 0.0
+    return not (neg and pos)
+
+
+@inline_kernel
+def _coplanar(n, v0, v1, v2, u0, u1, u2):
+    """Moller's coplanar case: project on the plane where ``n`` is largest, then edge/edge and
+    vertex-in-triangle tests."""
+    ax, ay, az = abs(n[0]), abs(n[1]), abs(n[2])
+    if ax >= ay and ax >= az:
+        i0, i1 = 1, 2
+    elif ay >= az:
+        i0, i1 = 0, 2
+    else:
+        i0, i1 = 0, 1
+    V = ((v0[i0], v0[i1]), (v1[i0], v1[i1]), (v2[i0], v2[i1]))
+    U = ((u0[i0], u0[i1]), (u1[i0], u1[i1]), (u2[i0], u2[i1]))
+    for a in range(3):
+        pa = V[a]
+        pb = V[(a + 1) % 3]
+        for b in range(3):
+            qa = U[b]
+            qb = U[(b + 1) % 3]
+            if _seg2(pa[0], pa[1], pb[0], pb[1], qa[0], qa[1], qb[0], qb[1]):
+                return True
+    if _in_tri2(V[0][0], V[0][1], U[0][0], U[0][1], U[1][0], U[1][1], U[2][0], U[2][1]):
+        return True
+    return _in_tri2(U[0][0], U[0][1], V[0][0], V[0][1], V[1][0], V[1][1], V[2][0], V[2][1])
+
+
+@inline_kernel
+def _interval(p0, p1, p2, d0, d1, d2):
+    """Interval of the line of intersection covered by one triangle (projections ``p*`` of its
+    vertices on the line, signed distances ``d*`` to the other plane); ``ok=False`` when the
+    triangle lies in the plane (coplanar case)."""
+    if d0 * d1 > 0.0:  # vertex 2 alone on its side
+        a = p2 + (p0 - p2) * d2 / (d2 - d0)
+        b = p2 + (p1 - p2) * d2 / (d2 - d1)
+    elif d0 * d2 > 0.0:  # vertex 1 alone
+        a = p1 + (p0 - p1) * d1 / (d1 - d0)
+        b = p1 + (p2 - p1) * d1 / (d1 - d2)
+    elif d1 * d2 > 0.0 or d0 != 0.0:  # vertex 0 alone
+        a = p0 + (p1 - p0) * d0 / (d0 - d1)
+        b = p0 + (p2 - p0) * d0 / (d0 - d2)
+    elif d1 != 0.0:
+        a = p1 + (p0 - p1) * d1 / (d1 - d0)
+        b = p1 + (p2 - p1) * d1 / (d1 - d2)
+    elif d2 != 0.0:
+        a = p2 + (p0 - p2) * d2 / (d2 - d0)
+        b = p2 + (p1 - p2) * d2 / (d2 - d1)
+    else:
+        return False, 0.0, 0.0
+    if a > b:
+        a, b = b, a
+    return True, a, b
+
+
+@inline_kernel
+def tri_tri(v0, v1, v2, u0, u1, u2):
+    """Do two triangles (closed sets) meet? Moller (1997)."""
+    n1 = cross(sub(v1, v0), sub(v2, v0))
+    e1 = -dot(n1, v0)
+    du0 = dot(n1, u0) + e1
+    du1 = dot(n1, u1) + e1
+    du2 = dot(n1, u2) + e1
+    if du0 * du1 > 0.0 and du0 * du2 > 0.0:
+        return False
+    n2 = cross(sub(u1, u0), sub(u2, u0))
+    e2 = -dot(n2, u0)
+    dv0 = dot(n2, v0) + e2
+    dv1 = dot(n2, v1) + e2
+    dv2 = dot(n2, v2) + e2
+    if dv0 * dv1 > 0.0 and dv0 * dv2 > 0.0:
+        return False
+    if du0 == 0.0 and du1 == 0.0 and du2 == 0.0:
+        return _coplanar(n1, v0, v1, v2, u0, u1, u2)
+    d = cross(n1, n2)
+    ax, ay, az = abs(d[0]), abs(d[1]), abs(d[2])
+    k = 0
+    if ay > ax:
+        k = 1
+        ax = ay
+    if az > ax:
+        k = 2
+    ok1, a1, b1 = _interval(v0[k], v1[k], v2[k], dv0, dv1, dv2)
+    ok2, a2, b2 = _interval(u0[k], u1[k], u2[k], du0, du1, du2)
+    if not (ok1 and ok2):
+        return _coplanar(n1, v0, v1, v2, u0, u1, u2)
+    return not (b1 < a2 or b2 < a1)
+
+
+# ---------------------------------------------------------------- distances
+@inline_kernel
+def _clamp01(x):
+    return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+
+
+@inline_kernel
+def seg_seg(p1, q1, p2, q2):
+    """Closest points of segments ``p1 q1`` and ``p2 q2`` (Ericson 2005, 5.1.9): ``(d2, c1, c2)``."""
+    d1 = sub(q1, p1)
+    d2 = sub(q2, p2)
+    r = sub(p1, p2)
+    a = dot(d1, d1)
+    e = dot(d2, d2)
+    f = dot(d2, r)
+    c = dot(d1, r)
+    b = dot(d1, d2)
+    if a <= 0.0 and e <= 0.0:
+        s = 0.0
+        t = 0.0
+    elif a <= 0.0:
+        s = 0.0
+        t = _clamp01(f / e)
+    elif e <= 0.0:
+        t = 0.0
+        s = _clamp01(-c / a)
+    else:
+        denom = a * e - b * b
+        s = _clamp01((b * f - c * e) / denom) if denom > 0.0 else 0.0
+        t = (b * s + f) / e
+        if t < 0.0:
+            t = 0.0
+            s = _clamp01(-c / a)
+        elif t > 1.0:
+            t = 1.0
+            s = _clamp01((b - c) / a)
+    c1 = axpy(p1, s, d1)
+    c2 = axpy(p2, t, d2)
+    w = sub(c1, c2)
+    return dot(w, w), c1, c2
+
+
+@inline_kernel
+def point_face(p, a, b, c):
+    """Squared distance from ``p`` to its projection on triangle ``abc`` when that projection falls
+    inside the triangle (``inf`` otherwise: edges cover the rest), and the projection."""
+    n = cross(sub(b, a), sub(c, a))
+    nn = dot(n, n)
+    if not nn > 0.0:
+        return np.inf, p
+    s = dot(sub(p, a), n) / nn
+    q = axpy(p, -s, n)
+    if (dot(cross(sub(b, a), sub(q, a)), n) >= 0.0 and dot(cross(sub(c, b), sub(q, b)), n) >= 0.0
+            and dot(cross(sub(a, c), sub(q, c)), n) >= 0.0):
+        return s * s * nn, q
+    return np.inf, p
+
+
+@inline_kernel
+def _edge_cross(p, q, a, b, c):
+    """Where segment ``pq`` crosses triangle ``abc`` (``found``, point)."""
+    n = cross(sub(b, a), sub(c, a))
+    dp = dot(sub(p, a), n)
+    dq = dot(sub(q, a), n)
+    if dp * dq > 0.0 or dp == dq:
+        return False, p
+    x = axpy(p, dp / (dp - dq), sub(q, p))
+    nn = dot(n, n)
+    tol = -1e-12 * nn
+    ok = (dot(cross(sub(b, a), sub(x, a)), n) >= tol and dot(cross(sub(c, b), sub(x, b)), n) >= tol
+          and dot(cross(sub(a, c), sub(x, c)), n) >= tol)
+    return ok, x
+
+
+@inline_kernel
+def tri_tri_distance(v0, v1, v2, u0, u1, u2):
+    """Distance of two triangles and a closest pair of points ``(d, pa, pb)``; 0 (and a point of
+    the intersection) when they meet."""
+    if tri_tri(v0, v1, v2, u0, u1, u2):
+        V = (v0, v1, v2)
+        U = (u0, u1, u2)
+        for k in range(3):
+            ok, x = _edge_cross(V[k], V[(k + 1) % 3], u0, u1, u2)
+            if ok:
+                return 0.0, x, x
+            ok, x = _edge_cross(U[k], U[(k + 1) % 3], v0, v1, v2)
+            if ok:
+                return 0.0, x, x
+        # coplanar overlap: a vertex of one inside the other, or crossing edges
+        best, pa, pb = _features(v0, v1, v2, u0, u1, u2)
+        return 0.0, pa, pa
+    best, pa, pb = _features(v0, v1, v2, u0, u1, u2)
+    return np.sqrt(best), pa, pb
+
+
+@inline_kernel
+def _features(v0, v1, v2, u0, u1, u2):
+    """Smallest squared distance over the 9 edge pairs and 6 vertex/face pairs."""
+    V = (v0, v1, v2)
+    U = (u0, u1, u2)
+    best = np.inf
+    pa = v0
+    pb = u0
+    for i in range(3):
+        for j in range(3):
+            d2, c1, c2 = seg_seg(V[i], V[(i + 1) % 3], U[j], U[(j + 1) % 3])
+            if d2 < best:
+                best = d2
+                pa = c1
+                pb = c2
+    for i in range(3):
+        d2, q = point_face(V[i], u0, u1, u2)
+        if d2 < best:
+            best = d2
+            pa = V[i]
+            pb = q
+        d2, q = point_face(U[i], v0, v1, v2)
+        if d2 < best:
+            best = d2
+            pa = q
+            pb = U[i]
+    return best, pa, pb
+
+
+# ---------------------------------------------------------------- oriented boxes
+@inline_kernel
+def obb_rel(obbs_a, va, obbs_b, vb, R, t):
+    """Box ``vb`` of ``b`` (placed by ``R, t`` in ``a``'s frame) relative to box ``va`` of ``a``:
+    ``(T, M)`` with ``T`` the centre offset in ``va``'s axes and ``M[i][j] = A_i . (R B_j)``."""
+    cb = transform(R, t, (obbs_b[vb, 0], obbs_b[vb, 1], obbs_b[vb, 2]))
+    d = (cb[0] - obbs_a[va, 0], cb[1] - obbs_a[va, 1], cb[2] - obbs_a[va, 2])
+    A0 = (obbs_a[va, 3], obbs_a[va, 4], obbs_a[va, 5])
+    A1 = (obbs_a[va, 6], obbs_a[va, 7], obbs_a[va, 8])
+    A2 = (obbs_a[va, 9], obbs_a[va, 10], obbs_a[va, 11])
+    # rows of R^T A_i: the axes of va in b's frame
+    P0 = (R[0, 0] * A0[0] + R[1, 0] * A0[1] + R[2, 0] * A0[2], R[0, 1] * A0[0] + R[1, 1] * A0[1] + R[2, 1] * A0[2],
+          R[0, 2] * A0[0] + R[1, 2] * A0[1] + R[2, 2] * A0[2])
+    P1 = (R[0, 0] * A1[0] + R[1, 0] * A1[1] + R[2, 0] * A1[2], R[0, 1] * A1[0] + R[1, 1] * A1[1] + R[2, 1] * A1[2],
+          R[0, 2] * A1[0] + R[1, 2] * A1[1] + R[2, 2] * A1[2])
+    P2 = (R[0, 0] * A2[0] + R[1, 0] * A2[1] + R[2, 0] * A2[2], R[0, 1] * A2[0] + R[1, 1] * A2[1] + R[2, 1] * A2[2],
+          R[0, 2] * A2[0] + R[1, 2] * A2[1] + R[2, 2] * A2[2])
+    B0 = (obbs_b[vb, 3], obbs_b[vb, 4], obbs_b[vb, 5])
+    B1 = (obbs_b[vb, 6], obbs_b[vb, 7], obbs_b[vb, 8])
+    B2 = (obbs_b[vb, 9], obbs_b[vb, 10], obbs_b[vb, 11])
+    T = (dot(d, A0), dot(d, A1), dot(d, A2))
+    M = ((dot(P0, B0), dot(P0, B1), dot(P0, B2)), (dot(P1, B0), dot(P1, B1), dot(P1, B2)),
+         (dot(P2, B0), dot(P2, B1), dot(P2, B2)))
+    return T, M
+
+
+@inline_kernel
+def obb_disjoint(obbs_a, va, obbs_b, vb, R, t):
+    """Separating axis test of two oriented boxes (15 axes, Gottschalk et al. 1996): True when an
+    axis separates them."""
+    T, M = obb_rel(obbs_a, va, obbs_b, vb, R, t)
+    ea = (obbs_a[va, 12], obbs_a[va, 13], obbs_a[va, 14])
+    eb = (obbs_b[vb, 12], obbs_b[vb, 13], obbs_b[vb, 14])
+    Q = ((abs(M[0][0]) + SAT_EPS, abs(M[0][1]) + SAT_EPS, abs(M[0][2]) + SAT_EPS),
+         (abs(M[1][0]) + SAT_EPS, abs(M[1][1]) + SAT_EPS, abs(M[1][2]) + SAT_EPS),
+         (abs(M[2][0]) + SAT_EPS, abs(M[2][1]) + SAT_EPS, abs(M[2][2]) + SAT_EPS))
+    for i in range(3):
+        if abs(T[i]) > ea[i] + eb[0] * Q[i][0] + eb[1] * Q[i][1] + eb[2] * Q[i][2]:
+            return True
+    for j in range(3):
+        if abs(T[0] * M[0][j] + T[1] * M[1][j] + T[2] * M[2][j]) > ea[0] * Q[0][j] + ea[1] * Q[1][j] + ea[2] * Q[2][j] + eb[j]:
+            return True
+    for i in range(3):
+        i1 = (i + 1) % 3
+        i2 = (i + 2) % 3
+        for j in range(3):
+            j1 = (j + 1) % 3
+            j2 = (j + 2) % 3
+            ra = ea[i1] * Q[i2][j] + ea[i2] * Q[i1][j]
+            rb = eb[j1] * Q[i][j2] + eb[j2] * Q[i][j1]
+            if abs(T[i2] * M[i1][j] - T[i1] * M[i2][j]) > ra + rb:
+                return True
+    return False
+
+
+@inline_kernel
+def obb_gap(obbs_a, va, obbs_b, vb, R, t):
+    """Lower bound of the distance between two oriented boxes: the largest gap along the six face
+    axes (projections on a unit axis never exceed the distance)."""
+    T, M = obb_rel(obbs_a, va, obbs_b, vb, R, t)
+    ea = (obbs_a[va, 12], obbs_a[va, 13], obbs_a[va, 14])
+    eb = (obbs_b[vb, 12], obbs_b[vb, 13], obbs_b[vb, 14])
+    g = 0.0
+    for i in range(3):
+        x = abs(T[i]) - (ea[i] + eb[0] * abs(M[i][0]) + eb[1] * abs(M[i][1]) + eb[2] * abs(M[i][2]))
+        if x > g:
+            g = x
+    for j in range(3):
+        x = (abs(T[0] * M[0][j] + T[1] * M[1][j] + T[2] * M[2][j])
+             - (ea[0] * abs(M[0][j]) + ea[1] * abs(M[1][j]) + ea[2] * abs(M[2][j]) + eb[j]))
+        if x > g:
+            g = x
+    return g * (1.0 - 1e-12)
+
+
+@inline_kernel
+def sphere_gap(spheres_a, va, spheres_b, vb, R, t):
+    """Distance between the bounding spheres (negative when they overlap)."""
+    c = transform(R, t, (spheres_b[vb, 0], spheres_b[vb, 1], spheres_b[vb, 2]))
+    dx = c[0] - spheres_a[va, 0]
+    dy = c[1] - spheres_a[va, 1]
+    dz = c[2] - spheres_a[va, 2]
+    return np.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-12) - spheres_a[va, 3] - spheres_b[vb, 3]
