@@ -105,7 +105,7 @@ def _collide(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b
     if code:
         return code, np.empty((0, 2), np.int64)
     return 0, _traverse.collide_one(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t,
-                                    use_obb, first, _NO_FACES, False)
+                                    use_obb, first, _NO_FACES, False, True)
 
 
 @kernel
@@ -115,8 +115,11 @@ def _distance(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_
     y = np.zeros(3)
     if code:
         return code, np.inf, x, y, -1, -1
-    d, p, q, i, j = _traverse.distance_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b,
-                                             ids_b, R, t, use_obb)
+    d, p, q, i, j = _traverse.touching(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t,
+                                       use_obb)
+    if i < 0:  # apart: branch and bound
+        d, p, q, i, j = _traverse.distance_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b,
+                                                 ids_b, R, t, use_obb)
     for k in range(3):  # back to the world
         x[k] = pa[k, 0] * p[0] + pa[k, 1] * p[1] + pa[k, 2] * p[2] + pa[k, 3]
         y[k] = pa[k, 0] * q[0] + pa[k, 1] * q[1] + pa[k, 2] * q[2] + pa[k, 3]
@@ -204,8 +207,10 @@ def _traverse_call(A, B, pa, pb, use_obb, first):
 def distance(a, b, pose_a=None, pose_b=None):
     """Smallest distance between two meshes, with the closest points and their triangles.
 
-    Branch and bound over both trees: a pair of nodes is opened only while its lower bound (the gap
-    of the bounding spheres and, for box trees, the largest gap along the boxes' six face axes) is
+    A first-contact search runs first (meshes that meet are at distance 0, with a point where an edge
+    of one triangle crosses the other); otherwise, branch and bound over both trees: a pair of nodes is opened only while its lower bound (the gap
+    of the bounding spheres and, for box trees, the largest gap along the boxes' six face axes and the
+    line of their centres) is
     below the best triangle distance found, children nearest first.
 
     Parameters
@@ -312,7 +317,7 @@ def self_collide(a, contacts="all"):
     if faces is None or len(faces) != len(A[4]):
         faces = np.ascontiguousarray(np.asarray(a.scene.faces, np.int64)[A[4]])
         a._stored_faces = faces
-    pairs = _traverse.collide_one(*A, *A, np.eye(3), np.zeros(3), use_obb, contacts == "first", faces, True)
+    pairs = _traverse.collide_one(*A, *A, np.eye(3), np.zeros(3), use_obb, contacts == "first", faces, True, True)
     if len(pairs) > 1:
         pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
     return Collision(len(pairs) > 0, pairs)

@@ -2,8 +2,9 @@
 
 * Triangle/triangle intersection: T. Moller, "A fast triangle-triangle intersection test", Journal
   of Graphics Tools 2(2), 1997 (interval overlap on the line of the two planes; coplanar triangles by
-  edge/edge and point-in-triangle tests in the plane of largest projection). No epsilon: the sign
-  tests are exact on the float64 inputs, so every structure and the brute force agree pair for pair.
+  edge/edge and point-in-triangle tests in the plane of largest projection). Plane distances within
+  ``TRI_EPS`` of the triangles' size are taken as 0 (Moller's epsilon), so nearly coplanar pairs go
+  to the coplanar test; the brute force uses the same test, so they agree pair for pair.
 * Triangle/triangle distance: for disjoint triangles the closest pair is an edge/edge pair (9 segment
   pairs, C. Ericson, *Real-Time Collision Detection*, 2005, 5.1.9) or a vertex over the other's face
   (6 projections); intersecting triangles are at distance 0 (a point where an edge crosses the other
@@ -19,6 +20,8 @@ import numpy as np
 
 from .._config import inline_kernel
 
+#: Relative size of the plane distances taken as 0 in the triangle test (a few hundred ulps).
+TRI_EPS = 1e-13
 #: Added to the absolute rotation terms of the SAT (near-parallel edge pairs give a zero cross axis).
 SAT_EPS = 1e-12
 
@@ -141,20 +144,38 @@ def _interval(p0, p1, p2, d0, d1, d2):
 
 
 @inline_kernel
+def _plane_dists(n, p, a, b, c):
+    """Signed distances (times ``|n|``) of ``a, b, c`` to the plane through ``p`` with normal ``n``;
+    values within the rounding error of the dot products (Moller's epsilon, here relative to the
+    triangles' size) are snapped to 0, so nearly coplanar triangles take the coplanar branch instead
+    of intersecting two ill-conditioned intervals."""
+    pa = sub(a, p)
+    pb = sub(b, p)
+    pc = sub(c, p)
+    da = dot(n, pa)
+    db = dot(n, pb)
+    dc = dot(n, pc)
+    s = max(abs(pa[0]), abs(pa[1]), abs(pa[2]), abs(pb[0]), abs(pb[1]), abs(pb[2]),
+            abs(pc[0]), abs(pc[1]), abs(pc[2]))
+    tol = TRI_EPS * (abs(n[0]) + abs(n[1]) + abs(n[2])) * s
+    if abs(da) <= tol:
+        da = 0.0
+    if abs(db) <= tol:
+        db = 0.0
+    if abs(dc) <= tol:
+        dc = 0.0
+    return da, db, dc
+
+
+@inline_kernel
 def tri_tri(v0, v1, v2, u0, u1, u2):
     """Do two triangles (closed sets) meet? Moller (1997)."""
     n1 = cross(sub(v1, v0), sub(v2, v0))
-    e1 = -dot(n1, v0)
-    du0 = dot(n1, u0) + e1
-    du1 = dot(n1, u1) + e1
-    du2 = dot(n1, u2) + e1
+    du0, du1, du2 = _plane_dists(n1, v0, u0, u1, u2)
     if du0 * du1 > 0.0 and du0 * du2 > 0.0:
         return False
     n2 = cross(sub(u1, u0), sub(u2, u0))
-    e2 = -dot(n2, u0)
-    dv0 = dot(n2, v0) + e2
-    dv1 = dot(n2, v1) + e2
-    dv2 = dot(n2, v2) + e2
+    dv0, dv1, dv2 = _plane_dists(n2, u0, v0, v1, v2)
     if dv0 * dv1 > 0.0 and dv0 * dv2 > 0.0:
         return False
     if du0 == 0.0 and du1 == 0.0 and du2 == 0.0:
@@ -356,7 +377,7 @@ def obb_disjoint(obbs_a, va, obbs_b, vb, R, t):
 @inline_kernel
 def obb_gap(obbs_a, va, obbs_b, vb, R, t):
     """Lower bound of the distance between two oriented boxes: the largest gap along the six face
-    axes (projections on a unit axis never exceed the distance)."""
+    axes and the line of centres (the gap along any unit axis never exceeds the distance)."""
     T, M = obb_rel(obbs_a, va, obbs_b, vb, R, t)
     ea = (obbs_a[va, 12], obbs_a[va, 13], obbs_a[va, 14])
     eb = (obbs_b[vb, 12], obbs_b[vb, 13], obbs_b[vb, 14])
@@ -368,6 +389,17 @@ def obb_gap(obbs_a, va, obbs_b, vb, R, t):
     for j in range(3):
         x = (abs(T[0] * M[0][j] + T[1] * M[1][j] + T[2] * M[2][j])
              - (ea[0] * abs(M[0][j]) + ea[1] * abs(M[1][j]) + ea[2] * abs(M[2][j]) + eb[j]))
+        if x > g:
+            g = x
+    # the line of centres: the best axis for small boxes far apart
+    tn = np.sqrt(T[0] * T[0] + T[1] * T[1] + T[2] * T[2])
+    if tn > 0.0:
+        L = (T[0] / tn, T[1] / tn, T[2] / tn)
+        ra = ea[0] * abs(L[0]) + ea[1] * abs(L[1]) + ea[2] * abs(L[2])
+        rb = 0.0
+        for j in range(3):
+            rb += eb[j] * abs(L[0] * M[0][j] + L[1] * M[1][j] + L[2] * M[2][j])
+        x = tn - ra - rb
         if x > g:
             g = x
     return g * (1.0 - 1e-12)

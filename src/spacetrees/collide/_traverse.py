@@ -76,11 +76,7 @@ def _leaf_pairs(tris_a, ids_a, ia, ca, tris_b, ids_b, ib, cb, R, t, first, pairs
             if self_mode and _adjacent(faces, i, j):
                 continue
             if tri_tri(vertex(tris_a, i, 0), vertex(tris_a, i, 1), vertex(tris_a, i, 2), u0, u1, u2):
-                p = ids_a[i]
-                q = ids_b[j]
-                if self_mode and q < p:
-                    p, q = q, p
-                pairs = _push_pair(pairs, n, p, q)
+                pairs = _push_pair(pairs, n, i, j)
                 n += 1
                 if first:
                     return pairs, n, True
@@ -90,11 +86,11 @@ def _leaf_pairs(tris_a, ids_a, ia, ca, tris_b, ids_b, ib, cb, R, t, first, pairs
 @kernel
 def collide_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t, use_obb, first,
                   faces, self_mode, sa, sb, sl, pairs):
-    """Every pair of intersecting triangles (or the first found), as scene ids ``(a, b)``.
+    """Every pair of intersecting triangles (or the first found), as rows ``(i, j)`` of ``tris_a, tris_b``.
 
     With ``self_mode`` the two trees are one (``R = I, t = 0``): a node is paired with itself and its
     children pairs ``i <= j`` only, pairs sharing a vertex (``faces``, per stored triangle) are
-    skipped, and each pair is reported once as ``(smaller, larger)``.
+    skipped, and each pair is reported once.
 
     Returns ``(n, pairs, sa, sb, sl)`` (the stacks, possibly grown, for reuse).
     """
@@ -154,14 +150,23 @@ def collide_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, t
 
 @kernel
 def collide_one(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t, use_obb, first,
-                faces, self_mode):
-    """:func:`collide_trees` with fresh buffers; returns ``pairs[:n]``."""
+                faces, self_mode, scene_ids=True):
+    """:func:`collide_trees` with fresh buffers; returns ``pairs[:n]``, as scene triangle ids (or
+    rows of ``tris``: ``scene_ids=False``)."""
     sa = np.empty(STACK0, np.int64)
     sb = np.empty(STACK0, np.int64)
     sl = np.empty(STACK0)
     pairs = np.empty((1 if first else PAIRS0, 2), np.int64)
     n, pairs, sa, sb, sl = collide_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b,
                                          R, t, use_obb, first, faces, self_mode, sa, sb, sl, pairs)
+    if scene_ids:
+        for k in range(n):
+            p = ids_a[pairs[k, 0]]
+            q = ids_b[pairs[k, 1]]
+            if self_mode and q < p:
+                p, q = q, p
+            pairs[k, 0] = p
+            pairs[k, 1] = q
     return pairs[:n]
 
 
@@ -183,9 +188,30 @@ def collide_poses(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, t
 
 
 @kernel
+def touching(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t, use_obb):
+    """First intersecting pair, as :func:`distance_trees` returns it (distance 0 and a point of the
+    intersection), or prim ``-1`` when the meshes are apart."""
+    pairs = collide_one(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t, use_obb,
+                        True, np.zeros((0, 3), np.int64), False, False)
+    pa = np.zeros(3)
+    pb = np.zeros(3)
+    if len(pairs) == 0:
+        return np.inf, pa, pb, -1, -1
+    ia = pairs[0, 0]
+    ib = pairs[0, 1]
+    d, x, y = tri_tri_distance(vertex(tris_a, ia, 0), vertex(tris_a, ia, 1), vertex(tris_a, ia, 2),
+                               transform(R, t, vertex(tris_b, ib, 0)), transform(R, t, vertex(tris_b, ib, 1)),
+                               transform(R, t, vertex(tris_b, ib, 2)))
+    for q in range(3):
+        pa[q] = x[q]
+        pb[q] = y[q]
+    return 0.0, pa, pb, ids_a[ia], ids_b[ib]
+
+
+@kernel
 def _lower_bound(sph_a, obb_a, va, sph_b, obb_b, vb, R, t, use_obb):
     g = sphere_gap(sph_a, va, sph_b, vb, R, t)
-    if use_obb and g < 0.0:
+    if use_obb:  # the face axes of flat boxes bound far tighter than spheres on curved surfaces
         g = max(g, obb_gap(obb_a, va, obb_b, vb, R, t))
     return max(g, 0.0)
 
