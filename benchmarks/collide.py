@@ -132,8 +132,8 @@ def main(argv=None):
             t["first"].append(_median_time(lambda: st.collide(A, B, pose_b=pose), rep_fast))
             t["fcl_first"].append(_median_time(f_first, rep_fast))
             t["fcl_first_set"].append(_median_time(f_first_set, rep_fast))
-            t["all"].append(_median_time(lambda: st.collide(A, B, pose_b=pose, contacts="all"), 1))
-            t["fcl_all"].append(_median_time(f_all, 1))
+            t["all"].append(_median_time(lambda: st.collide(A, B, pose_b=pose, contacts="all"), 3))
+            t["fcl_all"].append(_median_time(f_all, 3))
             t["dist"].append(_median_time(lambda: st.distance(A, B, pose_b=pose), 3))
             t["fcl_dist"].append(_median_time(f_dist, 3))
         t = {k: float(np.median(v)) for k, v in t.items()}
