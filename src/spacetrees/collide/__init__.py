@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._config import kernel, set_threads
-from .._validate import check_choice
+from .._validate import as_float_array, check_choice
 from ..bvh import BVH
 from . import _traverse
 
@@ -144,15 +144,10 @@ def _pose(pose, name):
         return _EYE
     if type(pose) is np.ndarray and pose.dtype == np.float64 and pose.shape == (4, 4):
         return pose
-    try:
-        arr = np.asarray(pose)
-    except Exception as exc:  # pragma: no cover - exotic inputs
-        raise TypeError(f"{name} must be a 4x4 array of numbers") from exc
-    if arr.dtype == object or arr.dtype.kind not in "fiu":
-        raise TypeError(f"{name} must be a 4x4 float array, got dtype {arr.dtype}")
+    arr = as_float_array(pose, name, allow_nonfinite=True)  # NaN is refused with the rigidity check
     if arr.shape != (4, 4):
         raise ValueError(f"{name} must have shape (4, 4), got {arr.shape}")
-    return np.ascontiguousarray(arr, dtype=np.float64)
+    return arr
 
 
 def _bad_pose(code):
@@ -236,17 +231,9 @@ def distance(a, b, pose_a=None, pose_b=None):
 
 
 def _poses(poses, name):
-    try:
-        arr = np.asarray(poses)
-    except Exception as exc:  # pragma: no cover
-        raise TypeError(f"{name} must be an (n, 4, 4) array of numbers") from exc
-    if arr.dtype == object or arr.dtype.kind not in "fiu":
-        raise TypeError(f"{name} must be an (n, 4, 4) float array, got dtype {arr.dtype}")
+    arr = as_float_array(poses, name)
     if arr.ndim != 3 or arr.shape[1:] != (4, 4):
         raise ValueError(f"{name} must have shape (n, 4, 4), got {arr.shape}")
-    arr = np.ascontiguousarray(arr, dtype=np.float64)
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} must be finite (found NaN or inf)")
     R = arr[:, :3, :3]
     err = np.abs(np.einsum("nki,nkj->nij", R, R) - np.eye(3)).max(axis=(1, 2)) if len(arr) else np.zeros(0)
     bad = (err > RIGID_TOL) | (np.linalg.det(R) <= 0) | np.any(arr[:, 3] != [0.0, 0.0, 0.0, 1.0], axis=1)

@@ -302,11 +302,9 @@ def distance_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, 
 
 
 @kernel
-def brute_pairs(tris_a, ids_a, tris_b, ids_b, R, t, counts, out, fill):
-    """The oracle: every triangle of ``a`` against the triangles of ``b`` whose boxes meet its box
-    (``b`` sorted by the low x of its boxes, so each triangle of ``a`` scans a window), exact tests.
-    ``fill=False`` counts pairs per triangle of ``a`` into ``counts``; ``fill=True`` writes them to
-    ``out`` from ``offsets = cumsum(counts)``."""
+def _sweep_boxes(tris_b, R, t):
+    """Boxes of ``b``'s triangles placed by ``R, t``, their order by low x, the sorted low x and the
+    widest box in x (the window of a sweep over x)."""
     m = tris_b.shape[0]
     lo = np.empty((m, 3))
     hi = np.empty((m, 3))
@@ -323,6 +321,17 @@ def brute_pairs(tris_a, ids_a, tris_b, ids_b, R, t, counts, out, fill):
     width = 0.0
     for j in range(m):
         width = max(width, hi[j, 0] - lo[j, 0])
+    return lo, hi, order, sorted_lo, width
+
+
+@kernel
+def brute_pairs(tris_a, ids_a, tris_b, ids_b, R, t, counts, out, fill):
+    """The oracle: every triangle of ``a`` against the triangles of ``b`` whose boxes meet its box
+    (``b`` sorted by the low x of its boxes, so each triangle of ``a`` scans a window), exact tests.
+    ``fill=False`` counts pairs per triangle of ``a`` into ``counts``; ``fill=True`` writes them to
+    ``out`` from ``offsets = cumsum(counts)``."""
+    m = tris_b.shape[0]
+    lo, hi, order, sorted_lo, width = _sweep_boxes(tris_b, R, t)
     starts = np.zeros(tris_a.shape[0] + 1, np.int64)
     if fill:
         for i in range(tris_a.shape[0]):
@@ -362,21 +371,7 @@ def brute_distance(tris_a, tris_b, R, t, cutoff, out):
     """The oracle of ``distance``: ``out[i]`` the smallest distance from triangle ``i`` of ``a`` to any
     triangle of ``b`` whose box is within ``cutoff`` of its box (``inf`` when none is)."""
     m = tris_b.shape[0]
-    lo = np.empty((m, 3))
-    hi = np.empty((m, 3))
-    for j in range(m):
-        for k in range(3):
-            p = transform(R, t, vertex(tris_b, j, k))
-            for q in range(3):
-                if k == 0 or p[q] < lo[j, q]:
-                    lo[j, q] = p[q]
-                if k == 0 or p[q] > hi[j, q]:
-                    hi[j, q] = p[q]
-    order = np.argsort(lo[:, 0])
-    sorted_lo = lo[order, 0].copy()
-    width = 0.0
-    for j in range(m):
-        width = max(width, hi[j, 0] - lo[j, 0])
+    lo, hi, order, sorted_lo, width = _sweep_boxes(tris_b, R, t)
     for i in range(tris_a.shape[0]):
         v0 = vertex(tris_a, i, 0)
         v1 = vertex(tris_a, i, 1)
