@@ -1,8 +1,8 @@
 """Primitive tests of the collision and distance queries, on 3-tuples (no allocation in the loops).
 
-The vector helpers are inlined into their callers; the tests themselves are ordinary compiled
-functions (each compiled once, instead of once per caller: inlining them into the five traversal
-kernels multiplied the compile time).
+Everything here is inlined into the walks (as ordinary calls the collision walks ran 1.5-2x slower);
+the brute-force oracles and the one-off calls use the compiled-once wrappers ``tri_tri_call`` and
+``tri_tri_distance_call`` so that the big bodies are not compiled into every kernel.
 
 * Triangle/triangle intersection: T. Moller, "A fast triangle-triangle intersection test", Journal
   of Graphics Tools 2(2), 1997 (interval overlap on the line of the two planes; coplanar triangles by
@@ -94,7 +94,7 @@ def _in_tri2(px, py, ax, ay, bx, by, cx, cy):
     return not (neg and pos)
 
 
-@kernel
+@inline_kernel
 def _coplanar(n, v0, v1, v2, u0, u1, u2):
     """Moller's coplanar case: project on the plane where ``n`` is largest, then edge/edge and
     vertex-in-triangle tests."""
@@ -120,7 +120,7 @@ def _coplanar(n, v0, v1, v2, u0, u1, u2):
     return _in_tri2(U[0][0], U[0][1], V[0][0], V[0][1], V[1][0], V[1][1], V[2][0], V[2][1])
 
 
-@kernel
+@inline_kernel
 def _interval(p0, p1, p2, d0, d1, d2):
     """Interval of the line of intersection covered by one triangle (projections ``p*`` of its
     vertices on the line, signed distances ``d*`` to the other plane); ``ok=False`` when the
@@ -171,7 +171,7 @@ def _plane_dists(n, p, a, b, c):
     return da, db, dc
 
 
-@kernel
+@inline_kernel
 def tri_tri(v0, v1, v2, u0, u1, u2):
     """Do two triangles (closed sets) meet? Moller (1997)."""
     n1 = cross(sub(v1, v0), sub(v2, v0))
@@ -205,7 +205,7 @@ def _clamp01(x):
     return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
 
 
-@kernel
+@inline_kernel
 def seg_seg(p1, q1, p2, q2):
     """Closest points of segments ``p1 q1`` and ``p2 q2`` (Ericson 2005, 5.1.9): ``(d2, c1, c2)``."""
     d1 = sub(q1, p1)
@@ -241,7 +241,7 @@ def seg_seg(p1, q1, p2, q2):
     return dot(w, w), c1, c2
 
 
-@kernel
+@inline_kernel
 def point_face(p, a, b, c):
     """Squared distance from ``p`` to its projection on triangle ``abc`` when that projection falls
     inside the triangle (``inf`` otherwise: edges cover the rest), and the projection."""
@@ -257,7 +257,7 @@ def point_face(p, a, b, c):
     return np.inf, p
 
 
-@kernel
+@inline_kernel
 def _edge_cross(p, q, a, b, c):
     """Where segment ``pq`` crosses triangle ``abc`` (``found``, point)."""
     n = cross(sub(b, a), sub(c, a))
@@ -273,7 +273,7 @@ def _edge_cross(p, q, a, b, c):
     return ok, x
 
 
-@kernel
+@inline_kernel
 def tri_tri_distance(v0, v1, v2, u0, u1, u2):
     """Distance of two triangles and a closest pair of points ``(d, pa, pb)``; 0 (and a point of
     the intersection) when they meet."""
@@ -294,7 +294,7 @@ def tri_tri_distance(v0, v1, v2, u0, u1, u2):
     return np.sqrt(best), pa, pb
 
 
-@kernel
+@inline_kernel
 def _features(v0, v1, v2, u0, u1, u2):
     """Smallest squared distance over the 9 edge pairs and 6 vertex/face pairs."""
     V = (v0, v1, v2)
@@ -324,7 +324,7 @@ def _features(v0, v1, v2, u0, u1, u2):
 
 
 # ---------------------------------------------------------------- oriented boxes
-@kernel
+@inline_kernel
 def obb_rel(obbs_a, va, obbs_b, vb, R, t):
     """Box ``vb`` of ``b`` (placed by ``R, t`` in ``a``'s frame) relative to box ``va`` of ``a``:
     ``(T, M)`` with ``T`` the centre offset in ``va``'s axes and ``M[i][j] = A_i . (R B_j)``."""
@@ -349,7 +349,7 @@ def obb_rel(obbs_a, va, obbs_b, vb, R, t):
     return T, M
 
 
-@kernel
+@inline_kernel
 def obb_disjoint(obbs_a, va, obbs_b, vb, R, t):
     """Separating axis test of two oriented boxes (15 axes, Gottschalk et al. 1996): True when an
     axis separates them."""
@@ -378,7 +378,7 @@ def obb_disjoint(obbs_a, va, obbs_b, vb, R, t):
     return False
 
 
-@kernel
+@inline_kernel
 def obb_gap(obbs_a, va, obbs_b, vb, R, t):
     """Lower bound of the distance between two oriented boxes: the largest gap along the six face
     axes and the line of centres (the gap along any unit axis never exceeds the distance)."""
@@ -409,7 +409,7 @@ def obb_gap(obbs_a, va, obbs_b, vb, R, t):
     return g * (1.0 - 1e-12)
 
 
-@kernel
+@inline_kernel
 def sphere_gap(spheres_a, va, spheres_b, vb, R, t):
     """Distance between the bounding spheres (negative when they overlap)."""
     c = transform(R, t, (spheres_b[vb, 0], spheres_b[vb, 1], spheres_b[vb, 2]))
@@ -417,3 +417,15 @@ def sphere_gap(spheres_a, va, spheres_b, vb, R, t):
     dy = c[1] - spheres_a[va, 1]
     dz = c[2] - spheres_a[va, 2]
     return np.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-12) - spheres_a[va, 3] - spheres_b[vb, 3]
+
+
+@kernel
+def tri_tri_call(v0, v1, v2, u0, u1, u2):
+    """:func:`tri_tri`, compiled once (for the oracles)."""
+    return tri_tri(v0, v1, v2, u0, u1, u2)
+
+
+@kernel
+def tri_tri_distance_call(v0, v1, v2, u0, u1, u2):
+    """:func:`tri_tri_distance`, compiled once (for the oracles and one-off calls)."""
+    return tri_tri_distance(v0, v1, v2, u0, u1, u2)

@@ -14,7 +14,8 @@ import numpy as np
 from numba import prange
 
 from .._config import kernel, parallel_kernel
-from ._kernels import obb_disjoint, obb_gap, sphere_gap, transform, tri_tri, tri_tri_distance, vertex
+from ._kernels import (obb_disjoint, obb_gap, sphere_gap, transform, tri_tri, tri_tri_call, tri_tri_distance,
+                       tri_tri_distance_call, vertex)
 
 #: Initial stack entries (grown on demand) and pair-buffer rows.
 STACK0 = 256
@@ -199,9 +200,9 @@ def touching(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b
         return np.inf, pa, pb, -1, -1
     ia = pairs[0, 0]
     ib = pairs[0, 1]
-    d, x, y = tri_tri_distance(vertex(tris_a, ia, 0), vertex(tris_a, ia, 1), vertex(tris_a, ia, 2),
-                               transform(R, t, vertex(tris_b, ib, 0)), transform(R, t, vertex(tris_b, ib, 1)),
-                               transform(R, t, vertex(tris_b, ib, 2)))
+    d, x, y = tri_tri_distance_call(vertex(tris_a, ia, 0), vertex(tris_a, ia, 1), vertex(tris_a, ia, 2),
+                                    transform(R, t, vertex(tris_b, ib, 0)), transform(R, t, vertex(tris_b, ib, 1)),
+                                    transform(R, t, vertex(tris_b, ib, 2)))
     for q in range(3):
         pa[q] = x[q]
         pb[q] = y[q]
@@ -357,7 +358,7 @@ def brute_pairs(tris_a, ids_a, tris_b, ids_b, R, t, counts, out, fill):
             u0 = transform(R, t, vertex(tris_b, j, 0))
             u1 = transform(R, t, vertex(tris_b, j, 1))
             u2 = transform(R, t, vertex(tris_b, j, 2))
-            if tri_tri(v0, v1, v2, u0, u1, u2):
+            if tri_tri_call(v0, v1, v2, u0, u1, u2):
                 if fill:
                     out[starts[i] + n, 0] = ids_a[i]
                     out[starts[i] + n, 1] = ids_b[j]
@@ -393,7 +394,7 @@ def brute_distance(tris_a, tris_b, R, t, cutoff, out):
             u0 = transform(R, t, vertex(tris_b, j, 0))
             u1 = transform(R, t, vertex(tris_b, j, 1))
             u2 = transform(R, t, vertex(tris_b, j, 2))
-            d, x, y = tri_tri_distance(v0, v1, v2, u0, u1, u2)
+            d, x, y = tri_tri_distance_call(v0, v1, v2, u0, u1, u2)
             if d < best:
                 best = d
         out[i] = best
