@@ -175,8 +175,14 @@ class BVH(Accelerator):
             "sah_cost_wide": _wide_sah(L.root, L.nodes, refs, real, float(self.options["traversal_cost"]),
                                        float(self.options["intersection_cost"])),
             "volume": self.options["volume"],
-            "fit": self.fit(),
+            "fit": self._fit_or_none(),
         }
+
+    def _fit_or_none(self):
+        try:
+            return self.fit()
+        except ImportError:  # the hull volumes need scipy (an optional dependency)
+            return None
 
 
 def _area(box):
