@@ -119,7 +119,8 @@ class Octree(Accelerator):
         return (L.cube, L.nodes, L.leaf_ids, L.tris, L.prim_ids, L.jump, L.jumps)
 
     def _frustum_cull(self, planes, tol, exact, mark, counters):
-        _frustum.cull(*self._kernel_args(), planes, tol, exact, mark, counters)
+        L = self.layout  # the walk reads the plain cells (the chain jumps are for rays)
+        _frustum.cull(L.cube, L.nodes, L.leaf_ids, L.tris, L.prim_ids, planes, tol, exact, mark, counters)
 
     def _restore(self):
         L = self.layout
