@@ -8,6 +8,10 @@ import pytest
 import spacetrees as st
 from spacetrees.collide import brute_collide, brute_distance
 
+#: The collision walks take minutes to compile on 2 cores: run with ``python -m pytest -q -m slow``
+#: (the default run, and CI, leave them out to stay within ten minutes).
+pytestmark = pytest.mark.slow
+
 
 def _torus(R=1.0, r=0.3, nu=28, nv=14):
     u = np.linspace(0, 2 * np.pi, nu, endpoint=False)

@@ -59,3 +59,23 @@ def set_threads(threads):
         raise ValueError(f"threads must be a positive int or None, got {threads!r}")
     numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
     return previous
+
+
+def run_in_threads(part, n, threads=None, min_rows=1):
+    """Run ``part(a, b)`` over ``[0, n)`` split into one contiguous range per thread.
+
+    For serial (``nogil``) kernels whose parallel twin would cost more to compile than it saves: the
+    ranges run on a thread pool of ``threads`` workers (``None``: Numba's current thread count), or
+    inline when one worker is enough (``n < 2 * min_rows``).
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    workers = numba.get_num_threads() if threads is None else int(threads)
+    workers = max(1, min(workers, n // max(1, min_rows)))
+    if workers == 1:
+        if n:
+            part(0, n)
+        return
+    cuts = [n * k // workers for k in range(workers + 1)]
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        list(pool.map(part, cuts[:-1], cuts[1:]))

@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._config import kernel, set_threads
+from .._config import kernel, run_in_threads, set_threads
 from .._validate import as_float_array, check_choice
 from ..bvh import BVH
 from . import _traverse
@@ -255,7 +255,8 @@ def collide_many(a, b, poses_b, pose_a=None, *, threads=None):
     pose_a : (4, 4) float or None
         Pose of ``a`` (the same for every query).
     threads : int or None
-        Numba threads for this call (``None``: the current setting).
+        Threads for this call (``None``: Numba's current thread count); ranges of poses run on a
+        thread pool over the serial, ``nogil`` walk.
 
     Returns
     -------
@@ -274,13 +275,14 @@ def collide_many(a, b, poses_b, pose_a=None, *, threads=None):
     Rs = np.ascontiguousarray(rel[:, :3, :3])
     ts = np.ascontiguousarray(rel[:, :3, 3])
     out = np.zeros(len(P), np.bool_)
-    if len(P):
-        previous = set_threads(threads)
-        try:
-            _traverse.collide_poses(*A, *B, Rs, ts, obb_a and obb_b, _NO_FACES, out)
-        finally:
-            if threads is not None:
-                set_threads(previous)
+    if threads is not None:  # checked as everywhere else; the poses run on that many Python threads
+        set_threads(set_threads(threads))
+    use_obb = obb_a and obb_b
+
+    def part(lo, hi):
+        _traverse.collide_poses(*A, *B, Rs, ts, use_obb, _NO_FACES, out, lo, hi)
+
+    run_in_threads(part, len(P), threads, min_rows=16)
     return out
 
 

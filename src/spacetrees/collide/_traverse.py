@@ -11,9 +11,8 @@ triangles exactly. Stacks are NumPy arrays that grow by doubling, so no tree dep
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
 
-from .._config import kernel, parallel_kernel
+from .._config import kernel
 from ._kernels import (obb_disjoint, obb_gap, sphere_gap, transform, tri_tri, tri_tri_call, tri_tri_distance,
                        tri_tri_distance_call, vertex)
 
@@ -171,21 +170,20 @@ def collide_one(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tri
     return pairs[:n]
 
 
-@parallel_kernel
+@kernel
 def collide_poses(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, Rs, ts, use_obb, faces,
-                  out):
-    """``out[k]``: does ``b`` at pose ``(Rs[k], ts[k])`` (in ``a``'s frame) meet ``a``? Poses in parallel
-    chunks of 16, each chunk with its own stacks."""
-    n = Rs.shape[0]
-    for c in prange((n + 15) // 16):
-        sa = np.empty(STACK0, np.int64)
-        sb = np.empty(STACK0, np.int64)
-        sl = np.empty(STACK0)
-        pairs = np.empty((1, 2), np.int64)
-        for k in range(16 * c, min(n, 16 * c + 16)):
-            m, pairs, sa, sb, sl = collide_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b,
-                                                 ids_b, Rs[k], ts[k], use_obb, True, faces, False, sa, sb, sl, pairs)
-            out[k] = m > 0
+                  out, lo, hi):
+    """``out[k]`` for ``lo <= k < hi``: does ``b`` at pose ``(Rs[k], ts[k])`` (in ``a``'s frame) meet
+    ``a``? Serial and ``nogil``: callers run ranges of poses on several threads
+    (:func:`spacetrees._config.run_in_threads`), one set of stacks per range."""
+    sa = np.empty(STACK0, np.int64)
+    sb = np.empty(STACK0, np.int64)
+    sl = np.empty(STACK0)
+    pairs = np.empty((1, 2), np.int64)
+    for k in range(lo, hi):
+        m, pairs, sa, sb, sl = collide_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b,
+                                             ids_b, Rs[k], ts[k], use_obb, True, faces, False, sa, sb, sl, pairs)
+        out[k] = m > 0
 
 
 @kernel
