@@ -12,6 +12,9 @@ import spacetrees as st
 
 from conftest import mesh_path
 
+#: Long to compile on 2 cores: left out of the default run (and CI); `python -m pytest -q -m slow` runs it.
+pytestmark = pytest.mark.slow
+
 TREES = ["bvh", "octree"]
 
 
