@@ -14,8 +14,21 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .._config import parallel_kernel
-from ._query import CHUNK, COUNT, _acc, _finish, _heap_push, _heap_sort, _point
+from .._config import inline_kernel, parallel_kernel
+from ._query import CHUNK, COUNT, _acc, _heap_push, _point, write_knn
+
+
+@inline_kernel
+def _next_cell(cur, clo, chi, m):
+    """Step the cell odometer ``cur`` over the box ``[clo, chi]``; False when it has wrapped."""
+    c = 0
+    while c < m:
+        cur[c] += 1
+        if cur[c] <= chi[c]:
+            return True
+        cur[c] = clo[c]
+        c += 1
+    return False
 
 
 @parallel_kernel
@@ -100,14 +113,7 @@ def grid_knn(pts, perm, lo, cs, dims, cell_start, xs, order, kmax, pmode, p, eps
                                         if size == kmax:
                                             bound = hd[0]
                         # next cell of the cube (odometer)
-                        c = 0
-                        while c < m:
-                            cur[c] += 1
-                            if cur[c] <= chi[c]:
-                                break
-                            cur[c] = clo[c]
-                            c += 1
-                        if c == m:
+                        if not _next_cell(cur, clo, chi, m):
                             break
                     # distance to the nearest face of the cube that has cells behind it
                     gap = np.inf
@@ -127,13 +133,7 @@ def grid_knn(pts, perm, lo, cs, dims, cell_start, xs, order, kmax, pmode, p, eps
                     gp = _acc(0.0, gap, pmode, p)
                     if gp * epsfac >= bound:
                         break
-            _heap_sort(hd, hix, size)
-            for t in range(size):
-                out_d[q, t] = _finish(hd[t], pmode, p)
-                out_i[q, t] = perm[hix[t]]
-            for t in range(size, kmax):
-                out_d[q, t] = np.inf
-                out_i[q, t] = n
+            write_knn(hd, hix, size, kmax, pmode, p, perm, n, out_d, out_i, q)
 
 
 @parallel_kernel
@@ -185,14 +185,7 @@ def grid_ball(pts, perm, lo, cs, dims, cell_start, xs, order, radius, rlin, pmod
                             else:
                                 out_i[w] = perm[j]
                                 w += 1
-                    c = 0
-                    while c < m:
-                        cur[c] += 1
-                        if cur[c] <= chi[c]:
-                            break
-                        cur[c] = clo[c]
-                        c += 1
-                    if c == m:
+                    if not _next_cell(cur, clo, chi, m):
                         break
             if mode == COUNT:
                 counts[q] = cnt

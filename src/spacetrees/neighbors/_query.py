@@ -101,51 +101,25 @@ def _point(x, pts, j, m, pmode, p, box, periodic, bound):
 
 
 @inline_kernel
+def _gap2(x, a, b):
+    """Squared distance from ``x`` to the interval ``[a, b]`` (0 inside)."""
+    t = 0.0
+    if x < a:
+        t = a - x
+    elif x > b:
+        t = x - b
+    return t * t
+
+
+@inline_kernel
 def _box3(x0, x1, x2, lo, hi, node):
-    t = 0.0
-    a = lo[node, 0]
-    b = hi[node, 0]
-    if x0 < a:
-        t = a - x0
-    elif x0 > b:
-        t = x0 - b
-    acc = t * t
-    t = 0.0
-    a = lo[node, 1]
-    b = hi[node, 1]
-    if x1 < a:
-        t = a - x1
-    elif x1 > b:
-        t = x1 - b
-    acc += t * t
-    t = 0.0
-    a = lo[node, 2]
-    b = hi[node, 2]
-    if x2 < a:
-        t = a - x2
-    elif x2 > b:
-        t = x2 - b
-    return acc + t * t
+    return (_gap2(x0, lo[node, 0], hi[node, 0]) + _gap2(x1, lo[node, 1], hi[node, 1])
+            + _gap2(x2, lo[node, 2], hi[node, 2]))
 
 
 @inline_kernel
 def _box2(x0, x1, lo, hi, node):
-    t = 0.0
-    a = lo[node, 0]
-    b = hi[node, 0]
-    if x0 < a:
-        t = a - x0
-    elif x0 > b:
-        t = x0 - b
-    acc = t * t
-    t = 0.0
-    a = lo[node, 1]
-    b = hi[node, 1]
-    if x1 < a:
-        t = a - x1
-    elif x1 > b:
-        t = x1 - b
-    return acc + t * t
+    return _gap2(x0, lo[node, 0], hi[node, 0]) + _gap2(x1, lo[node, 1], hi[node, 1])
 
 
 @inline_kernel
@@ -214,6 +188,19 @@ def _heap_sort(hd, hix, size):
             i = c
         hd[i] = d
         hix[i] = idx
+
+
+@inline_kernel
+def write_knn(hd, hix, size, kmax, pmode, p, perm, n, out_d, out_i, q):
+    """Sort the heap and write row ``q`` of the k-nearest answer (distances, original indices),
+    padded with ``inf`` / ``n`` (scipy's sentinels) past the ``size`` found."""
+    _heap_sort(hd, hix, size)
+    for t in range(size):
+        out_d[q, t] = _finish(hd[t], pmode, p)
+        out_i[q, t] = perm[hix[t]]
+    for t in range(size, kmax):
+        out_d[q, t] = np.inf
+        out_i[q, t] = n
 
 
 @inline_kernel
@@ -342,13 +329,7 @@ def knn(pts, perm, lo, hi, start, end, child, depth, xs, order, kmax, pmode, p, 
                             size = _heap_push(hd, hix, size, kmax, d, j)
                             if size == kmax:
                                 bound = hd[0]
-            _heap_sort(hd, hix, size)
-            for t in range(size):
-                out_d[q, t] = _finish(hd[t], pmode, p)
-                out_i[q, t] = perm[hix[t]]
-            for t in range(size, kmax):
-                out_d[q, t] = np.inf
-                out_i[q, t] = n
+            write_knn(hd, hix, size, kmax, pmode, p, perm, n, out_d, out_i, q)
 
 
 @inline_kernel
