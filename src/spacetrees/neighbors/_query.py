@@ -132,21 +132,8 @@ def _node_lb(x, lo, hi, node, m, pmode, p, box, periodic, fast):
 
 
 @inline_kernel
-def _heap_push(hd, hix, size, k, d, idx):
-    """Insert ``(d, idx)`` into the max-heap ``hd/hix`` of ``size`` (< ``k``: grow; else replace the top)."""
-    if size < k:
-        i = size
-        size += 1
-        while i > 0:
-            par = (i - 1) >> 1
-            if hd[par] >= d:
-                break
-            hd[i] = hd[par]
-            hix[i] = hix[par]
-            i = par
-        hd[i] = d
-        hix[i] = idx
-        return size
+def _sift_down(hd, hix, k, d, idx):
+    """Put ``(d, idx)`` at the root of the max-heap ``hd[:k]`` (its old root removed) and sift it down."""
     i = 0
     while True:
         lft = 2 * i + 1
@@ -162,6 +149,25 @@ def _heap_push(hd, hix, size, k, d, idx):
         i = c
     hd[i] = d
     hix[i] = idx
+
+
+@inline_kernel
+def _heap_push(hd, hix, size, k, d, idx):
+    """Insert ``(d, idx)`` into the max-heap ``hd/hix`` of ``size`` (< ``k``: grow; else replace the top)."""
+    if size < k:
+        i = size
+        size += 1
+        while i > 0:
+            par = (i - 1) >> 1
+            if hd[par] >= d:
+                break
+            hd[i] = hd[par]
+            hix[i] = hix[par]
+            i = par
+        hd[i] = d
+        hix[i] = idx
+        return size
+    _sift_down(hd, hix, k, d, idx)
     return size
 
 
@@ -173,21 +179,7 @@ def _heap_sort(hd, hix, size):
         idx = hix[last]
         hd[last] = hd[0]
         hix[last] = hix[0]
-        i = 0
-        while True:
-            lft = 2 * i + 1
-            if lft >= last:
-                break
-            c = lft
-            if lft + 1 < last and hd[lft + 1] > hd[lft]:
-                c = lft + 1
-            if hd[c] <= d:
-                break
-            hd[i] = hd[c]
-            hix[i] = hix[c]
-            i = c
-        hd[i] = d
-        hix[i] = idx
+        _sift_down(hd, hix, last, d, idx)
 
 
 @inline_kernel
