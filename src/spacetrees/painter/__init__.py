@@ -6,6 +6,9 @@
   scene), and the culling volumes seen through them (:func:`portal_volumes`, :func:`frustum_planes`).
 * :func:`zbuffer_render` — the z-buffer oracle with the same rasteriser and fill rule.
 * :func:`camera_path` — the views of a fly-through.
+* ``paint(..., dynamic=[(mesh, pose), ...])`` — moving objects ("monsters") z-buffered against the depth
+  the painter fills as it draws (``_monsters``); :func:`figure` and :func:`walk_poses` make monsters
+  that walk through the rooms of the ``"building"`` scene.
 * The command line's ``paint`` and ``flythrough`` (``_cli``, a plugin of :mod:`spacetrees.cli`).
 
 Modules: ``_raster`` (the compiled rasteriser, span filling, volume culling and z-buffer), ``_render``
@@ -15,9 +18,10 @@ The tree and its drawing orders are :mod:`spacetrees.bsp`.
 
 from __future__ import annotations
 
+from ._monsters import figure, walk_poses
 from ._path import camera_path, default_camera
 from ._render import Painting, paint, zbuffer_render
 from ._volumes import Cells, frustum_planes, portal_volumes
 
 __all__ = ["Cells", "Painting", "camera_path", "default_camera", "frustum_planes", "paint", "portal_volumes",
-           "zbuffer_render"]
+           "zbuffer_render", "figure", "walk_poses"]

@@ -156,11 +156,23 @@ def _edges(sxs, sys_, m, base, ebx, eby, eex, eey, ek, einc):
 
 
 @kernel
+def _pixel_depth(px, py, w, h, cam, pa, pb, pc, pd):
+    """Distance along the view axis of the plane ``pa x + pb y + pc z + pd = 0`` on the ray through the
+    image point ``(px, py)`` (the exact ray/plane distance; ``inf`` for a plane along the ray)."""
+    dxr = cam[3] + ((2.0 * px / w) - 1.0) * cam[12] * cam[6] + (1.0 - 2.0 * py / h) * cam[13] * cam[9]
+    dyr = cam[4] + ((2.0 * px / w) - 1.0) * cam[12] * cam[7] + (1.0 - 2.0 * py / h) * cam[13] * cam[10]
+    dzr = cam[5] + ((2.0 * px / w) - 1.0) * cam[12] * cam[8] + (1.0 - 2.0 * py / h) * cam[13] * cam[11]
+    den = pa * dxr + pb * dyr + pc * dzr
+    return -(pa * cam[0] + pb * cam[1] + pc * cam[2] + pd) / den if den != 0.0 else np.inf
+
+
+@kernel
 def _raster(sxs, sys_, m, txs, tys, mt, w, h, kind, image, ids, cr, cg, cb, tid, nxt, zbuf, cam, pa, pb, pc, pd,
-            ebx, eby, eex, eey, ek, einc, row_open):
+            ebx, eby, eex, eey, ek, einc, row_open, zfill=False):
     """Fill the convex screen polygon ``(sxs, sys_)[:m]``, intersected with the convex polygon
     ``(txs, tys)[:mt]`` when ``mt > 0`` (one original triangle of a merged polygon); returns the number
-    of pixels written."""
+    of pixels written. With ``zfill`` (painter and span kinds) each pixel written also gets its depth
+    on the plane ``(pa, pb, pc, pd)`` in ``zbuf``."""
     if m < 3 or (mt > 0 and mt < 3):
         return 0
     ok, xmin, xmax, ymin, ymax = _edges(sxs, sys_, m, 0, ebx, eby, eex, eey, ek, einc)
@@ -204,15 +216,14 @@ def _raster(sxs, sys_, m, txs, tys, mt, w, h, kind, image, ids, cr, cg, cb, tid,
             if inside:
                 write = True
                 if kind == ZBUFFER:
-                    dxr = cam[3] + ((2.0 * px / w) - 1.0) * cam[12] * cam[6] + (1.0 - 2.0 * py / h) * cam[13] * cam[9]
-                    dyr = cam[4] + ((2.0 * px / w) - 1.0) * cam[12] * cam[7] + (1.0 - 2.0 * py / h) * cam[13] * cam[10]
-                    dzr = cam[5] + ((2.0 * px / w) - 1.0) * cam[12] * cam[8] + (1.0 - 2.0 * py / h) * cam[13] * cam[11]
-                    den = pa * dxr + pb * dyr + pc * dzr
-                    depth = -(pa * cam[0] + pb * cam[1] + pc * cam[2] + pd) / den if den != 0.0 else np.inf
+                    depth = _pixel_depth(px, py, w, h, cam, pa, pb, pc, pd)
                     if not (depth < zbuf[r, c]) or not (depth > 0.0):
                         write = False
                     else:
                         zbuf[r, c] = depth
+                elif zfill:
+                    # the painter's z-fill: depth written with the colour, never tested
+                    zbuf[r, c] = _pixel_depth(px, py, w, h, cam, pa, pb, pc, pd)
                 if write:
                     image[r, c, 0] = cr
                     image[r, c, 1] = cg
@@ -306,8 +317,8 @@ def _box_occluded(box, node, cam, w, h, nxt):
 @kernel
 def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_color, frag_src, poly_toff, poly_tris,
           prim_ids, tris, cam, w, h, kind, cull, use_vol, vol_box, vol_planes, vol_off, depth, max_verts, image, ids,
-          counters):
-    """Draw the tree into ``image`` / ``ids`` without a z-buffer.
+          counters, zfill, zbuf):
+    """Draw the tree into ``image`` / ``ids`` without a z-buffer (but filling one when ``zfill``).
 
     Parameters
     ----------
@@ -339,6 +350,12 @@ def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_colo
         Outputs (filled with the background by the caller).
     counters : (N_COUNTERS,) int64
         Work counters (see the module constants).
+    zfill : bool
+        Write each drawn pixel's depth (distance along the view axis on the node's plane) into ``zbuf``
+        as its colour is written, never testing it: the z-buffer later dynamic objects are drawn
+        against (:mod:`spacetrees.painter._monsters`).
+    zbuf : (h, w) float64, or (1, 1) when not ``zfill``
+        Filled with ``inf`` by the caller.
     """
     k = planes.shape[0]
     if k == 0:
@@ -357,7 +374,6 @@ def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_colo
                 nxt[r, c] = c
             row_open[r] = w
         open_total = w * h
-    zbuf = np.empty((1, 1))
     front_to_back = kind == SPANS
     stack, sp = walk_stack(depth)
     while sp > 0:
@@ -389,8 +405,8 @@ def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_colo
                 t0 = poly_toff[poly]
                 if poly_toff[poly + 1] - t0 == 1:
                     px = _raster(sxs, sys_, m, txs, tys, 0, w, h, kind, image, ids, cr, cg, cb,
-                                 prim_ids[poly_tris[t0]], nxt, zbuf, cam, 0.0, 0.0, 0.0, 0.0, ebx, eby, eex, eey, ek,
-                                 einc, row_open)
+                                 prim_ids[poly_tris[t0]], nxt, zbuf, cam, planes[node, 0], planes[node, 1],
+                                 planes[node, 2], planes[node, 3], ebx, eby, eex, eey, ek, einc, row_open, zfill)
                 else:
                     px = 0
                     if m >= 3:
@@ -403,8 +419,9 @@ def paint(planes, children, node_polys, sub_box, frag_off, frag_verts, frag_colo
                             mt = _prepare(tv, 0, 3, cam, w, h, qx, qy, qz, txs, tys)
                             if mt >= 3:
                                 px += _raster(sxs, sys_, m, txs, tys, mt, w, h, kind, image, ids, cr, cg, cb,
-                                              prim_ids[row], nxt, zbuf, cam, 0.0, 0.0, 0.0, 0.0, ebx, eby, eex, eey,
-                                              ek, einc, row_open)
+                                              prim_ids[row], nxt, zbuf, cam, planes[node, 0], planes[node, 1],
+                                              planes[node, 2], planes[node, 3], ebx, eby, eex, eey, ek, einc,
+                                              row_open, zfill)
                 if px > 0:
                     counters[C_DRAWN] += 1
                     counters[C_PIXELS] += px
@@ -436,11 +453,22 @@ def zbuffer(tris, tri_ids, colors, cam, w, h, cull, image, ids):
     Backface culling (``cull``) uses each triangle's own plane.
     """
     zb = np.full((h, w), np.inf)
+    zbuffer_range(tris, 0, tris.shape[0], tri_ids, colors, cam, w, h, cull, image, ids, zb)
+    return zb
+
+
+@kernel
+def zbuffer_range(tris, lo, hi, tri_ids, colors, cam, w, h, cull, image, ids, zb):
+    """Draw triangles ``tris[lo:hi]`` into ``image`` / ``ids`` with a z-buffer test against ``zb``
+    (and update it): the loop of :func:`zbuffer` over a range, for objects drawn over a depth image
+    that is already there. Returns ``(triangles that wrote a pixel, pixels written)``."""
     qx, qy, qz, sxs, sys_, ebx, eby, eex, eey, ek, einc = _scratch(8)
     nxt = np.empty((1, 1), np.int64)
     row_open = np.zeros(1, np.int64)
     verts = np.empty((3, 3))
-    for j in range(tris.shape[0]):
+    drawn = 0
+    pixels = 0
+    for j in range(lo, hi):
         for q in range(3):
             verts[q, 0] = tris[j, 3 * q]
             verts[q, 1] = tris[j, 3 * q + 1]
@@ -469,6 +497,9 @@ def zbuffer(tris, tri_ids, colors, cam, w, h, cull, image, ids):
         cr = np.uint8(min(255.0, colors[j, 0] * shade))
         cg = np.uint8(min(255.0, colors[j, 1] * shade))
         cb = np.uint8(min(255.0, colors[j, 2] * shade))
-        _raster(sxs, sys_, m, sxs, sys_, 0, w, h, ZBUFFER, image, ids, cr, cg, cb, tri_ids[j], nxt, zb, cam, nx, ny,
-                nz, d, ebx, eby, eex, eey, ek, einc, row_open)
-    return zb
+        px = _raster(sxs, sys_, m, sxs, sys_, 0, w, h, ZBUFFER, image, ids, cr, cg, cb, tri_ids[j], nxt, zb, cam,
+                     nx, ny, nz, d, ebx, eby, eex, eey, ek, einc, row_open, False)
+        if px > 0:
+            drawn += 1
+            pixels += px
+    return drawn, pixels

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..bsp import BSPTree
 from ..camera import Camera
-from . import _raster
+from . import _monsters, _raster
 from ._volumes import frustum_volume, portal_volumes
 
 
@@ -23,18 +23,26 @@ class Painting(NamedTuple):
     image : (h, w, 3) uint8
         The picture.
     ids : (h, w) int64
-        Scene triangle index drawn at each pixel, -1 for the background.
+        Scene triangle index drawn at each pixel, -1 for the background; a pixel of a dynamic object
+        holds ``n_triangles + row``, its triangles numbered after the scene's in the order given.
     stats : dict
         Work counters: ``nodes_visited`` / ``nodes_total``, ``nodes_culled`` (subtrees outside every
         culling volume), ``nodes_occluded`` (subtrees behind filled spans), ``polygons_total``,
         ``polygons_visited``, ``backface_culled``, ``outside_volume``, ``drawn``, ``hidden`` (facing
         polygons that found no open pixel), ``skipped`` (``polygons_total - drawn``), ``pixels``,
         ``image_full``, ``seconds``, and for portals ``cells_visible`` / ``cells_total``, ``beams``.
+        With ``dynamic``: ``painter_seconds``, ``monster_seconds`` (placing and z-buffering the
+        objects), ``monsters``, ``monsters_culled`` (boxes outside every culling volume),
+        ``monster_triangles``, ``monster_drawn`` (triangles that wrote a pixel), ``monster_pixels``.
+    depth : (h, w) float64 or None
+        With ``depth=True``: distance along the view axis of the surface drawn at each pixel (``inf``
+        for the background), as the painter filled it and the dynamic objects updated it.
     """
 
     image: np.ndarray
     ids: np.ndarray
     stats: dict
+    depth: np.ndarray | None = None
 
 
 def camera_array(camera, znear):
@@ -84,8 +92,10 @@ def _paint_arrays(tree):
     return arrays
 
 
-def paint(tree, camera, *, order="back_to_front", cull=True, frustum=False, portals=None, full=False):
-    """Draw a static scene from ``camera`` by traversing its BSP tree, with no z-buffer.
+def paint(tree, camera, *, order="back_to_front", cull=True, frustum=False, portals=None, full=False, dynamic=None,
+          depth=False):
+    """Draw a static scene from ``camera`` by traversing its BSP tree, with no z-buffer; and moving
+    objects over it with one that the painter fills.
 
     Parameters
     ----------
@@ -104,10 +114,19 @@ def paint(tree, camera, *, order="back_to_front", cull=True, frustum=False, port
         only the cells seen through portals are drawn, each within the beam of its portals.
     full : bool
         Return a :class:`Painting` (image, triangle ids, counters) instead of the image alone.
+    dynamic : sequence of (Scene or trimesh.Trimesh, (4, 4) float), optional
+        Moving objects ("monsters", the lecture's slide 19) and their object-to-world poses for this
+        frame. The painter then writes each pixel's depth as it writes its colour (a z-fill: written,
+        never tested), and the objects' triangles are drawn after it with an ordinary z-buffer test
+        against that depth (Quake's world and its models, Abrash 1997), each object skipped when its
+        box lies outside the culling volumes (the frustum, or the portals' beams with ``portals``).
+        Backface culling (``cull``) applies to them too.
+    depth : bool
+        Also return the depth image: ``(image, depth)``, or the :class:`Painting`'s ``depth``.
 
     Returns
     -------
-    (h, w, 3) uint8 or Painting
+    (h, w, 3) uint8, or (image, (h, w) float64) with ``depth``, or Painting
     """
     if not isinstance(tree, BSPTree):
         raise TypeError(f"tree must be a spacetrees.BSPTree, got {type(tree).__name__}")
@@ -135,15 +154,28 @@ def paint(tree, camera, *, order="back_to_front", cull=True, frustum=False, port
     else:
         vol_box, vol_planes, vol_off = np.zeros((0, 6)), np.zeros((0, 4)), np.zeros(1, np.int64)
         use_vol = False
+    tm = time.perf_counter()
+    placed = None if dynamic is None else _monsters.prepare_dynamic(dynamic, tree.scene.n_triangles)
+    monster_seconds = time.perf_counter() - tm
+    zfill = bool(depth) or placed is not None
+    zbuf = np.full((h, w) if zfill else (1, 1), np.inf)
     colors, tris = _paint_arrays(tree)
     image = np.zeros((h, w, 3), np.uint8)
     ids = np.full((h, w), -1, np.int64)
     counters = np.zeros(_raster.N_COUNTERS, np.int64)
     _raster.paint(L.planes, L.children, L.node_polys, L.sub_box, L.frag_off, L.frag_verts, colors, L.frag_src,
                  L.poly_toff, L.poly_tris, L.prim_ids, tris, cam, w, h, kinds[order], bool(cull), use_vol, vol_box,
-                 vol_planes, vol_off, max(tree.depth, 1), int(L.params[4]), image, ids, counters)
+                 vol_planes, vol_off, max(tree.depth, 1), int(L.params[4]), image, ids, counters, zfill, zbuf)
+    if placed is not None:
+        tm = time.perf_counter()
+        if not use_vol:
+            vol_box, vol_planes, vol_off = frustum_volume(camera)
+        dyn = np.zeros(3, np.int64)
+        _monsters.draw_dynamic(placed.tris, placed.obj_off, placed.obj_box, placed.tri_ids, placed.colors, cam, w, h,
+                               bool(cull), vol_box, vol_planes, vol_off, image, ids, zbuf, dyn)
+        monster_seconds += time.perf_counter() - tm
     if not full:
-        return image
+        return (image, zbuf) if depth else image
     c = counters
     stats = {
         "order": order,
@@ -156,7 +188,12 @@ def paint(tree, camera, *, order="back_to_front", cull=True, frustum=False, port
         "image_full": bool(c[_raster.C_FULL]), "seconds": time.perf_counter() - t0,
     }
     stats.update(extra)
-    return Painting(image, ids, stats)
+    if placed is not None:
+        stats.update(painter_seconds=stats["seconds"] - monster_seconds, monster_seconds=monster_seconds,
+                     monsters=len(placed.obj_off) - 1, monsters_culled=int(dyn[_monsters.D_CULLED]),
+                     monster_triangles=len(placed.tris), monster_drawn=int(dyn[_monsters.D_DRAWN]),
+                     monster_pixels=int(dyn[_monsters.D_PIXELS]))
+    return Painting(image, ids, stats, zbuf if depth else None)
 
 
 def zbuffer_render(scene, camera, cull=True, dtype=np.float64):
