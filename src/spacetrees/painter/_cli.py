@@ -44,6 +44,10 @@ def add_commands(sub):
     p.add_argument("-o", "--output", default="flythrough.gif")
     p.add_argument("--frames", type=int, default=60)
     p.add_argument("--fps", type=int, default=20)
+    p.add_argument("--monsters", type=int, default=0,
+                   help="N figures walking through the rooms (a scene with cells: building), drawn after the "
+                        "painter with the z-buffer it fills; prints per frame the painter and monster times")
+    p.add_argument("--seed", type=int, default=0, help="seed of the monsters' walks")
     p.set_defaults(func=_cmd_flythrough)
 
 
@@ -93,6 +97,30 @@ def _cmd_paint(args):
     print(f"wrote {args.output}")
 
 
+def _monster_frames(args, scene):
+    """Per frame, the ``dynamic`` list of ``--monsters N`` figures walking through the scene's rooms
+    (at half the camera's mean speed), or ``None``."""
+    if args.monsters < 0:
+        raise ValueError(f"--monsters must be >= 0, got {args.monsters}")
+    if not args.monsters:
+        return None
+    from ._monsters import figure, walk_poses
+
+    path = scene.camera_path
+    length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1))) if path is not None and len(path) > 1 else 0
+    speed = max(0.5 * length / args.frames, 0.02)
+    poses = walk_poses(scene, args.monsters, args.frames, speed=speed, seed=args.seed)
+    body = figure()
+    return [[(body, P) for P in frame] for frame in poses]
+
+
+def _print_monster_frame(k, s, write):
+    write(f"frame {k}: painter {s['painter_seconds'] * 1e3:.1f} ms, monsters {s['monster_seconds'] * 1e3:.1f} ms; "
+          f"polygons drawn {s['drawn'] + s['monster_drawn']} ({s['drawn']} static of {s['polygons_total']}, "
+          f"{s['monster_drawn']} monster triangles of {s['monster_triangles']}); monsters culled "
+          f"{s['monsters_culled']}/{s['monsters']}, monster pixels {s['monster_pixels']}")
+
+
 def _cmd_flythrough(args):
     from PIL import Image
     from tqdm import tqdm
@@ -108,13 +136,16 @@ def _cmd_flythrough(args):
     scene, tree = _build(args)
     kw = _paint_kwargs(args, tree)
     cams = camera_path(scene, args.frames, args.size, args.fov)
+    dynamic = _monster_frames(args, scene)
     frames, times, drawn = [], [], []
-    for cam in tqdm(cams, desc="frames", unit="frame"):
+    for k, cam in enumerate(tqdm(cams, desc="frames", unit="frame")):
         t0 = time.perf_counter()
-        p = paint(tree, cam, full=True, **kw)
+        p = paint(tree, cam, full=True, **kw, **({"dynamic": dynamic[k]} if dynamic else {}))
         times.append(time.perf_counter() - t0)
         drawn.append(p.stats["drawn"])
         frames.append(p.image)
+        if dynamic:
+            _print_monster_frame(k, p.stats, tqdm.write)
     later = times[1:] if len(times) > 1 else times
     print(f"{len(frames)} frames: first {times[0]:.3f} s (includes compilation), then median "
           f"{np.median(later) * 1e3:.1f} ms/frame (max {np.max(later) * 1e3:.1f} ms); "

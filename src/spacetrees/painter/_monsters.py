@@ -21,6 +21,7 @@ then z-buffered against it.
 
 from __future__ import annotations
 
+import os
 from typing import NamedTuple
 
 import numpy as np
@@ -67,7 +68,7 @@ def prepare_dynamic(dynamic, n_static):
 
     Parameters
     ----------
-    dynamic : sequence of (Scene or trimesh.Trimesh, (4, 4) float)
+    dynamic : list or tuple of (Scene or trimesh.Trimesh, (4, 4) float)
         Each object and its affine object-to-world transform (``None``: the identity).
     n_static : int
         Triangles of the static scene (the first id of the objects' triangles).
@@ -84,7 +85,7 @@ def prepare_dynamic(dynamic, n_static):
     from ..accel import _as_scene
     from ..instances import check_transform
 
-    if isinstance(dynamic, (str, bytes)) or not hasattr(dynamic, "__len__"):
+    if isinstance(dynamic, (str, bytes)) or not isinstance(dynamic, (list, tuple)):
         raise TypeError(f"dynamic must be a sequence of (mesh, pose) pairs, got {type(dynamic).__name__}")
     parts, boxes, counts = [], [], []
     for i, item in enumerate(dynamic):
@@ -92,6 +93,8 @@ def prepare_dynamic(dynamic, n_static):
             raise TypeError(f"dynamic[{i}] must be a (mesh, pose) pair, got {type(item).__name__}")
         mesh, pose = item
         try:
+            if isinstance(mesh, (str, bytes, os.PathLike)):  # not loaded anew every frame
+                raise TypeError
             scene = _as_scene(mesh)
         except TypeError:
             raise TypeError(f"dynamic[{i}] mesh must be a spacetrees.Scene or a trimesh mesh, "
