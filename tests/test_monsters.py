@@ -13,7 +13,7 @@ from spacetrees.painter import figure, paint, walk_poses, zbuffer_render
 W, H = 64, 48
 #: A composite may differ from the plain z-buffer rendering only on the outline of a region of the
 #: reference (a pixel with another id among its 8 neighbours), and on at most this fraction of the
-#: pixels (measured: at most 0.4% on these scenes, the static painter's own outline pixels).
+#: pixels (measured: none differ on these scenes, nor on 30 frames of the full building at 512x512 in both orders).
 MAX_EDGE_FRACTION = 0.01
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._config import kernel
+from .._config import inline_kernel, kernel
 from ..bsp._build import empty_box, grow_box
 from ..bsp._traverse import node_fragment, push_node, walk_pop, walk_stack
 
@@ -155,7 +155,7 @@ def _edges(sxs, sys_, m, base, ebx, eby, eex, eey, ek, einc):
     return True, xmin, xmax, ymin, ymax
 
 
-@kernel
+@inline_kernel
 def _pixel_depth(px, py, w, h, cam, pa, pb, pc, pd):
     """Distance along the view axis of the plane ``pa x + pb y + pc z + pd = 0`` on the ray through the
     image point ``(px, py)`` (the exact ray/plane distance; ``inf`` for a plane along the ray)."""
