@@ -225,6 +225,12 @@ def walk_poses(scene, n, frames, speed=0.08, height=0.0, seed=0):
     (frames, n, 4, 4) float64
         Rigid object-to-world transforms (the object's ``+x`` along the walk, ``+z`` up).
     """
+    from .._validate import check_float, check_int
+
+    n = check_int("n", n, 0)
+    frames = check_int("frames", frames, 1)
+    speed = check_float("speed", speed, 0.0)
+    height = check_float("height", height)
     cells = getattr(scene, "cells", None)
     if cells is None:
         raise ValueError("walking monsters need a scene with cells and portals (e.g. demo_scene('building'))")
