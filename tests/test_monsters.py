@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as hs
 
 import spacetrees as st
 from spacetrees.painter import figure, paint, walk_poses, zbuffer_render
@@ -39,7 +41,7 @@ def _placed(dynamic):
     for mesh, pose in dynamic:
         v = mesh.vertices @ pose[:3, :3].T + pose[:3, 3]
         verts.append(v)
-        faces.append(mesh.faces + off)
+        faces.append((mesh.faces if np.linalg.det(pose[:3, :3]) > 0 else mesh.faces[:, ::-1]) + off)  # outward
         off += len(v)
     return np.concatenate(verts), np.concatenate(faces)
 
@@ -70,9 +72,12 @@ def _edge(ids):
     return out
 
 
-def assert_composite(got, want):
-    """``got`` equals ``want`` (id images) except on outlines of ``want``, on few pixels."""
+def assert_composite(got, want, got_depth=None, want_depth=None):
+    """``got`` equals ``want`` (id images) except on outlines of ``want``, on few pixels; with the
+    depths, pixels where both show a surface at the same depth (coplanar overlapping walls) are ties."""
     diff = got != want
+    if got_depth is not None:
+        diff &= ~np.isclose(got_depth, want_depth, rtol=1e-9, atol=0)
     off = diff & ~_edge(want)
     assert not off.any(), f"{off.sum()} pixels differ away from outlines (first {np.argwhere(off)[:5].tolist()})"
     assert diff.mean() <= MAX_EDGE_FRACTION, f"{diff.mean():.2%} of the pixels differ"
@@ -117,6 +122,34 @@ def test_composite_equals_plain_zbuffer(world, monster, order):
         assert s["monster_pixels"] >= mine.sum() and s["monster_drawn"] <= s["monster_triangles"]
         assert s["painter_seconds"] > 0 and s["monster_seconds"] > 0
     assert seen > 0  # some monster was in view
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=hs.integers(0, 2**32 - 1), count=hs.integers(1, 5), order=hs.sampled_from(["back_to_front", "front_to_back"]),
+       portals=hs.booleans())
+def test_random_monsters_anywhere(world, monster, seed, count, order, portals):
+    """Monsters anywhere (through walls and furniture, into each other, tilted, scaled, mirrored),
+    seen from anywhere in the building: still the plain z-buffer's picture."""
+    scene, tree = world
+    rng = np.random.default_rng(seed)
+    lo, hi = scene.bounds
+    dynamic = []
+    for _ in range(count):
+        q = rng.normal(size=4)
+        a, b, c, d = q / np.linalg.norm(q)
+        R = np.array([[a*a + b*b - c*c - d*d, 2*(b*c - a*d), 2*(b*d + a*c)],
+                      [2*(b*c + a*d), a*a - b*b + c*c - d*d, 2*(c*d - a*b)],
+                      [2*(b*d - a*c), 2*(c*d + a*b), a*a - b*b - c*c + d*d]])
+        P = np.eye(4)
+        P[:3, :3] = R * rng.uniform(0.5, 2.0) * (np.diag([1, 1, -1]) if rng.random() < 0.2 else np.eye(3))
+        P[:3, 3] = rng.uniform(lo, hi)
+        dynamic.append((monster, P))
+    box = scene.cells.boxes[rng.integers(len(scene.cells.boxes))]
+    eye = rng.uniform(box[:3] + 0.3, box[3:] - 0.3)  # in a room, out of the walls (portals assume so)
+    cam = st.Camera(eye, eye + rng.normal(size=3), (0, 0, 1), float(rng.uniform(40, 90)), 32, 24)
+    got = paint(tree, cam, order=order, portals=portals, dynamic=dynamic, full=True, depth=True)
+    _, want, zdepth = _reference(scene, dynamic, cam)
+    assert_composite(got.ids, want, got.depth, zdepth)
 
 
 def test_zero_monsters_is_plain_paint(world):
