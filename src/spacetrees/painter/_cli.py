@@ -137,7 +137,7 @@ def _cmd_flythrough(args):
     kw = _paint_kwargs(args, tree)
     cams = camera_path(scene, args.frames, args.size, args.fov)
     dynamic = _monster_frames(args, scene)
-    frames, times, drawn = [], [], []
+    frames, times, drawn, mstats = [], [], [], []
     for k, cam in enumerate(tqdm(cams, desc="frames", unit="frame")):
         t0 = time.perf_counter()
         p = paint(tree, cam, full=True, **kw, **({"dynamic": dynamic[k]} if dynamic else {}))
@@ -146,10 +146,15 @@ def _cmd_flythrough(args):
         frames.append(p.image)
         if dynamic:
             _print_monster_frame(k, p.stats, tqdm.write)
+            mstats.append((p.stats["painter_seconds"], p.stats["monster_seconds"], p.stats["monster_drawn"]))
     later = times[1:] if len(times) > 1 else times
     print(f"{len(frames)} frames: first {times[0]:.3f} s (includes compilation), then median "
           f"{np.median(later) * 1e3:.1f} ms/frame (max {np.max(later) * 1e3:.1f} ms); "
           f"mean polygons drawn {np.mean(drawn):.0f}/{tree.n_fragments}")
+    if len(mstats) > 1:
+        m = np.array(mstats[1:])
+        print(f"{args.monsters} monsters: median painter {np.median(m[:, 0]) * 1e3:.1f} ms/frame (z-fill included), "
+              f"monsters {np.median(m[:, 1]) * 1e3:.1f} ms/frame; mean monster triangles drawn {m[:, 2].mean():.0f}")
     if out.lower().endswith(".gif"):
         imgs = [Image.fromarray(f) for f in frames]
         imgs[0].save(out, save_all=True, append_images=imgs[1:], duration=int(1000 / max(args.fps, 1)), loop=0)
