@@ -125,8 +125,8 @@ def test_composite_equals_plain_zbuffer(world, monster, order):
 
 
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(seed=hs.integers(0, 2**32 - 1), count=hs.integers(1, 5), order=hs.sampled_from(["back_to_front", "front_to_back"]),
-       portals=hs.booleans())
+@given(seed=hs.integers(0, 2**32 - 1), count=hs.integers(1, 5),
+       order=hs.sampled_from(["back_to_front", "front_to_back"]), portals=hs.booleans())
 def test_random_monsters_anywhere(world, monster, seed, count, order, portals):
     """Monsters anywhere (through walls and furniture, into each other, tilted, scaled, mirrored),
     seen from anywhere in the building: still the plain z-buffer's picture."""

@@ -23,5 +23,5 @@ from ._path import camera_path, default_camera
 from ._render import Painting, paint, zbuffer_render
 from ._volumes import Cells, frustum_planes, portal_volumes
 
-__all__ = ["Cells", "Painting", "camera_path", "default_camera", "frustum_planes", "paint", "portal_volumes",
-           "zbuffer_render", "figure", "walk_poses"]
+__all__ = ["Cells", "Painting", "camera_path", "default_camera", "figure", "frustum_planes", "paint", "portal_volumes",
+           "walk_poses", "zbuffer_render"]
