@@ -8,8 +8,10 @@ import numpy as np
 
 from ..accel import Accelerator, INSIDE_QUERIES, POINT_QUERIES, RAY_QUERIES
 from .._kernels.triangles import triangle_arrays, triangle_boxes, valid_triangles
+from .._config import set_threads
+from .._kernels.queries import ANY, CLOSEST
 from .._validate import check_choice, check_cost_split, check_int
-from . import _build, _frustum, _points, _refit, _traverse, _traverse_volumes, _volumes
+from . import _build, _frustum, _points, _refit, _traverse, _traverse_simd, _traverse_volumes, _volumes
 
 
 class BVHLayout(NamedTuple):
@@ -61,6 +63,10 @@ class BVH(Accelerator):
         Bounding volume the ray queries test per node: the boxes of the rows, or a sphere (Ritter
         1990) or oriented box (Gottschalk, Lin and Manocha 1996) fitted to every slot of the same tree
         (:mod:`spacetrees.bvh._volumes`). Collision and distance queries use the same volumes.
+    kernel : {"scalar", "simd"}
+        Ray traversal of closest- and any-hit queries (``volume="aabb"`` only): the scalar float64
+        walk, or the float32 explicit-SIMD node test with Embree-style child ordering
+        (:mod:`spacetrees.bvh._traverse_simd`; same hits). Count and all-hits use the scalar walk.
     """
 
     NAME = "bvh"
@@ -73,6 +79,7 @@ class BVH(Accelerator):
     OPTIONS = {
         "method": "sah", "max_leaf_size": 8, "max_depth": 64, "bins": 16, "width": 4,
         "traversal_cost": 1.0, "intersection_cost": 1.0, "dtype": "float32", "volume": "aabb",
+        "kernel": "scalar",
     }
     Layout = BVHLayout
     kernels = _traverse
@@ -111,6 +118,9 @@ class BVH(Accelerator):
     def _set_volume(self):
         """Check the ``volume`` option; fit sphere or OBB volumes over the tree (boxes: on first use)."""
         volume = check_choice("volume", self.options["volume"], tuple(_volumes.KINDS))
+        self.options.setdefault("kernel", "scalar")
+        check_choice("kernel", self.options["kernel"], ("scalar", "simd"))
+        self._simd = None
         self._volumes = None
         if volume != "aabb":
             self.kernels = _traverse_volumes
@@ -139,6 +149,23 @@ class BVH(Accelerator):
             V = self.volumes
             return (L.root, L.tris, L.prim_ids, _volumes.KINDS[self.options["volume"]], V.vrefs, V.spheres, V.obbs)
         return (L.root, L.nodes, L.nodes.view(_int_type(L.nodes.dtype)), L.tris, L.prim_ids)
+
+    def _run(self, mode, threads, *args):
+        """As :meth:`Accelerator._run`; with ``kernel="simd"`` (and boxes), closest and any hit go to
+        :func:`._traverse_simd.query` with the float32 rows (made on first use, again after a refit)."""
+        if self.options.get("kernel") != "simd" or self.options["volume"] != "aabb" or mode not in (CLOSEST, ANY):
+            return super()._run(mode, threads, *args)
+        L = self.layout
+        if self._simd is None or self._simd[0] is not L.nodes:
+            self._simd = (L.nodes, _traverse_simd.simd_rows(L.nodes))
+        root, nodes, refs, tris, prim_ids = self._kernel_args()
+        previous = set_threads(threads)
+        try:
+            _traverse_simd.query(root, nodes, refs, self._simd[1], tris, prim_ids, *args[:4], mode, *args[4:],
+                                 threads=threads)
+        finally:
+            if threads is not None:
+                set_threads(previous)
 
     def _frustum_cull(self, planes, tol, exact, mark, counters):
         _frustum.cull(*self._kernel_args(), planes, tol, exact, mark, counters)
