@@ -93,12 +93,14 @@ def ir_mask(b, cond, w):
 
 
 def ir_hmin(b, v, w):
-    """Horizontal minimum by halving shuffles (``ir_min`` at each step: NaN lanes lose)."""
+    """Horizontal minimum by halving shuffles; NaN lanes count as ``+inf`` (all NaN gives ``inf``)."""
+    inf = ir_splat(b, ir.Constant(v.type.element, float("inf")), w)
+    v = b.select(b.fcmp_ordered("==", v, v), v, inf)
     while w > 1:
         h = w // 2
         lo = b.shuffle_vector(v, v, ir.Constant(ir.VectorType(_I32, h), list(range(h))))
         hi = b.shuffle_vector(v, v, ir.Constant(ir.VectorType(_I32, h), list(range(h, w))))
-        v = ir_min(b, hi, ir_min(b, lo, hi))
+        v = ir_min(b, lo, hi)
         w = h
     return b.extract_element(v, ir.Constant(_I32, 0))
 
@@ -177,7 +179,7 @@ def cmp_le_mask(typingctx, a, b_, w):
 
 @intrinsic
 def hmin(typingctx, a, w):
-    """Smallest of ``a[:W]`` (float32); NaN lanes are ignored unless all are NaN."""
+    """Smallest of ``a[:W]`` (float32); NaN lanes are ignored (all NaN: ``inf``)."""
     if not isinstance(w, types.IntegerLiteral):
         return None
     W = w.literal_value
@@ -205,6 +207,49 @@ def prefetch(typingctx, arr, row):
         return ctx.get_dummy_value()
 
     return sig, codegen
+
+
+@inline_kernel
+def vmin_scalar(a, b, out, w):
+    """Scalar twin of :func:`vmin`."""
+    for s in range(w):
+        out[s] = a[s] if a[s] < b[s] else b[s]
+
+
+@inline_kernel
+def vmax_scalar(a, b, out, w):
+    """Scalar twin of :func:`vmax`."""
+    for s in range(w):
+        out[s] = a[s] if a[s] > b[s] else b[s]
+
+
+@inline_kernel
+def vsub_mul_scalar(a, o, inv, out, w):
+    """Scalar twin of :func:`vsub_mul`."""
+    o32 = np.float32(o)
+    i32 = np.float32(inv)
+    for s in range(w):
+        out[s] = (a[s] - o32) * i32
+
+
+@inline_kernel
+def cmp_le_mask_scalar(a, b, w):
+    """Scalar twin of :func:`cmp_le_mask`."""
+    m = 0
+    for s in range(w):
+        if a[s] <= b[s]:
+            m |= 1 << s
+    return m
+
+
+@inline_kernel
+def hmin_scalar(a, w):
+    """Scalar twin of :func:`hmin`."""
+    m = np.float32(np.inf)
+    for s in range(w):
+        if a[s] < m:
+            m = a[s]
+    return m
 
 
 @inline_kernel
