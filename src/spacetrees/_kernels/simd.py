@@ -33,6 +33,7 @@ import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.core import cgutils
+from numba.cpython.unsafe.numbers import trailing_zeros
 from numba.extending import intrinsic
 
 from .._config import inline_kernel
@@ -256,15 +257,12 @@ def hmin_scalar(a, w):
 def compress(mask, lanes):
     """Write the indices of the set bits of ``mask`` to ``lanes`` (lowest first); return how many.
 
-    Scalar on every target (``tzcnt`` + clear-lowest-bit is what a compress of a <= 8-bit mask costs
-    anyway)."""
+    Count-trailing-zeros and clear-lowest-bit per lane (``tzcnt``/``blsr`` on x86): for a mask of at
+    most 8 bits that is what a vector compress costs anyway."""
     n = 0
     m = np.uint64(mask)
-    while m != 0:
-        s = 0
-        while (m >> np.uint64(s)) & np.uint64(1) == 0:
-            s += 1
-        lanes[n] = s
+    while m != np.uint64(0):
+        lanes[n] = np.int64(trailing_zeros(m))
         n += 1
         m &= m - np.uint64(1)
     return n
@@ -272,12 +270,8 @@ def compress(mask, lanes):
 
 @inline_kernel
 def lowest_bit(mask):
-    """Index of the lowest set bit of a nonzero ``mask`` (< 64)."""
-    s = 0
-    m = np.uint64(mask)
-    while (m >> np.uint64(s)) & np.uint64(1) == 0:
-        s += 1
-    return s
+    """Index of the lowest set bit of a nonzero ``mask`` (``cttz``)."""
+    return np.int64(trailing_zeros(np.uint64(mask)))
 
 
 # ---------------------------------------------------------------------------- fused node test

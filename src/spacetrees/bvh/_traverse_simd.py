@@ -151,11 +151,11 @@ def _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty,
             visits += W
             m = box_test(rows, idx, nx, ny, nz, ox32, oy32, oz32, ix32, iy32, iz32, tmin32, tl32, pad, tn)
             if m != 0:
-                r = idx
+                r = np.uint64(idx)
                 if (m & (m - 1)) == 0:  # one child: no push
                     s = lowest_bit(m)
-                    idx = np.int64(refs32[r, ref0 + 2 * s])
-                    cnt = np.int64(refs32[r, ref0 + 2 * s + 1])
+                    idx = np.int64(refs32[r, np.uint64(ref0 + 2 * s)])
+                    cnt = np.int64(refs32[r, np.uint64(ref0 + 2 * s + 1)])
                     continue
                 nh = compress(m, lanes)
                 if nh == 2:  # two children: one compare
@@ -163,12 +163,12 @@ def _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty,
                     b = lanes[1]
                     if tn[b] < tn[a]:
                         a, b = b, a
-                    stack_i[sp] = refs32[r, ref0 + 2 * b]
-                    stack_c[sp] = refs32[r, ref0 + 2 * b + 1]
+                    stack_i[sp] = refs32[r, np.uint64(ref0 + 2 * b)]
+                    stack_c[sp] = refs32[r, np.uint64(ref0 + 2 * b + 1)]
                     stack_t[sp] = tn[b]
                     sp += 1
-                    idx = np.int64(refs32[r, ref0 + 2 * a])
-                    cnt = np.int64(refs32[r, ref0 + 2 * a + 1])
+                    idx = np.int64(refs32[r, np.uint64(ref0 + 2 * a)])
+                    cnt = np.int64(refs32[r, np.uint64(ref0 + 2 * a + 1)])
                     continue
                 for q in range(1, nh):  # three or four: insertion sort of the lanes by entry distance
                     s = lanes[q]
@@ -179,13 +179,13 @@ def _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty,
                     lanes[k] = s
                 for q in range(nh - 1, 0, -1):
                     s = lanes[q]
-                    stack_i[sp] = refs32[r, ref0 + 2 * s]
-                    stack_c[sp] = refs32[r, ref0 + 2 * s + 1]
+                    stack_i[sp] = refs32[r, np.uint64(ref0 + 2 * s)]
+                    stack_c[sp] = refs32[r, np.uint64(ref0 + 2 * s + 1)]
                     stack_t[sp] = tn[s]
                     sp += 1
                 s = lanes[0]
-                idx = np.int64(refs32[r, ref0 + 2 * s])
-                cnt = np.int64(refs32[r, ref0 + 2 * s + 1])
+                idx = np.int64(refs32[r, np.uint64(ref0 + 2 * s)])
+                cnt = np.int64(refs32[r, np.uint64(ref0 + 2 * s + 1)])
                 continue
         found = False
         lim = _limit(tl32, pad)
