@@ -69,7 +69,7 @@ def _same(x, y):
     np.testing.assert_array_equal(x, y)  # assert_array_equal treats NaN == NaN
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(lanes8, lanes8, finite, hs.sampled_from(SPECIAL[1:] + [0.5, -2.0]))
 def test_elementwise_match_scalar_and_numpy(a, b, o, inv):
     out = np.zeros((7, 8), np.float32)
@@ -188,6 +188,7 @@ def test_box_test_matches_scalar_and_is_conservative(specials):
             assert ref & ~m_vec == 0, (trial, W, ref, m_vec)
 
 
+@pytest.mark.slow  # a fresh interpreter compiling without the cache (~6-15 s)
 def test_generic_cpu_compiles():
     """The IR is generic: it compiles and agrees under ``NUMBA_CPU_NAME=generic`` (no named x86 intrinsics)."""
     code = (

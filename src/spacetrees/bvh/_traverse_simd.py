@@ -102,6 +102,16 @@ def _limit(tl32, pad):
 
 
 @inline_kernel
+def _pop(stack_i, stack_c, stack_t, sp, mode, lim, idx, cnt):
+    """Pop the nearest pending entry (for ``CLOSEST``, one that starts within ``lim``): ``(found, idx, cnt, sp)``."""
+    while sp > 0:
+        sp -= 1
+        if mode != CLOSEST or stack_t[sp] <= lim:
+            return True, stack_i[sp], stack_c[sp], sp
+    return False, idx, cnt, sp
+
+
+@inline_kernel
 def _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, mode,
           stack_i, stack_c, stack_t, tn, lanes):
     """Ordered walk of ray ``i`` for ``CLOSEST`` or ``ANY``. Returns ``(t, prim, u, v, visits, tests, ok)``;
@@ -187,15 +197,7 @@ def _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty,
                 idx = np.int64(refs32[r, np.uint64(ref0 + 2 * s)])
                 cnt = np.int64(refs32[r, np.uint64(ref0 + 2 * s + 1)])
                 continue
-        found = False
-        lim = _limit(tl32, pad)
-        while sp > 0:
-            sp -= 1
-            if mode != CLOSEST or stack_t[sp] <= lim:
-                idx = stack_i[sp]
-                cnt = stack_c[sp]
-                found = True
-                break
+        found, idx, cnt, sp = _pop(stack_i, stack_c, stack_t, sp, mode, _limit(tl32, pad), idx, cnt)
         if not found:
             break
     return best_t, best_p, bu, bv, visits, tests, True
