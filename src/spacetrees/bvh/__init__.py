@@ -161,8 +161,7 @@ class BVH(Accelerator):
         root, nodes, refs, tris, prim_ids = self._kernel_args()
         previous = set_threads(threads)
         try:
-            _traverse_simd.query(root, nodes, refs, self._simd[1], tris, prim_ids, *args[:4], mode, *args[4:],
-                                 threads=threads)
+            _traverse_simd.query(root, nodes, refs, self._simd[1], tris, prim_ids, *args[:4], mode, *args[4:])
         finally:
             if threads is not None:
                 set_threads(previous)

@@ -26,12 +26,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._config import inline_kernel, kernel, run_in_threads
+from numba import prange
+
+from .._config import RAY_CHUNK, inline_kernel, parallel_kernel
 from .._kernels.floats import INF, widen
 from .._kernels.hits import no_hit, take_closer
 from .._kernels.queries import ANY, CLOSEST, count_work, record
 from .._kernels.simd import SLAB_DOWN32, SLAB_UP32, box_test, compress, lowest_bit
+from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
+from .._kernels.volumes import slab_axis
 from . import _traverse
 
 W = _traverse.WIDTH
@@ -102,6 +106,24 @@ def _limit(tl32, pad):
 
 
 @inline_kernel
+def _ray_start(root, O, D, TMIN, TMAX, i, scale, empty):
+    """:func:`._traverse._ray_start` with the root box read in place (no ``reshape`` per ray, which
+    costs an array allocation in a serial kernel)."""
+    tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
+    nx = 0 if ix >= 0.0 else 3 * W
+    ny = W if iy >= 0.0 else 4 * W
+    nz = 2 * W if iz >= 0.0 else 5 * W
+    ok = (tmin <= tmax) and not empty
+    if ok:
+        t0, t1 = slab_axis(np.float64(root[0]), np.float64(root[3]), ox, ix, tmin, widen(tmax, slack), slack)
+        t0, t1 = slab_axis(np.float64(root[1]), np.float64(root[4]), oy, iy, t0, t1, slack)
+        t0, t1 = slab_axis(np.float64(root[2]), np.float64(root[5]), oz, iz, t0, t1, slack)
+        ok = t0 <= t1
+    kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
+    return (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz)
+
+
+@inline_kernel
 def _pop(stack_i, stack_c, stack_t, sp, mode, lim, idx, cnt):
     """Pop the nearest pending entry (for ``CLOSEST``, one that starts within ``lim``): ``(found, idx, cnt, sp)``."""
     while sp > 0:
@@ -118,7 +140,7 @@ def _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty,
     ``ok`` is False when the ray does not fit the float32 walk (nothing was computed)."""
     best_t, best_p, bu, bv, hits, visits, tests, _ = no_hit()
     (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack,
-     kx, ky, kz, sx, sy, sz, okx, oky, okz) = _traverse._ray_start(root, O, D, TMIN, TMAX, i, scale, empty)
+     kx, ky, kz, sx, sy, sz, okx, oky, okz) = _ray_start(root, O, D, TMIN, TMAX, i, scale, empty)
     if not (_fits(ox, ix) and _fits(oy, iy) and _fits(oz, iz)):
         return best_t, best_p, bu, bv, visits, tests, False
     if tmin <= tmax and not empty:
@@ -203,33 +225,38 @@ def _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty,
     return best_t, best_p, bu, bv, visits, tests, True
 
 
-@kernel
-def query_range(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v,
-                counters, scalar, start, end):
-    """``CLOSEST`` or ``ANY`` for rays ``start:end`` (serial; :func:`query` runs ranges in threads).
-    Rays the float32 walk does not take are flagged in ``scalar`` (1) for the scalar walk."""
+@parallel_kernel
+def query_rays(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v,
+               counters, scalar):
+    """``CLOSEST`` or ``ANY`` for every ray, in parallel chunks of ``RAY_CHUNK`` rays (each chunk with its
+    own stack). Rays the float32 walk does not take are flagged in ``scalar`` (1) for the scalar walk.
+
+    (A parallel kernel although it costs more to compile: the same body as a serial ``@njit`` kernel
+    measured 1.9x slower per camera ray and 8x per root-missing ray on this machine.)"""
+    n = O.shape[0]
     empty = rows.shape[0] == 0
     scale = _traverse._scale(root)
-    stack_i = np.empty(STACK_SIZE, np.int64)
-    stack_c = np.empty(STACK_SIZE, np.int64)
-    stack_t = np.empty(STACK_SIZE, np.float32)
-    tn = np.empty(W, np.float32)
-    lanes = np.empty(W, np.int64)
-    for i in range(start, end):
-        t, p, u, v, visits, tests, ok = _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale,
-                                              empty, mode, stack_i, stack_c, stack_t, tn, lanes)
-        if not ok:
-            scalar[i] = 1
-            continue
-        record(mode, i, t, p, u, v, 0, out_t, out_prim, out_u, out_v)
-        count_work(counters, i, visits, tests, 0)
+    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
+        stack_i = np.empty(STACK_SIZE, np.int64)
+        stack_c = np.empty(STACK_SIZE, np.int64)
+        stack_t = np.empty(STACK_SIZE, np.float32)
+        tn = np.empty(W, np.float32)
+        lanes = np.empty(W, np.int64)
+        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+            t, p, u, v, visits, tests, ok = _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale,
+                                                  empty, mode, stack_i, stack_c, stack_t, tn, lanes)
+            if not ok:
+                scalar[i] = 1
+                continue
+            record(mode, i, t, p, u, v, 0, out_t, out_prim, out_u, out_v)
+            count_work(counters, i, visits, tests, 0)
 
 
 def query(root, nodes, refs, rows, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, offsets,
-          counters, threads=None):
+          counters):
     """The :mod:`spacetrees._kernels.queries` entry point with the float32 ``rows`` (:func:`simd_rows`)
-    added: ``CLOSEST``/``ANY`` by the SIMD walk in ``threads`` threads (rays it does not take, and
-    ``COUNT``/``FILL``, by :func:`._traverse.query`)."""
+    added: ``CLOSEST``/``ANY`` by the SIMD walk (:func:`query_rays`; rays it does not take, and
+    ``COUNT``/``FILL``, by :func:`._traverse.query`), in Numba's current thread count."""
     if mode not in (CLOSEST, ANY):
         _traverse.query(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v,
                         offsets, counters)
@@ -238,11 +265,8 @@ def query(root, nodes, refs, rows, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t
     scalar = np.zeros(n, np.uint8)
     refs32 = rows.view(np.int32)
 
-    def part(a, b):
-        query_range(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v,
-                    counters, scalar, a, b)
-
-    run_in_threads(part, n, threads, min_rows=256)
+    query_rays(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, counters,
+               scalar)
     rest = np.flatnonzero(scalar)
     if len(rest):
         sub = [a[rest] if len(a) else a for a in (out_t, out_prim, out_u, out_v)]
