@@ -310,8 +310,71 @@ def carrier(objects=2000, subdivisions=2, world=2000.0, seed=0):
     return s
 
 
+#: The parts of :func:`figure`: ``(name, parent, joint offset in the parent's frame, rotation
+#: (axis, degrees) at the joint, centre and radii of the part's ellipsoid in its own frame)``; metres, y up.
+FIGURE_PARTS = (
+    ("pelvis", None, (0.0, 1.0, 0.0), ("y", 0.0), (0.0, 0.0, 0.0), (0.17, 0.10, 0.11)),
+    ("torso", "pelvis", (0.0, 0.08, 0.0), ("x", 5.0), (0.0, 0.25, 0.0), (0.19, 0.27, 0.12)),
+    ("head", "torso", (0.0, 0.55, 0.0), ("y", 20.0), (0.0, 0.12, 0.01), (0.10, 0.13, 0.11)),
+    ("upper_arm_l", "torso", (0.24, 0.47, 0.0), ("z", 25.0), (0.0, -0.15, 0.0), (0.05, 0.16, 0.05)),
+    ("forearm_l", "upper_arm_l", (0.0, -0.31, 0.0), ("x", -50.0), (0.0, -0.13, 0.0), (0.04, 0.14, 0.04)),
+    ("hand_l", "forearm_l", (0.0, -0.27, 0.0), ("y", 30.0), (0.0, -0.07, 0.0), (0.03, 0.08, 0.045)),
+    ("upper_arm_r", "torso", (-0.24, 0.47, 0.0), ("z", -15.0), (0.0, -0.15, 0.0), (0.05, 0.16, 0.05)),
+    ("forearm_r", "upper_arm_r", (0.0, -0.31, 0.0), ("x", -20.0), (0.0, -0.13, 0.0), (0.04, 0.14, 0.04)),
+    ("hand_r", "forearm_r", (0.0, -0.27, 0.0), ("y", -30.0), (0.0, -0.07, 0.0), (0.03, 0.08, 0.045)),
+    ("thigh_l", "pelvis", (0.09, -0.05, 0.0), ("x", -25.0), (0.0, -0.22, 0.0), (0.08, 0.23, 0.08)),
+    ("shin_l", "thigh_l", (0.0, -0.45, 0.0), ("x", 35.0), (0.0, -0.21, 0.0), (0.055, 0.22, 0.055)),
+    ("foot_l", "shin_l", (0.0, -0.43, 0.0), ("x", -10.0), (0.0, -0.03, 0.07), (0.05, 0.035, 0.12)),
+    ("thigh_r", "pelvis", (-0.09, -0.05, 0.0), ("x", 15.0), (0.0, -0.22, 0.0), (0.08, 0.23, 0.08)),
+    ("shin_r", "thigh_r", (0.0, -0.45, 0.0), ("x", 10.0), (0.0, -0.21, 0.0), (0.055, 0.22, 0.055)),
+    ("foot_r", "shin_r", (0.0, -0.43, 0.0), ("x", -25.0), (0.0, -0.03, 0.07), (0.05, 0.035, 0.12)),
+)
+
+
+def figure(subdivisions=3, path=None):
+    """The lecture's articulated human figure (slides 7-8) as a node graph: pelvis, torso, head, upper
+    arms, forearms, hands, thighs, shins and feet (:data:`FIGURE_PARTS`), each an ellipsoid
+    (icosphere of ``subdivisions``: ``20 * 4**subdivisions`` triangles per part) in its own frame,
+    placed by its node's transform relative to its parent (arms and legs posed at the joints).
+
+    Built as a ``trimesh.Scene`` graph and read back like a model file, so the scene carries its
+    :class:`~spacetrees.scene.Hierarchy` (``build(scene, "bvh", hierarchy="model")`` follows it).
+
+    Parameters
+    ----------
+    subdivisions : int
+        Icosphere level per part (0-6).
+    path : str or os.PathLike, optional
+        Also write the node graph there (``.glb``/``.gltf``: glTF, through trimesh's exporter).
+
+    Returns
+    -------
+    Scene
+        ``15 * 20 * 4**subdivisions`` triangles, one geometry per part, y up.
+    """
+    import trimesh
+
+    subdivisions = check_int("subdivisions", subdivisions, 0, 6)
+    tscene = trimesh.Scene()
+    for name, parent, offset, (axis, degrees), centre, radii in FIGURE_PARTS:
+        part = trimesh.creation.icosphere(subdivisions=subdivisions)
+        part.vertices = part.vertices * np.asarray(radii) + np.asarray(centre)
+        turn = trimesh.transformations.rotation_matrix(np.radians(degrees), {"x": [1, 0, 0], "y": [0, 1, 0],
+                                                                             "z": [0, 0, 1]}[axis])
+        local = trimesh.transformations.translation_matrix(offset) @ turn
+        tscene.add_geometry(part, node_name=name, geom_name=name, parent_node_name=parent, transform=local)
+    if path is not None:
+        import os
+
+        tscene.export(os.fspath(path))
+    s = Scene.from_trimesh(tscene)
+    s.up = (0.0, 1.0, 0.0)
+    s.default_view = {"eye": (1.2, 1.3, 3.2), "target": (0.0, 0.9, 0.0), "fov": 40.0, "up": (0.0, 1.0, 0.0)}
+    return s
+
+
 _SCENES = {"stadium": stadium, "uniform": uniform, "sphere": sphere, "soup": soup, "cornell": cornell,
-           "building": building, "carrier": carrier}
+           "building": building, "carrier": carrier, "figure": figure}
 
 
 def demo_scenes():

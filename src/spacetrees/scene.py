@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from typing import NamedTuple
 
 import numpy as np
 
@@ -55,6 +56,10 @@ class Scene:
     >>> scene.n_triangles, scene.bounds.tolist()
     (1, [[0.0, 0.0, 0.0], [1.0, 1.0, 0.0]])
     """
+
+    #: The model file's node graph (:class:`Hierarchy`), set by :meth:`from_trimesh` for a
+    #: ``trimesh.Scene`` (glTF nodes, OBJ objects/groups); ``None`` otherwise.
+    hierarchy = None
 
     def __init__(self, vertices, faces, geom=None, names=None, *, up=None, default_view=None, cells=None,
                  camera_path=None):
@@ -119,7 +124,9 @@ class Scene:
                 offset += len(v)
             if not verts:
                 return cls(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
-            return cls(np.concatenate(verts), np.concatenate(faces), np.concatenate(geom), names)
+            scene = cls(np.concatenate(verts), np.concatenate(faces), np.concatenate(geom), names)
+            scene.hierarchy = Hierarchy.from_trimesh(mesh, names)
+            return scene
         raise TypeError(f"mesh must be a trimesh.Trimesh or trimesh.Scene, got {type(mesh).__name__}")
 
     # ------------------------------------------------------------------ properties
@@ -155,6 +162,54 @@ class Scene:
 
     def __repr__(self):
         return f"Scene({len(self.vertices)} vertices, {len(self.faces)} triangles, {len(self.names)} geometries)"
+
+
+class Hierarchy(NamedTuple):
+    """The node graph of a model file: glTF nodes with their transforms, or the objects/groups of an
+    OBJ file under one root (slides 7-8 of the lecture: the model's own hierarchy, e.g. a human figure's
+    torso, arms, forearms and hands). ``k`` nodes, parents before children.
+
+    Attributes
+    ----------
+    names : list of str
+        Node names (``k``); node 0 is the root (trimesh's base frame, e.g. ``"world"``).
+    parent : (k,) int64
+        Parent node of each node, ``-1`` for the root.
+    local : (k, 4, 4) float64
+        Transform of each node relative to its parent.
+    world : (k, 4, 4) float64
+        Transform of each node to the scene's frame (the vertices of the scene are already in it).
+    geom_node : (g,) int64
+        Node of each geometry id of the scene (``scene.geom``).
+    """
+
+    names: list
+    parent: np.ndarray
+    local: np.ndarray
+    world: np.ndarray
+    geom_node: np.ndarray
+
+    @classmethod
+    def from_trimesh(cls, tscene, geom_names):
+        """The graph of a ``trimesh.Scene`` whose geometry nodes ``geom_names`` became geometry ids
+        ``0, 1, ...`` (see :meth:`Scene.from_trimesh`)."""
+        graph = tscene.graph
+        children = graph.transforms.children
+        root = graph.base_frame
+        names, parent = [root], [-1]
+        k = 0
+        while k < len(names):  # breadth first, in the file's order of children
+            for child in children.get(names[k], []):
+                names.append(child)
+                parent.append(k)
+            k += 1
+        index = {str(n): i for i, n in enumerate(names)}
+        world = np.stack([np.asarray(graph.get(n)[0], np.float64) for n in names])
+        local = world.copy()
+        for i in range(1, len(names)):
+            local[i] = np.linalg.solve(world[parent[i]], world[i])
+        geom_node = np.array([index[str(n)] for n in geom_names], np.int64)
+        return cls([str(n) for n in names], np.array(parent, np.int64), local, world, geom_node)
 
 
 def load(path):
