@@ -9,7 +9,7 @@ import numpy as np
 from ..accel import Accelerator, INSIDE_QUERIES, POINT_QUERIES, RAY_QUERIES
 from .._kernels.triangles import triangle_arrays, triangle_boxes, valid_triangles
 from .._validate import check_choice, check_cost_split, check_int
-from . import _build, _frustum, _points, _refit, _traverse, _traverse_volumes, _volumes
+from . import _build, _frustum, _mixed, _model, _points, _refit, _traverse, _traverse_volumes, _volumes
 
 
 class BVHLayout(NamedTuple):
@@ -57,10 +57,20 @@ class BVH(Accelerator):
         ``C_t`` and ``C_i`` of the SAH.
     dtype : {"float32", "float64"}
         Storage precision of boxes and triangles (arithmetic is float64 either way).
-    volume : {"aabb", "sphere", "obb"}
+    volume : {"aabb", "sphere", "obb"} or sequence of them
         Bounding volume the ray queries test per node: the boxes of the rows, or a sphere (Ritter
         1990) or oriented box (Gottschalk, Lin and Manocha 1996) fitted to every slot of the same tree
-        (:mod:`spacetrees.bvh._volumes`). Collision and distance queries use the same volumes.
+        (:mod:`spacetrees.bvh._volumes`). Collision and distance queries use the same volumes. A
+        sequence gives one kind per level (root first; the last holds below), e.g.
+        ``("sphere", "sphere", "aabb")`` (:mod:`spacetrees.bvh._mixed`).
+    hierarchy : {"flat", "model"}
+        ``"flat"``: the tree is built over the triangles alone. ``"model"``: the model's own node
+        graph (``scene.hierarchy``: glTF nodes, OBJ objects; else one node per geometry id) makes the
+        top levels, each node's own triangles an SAH subtree (:mod:`spacetrees.bvh._model`);
+        ``accel.model`` says where each node is.
+    model_volume : {None, "aabb", "sphere", "obb"}
+        With ``hierarchy="model"``: the volume of the model's levels (``volume`` is then that of the
+        SAH subtrees below them); ``None``: ``volume`` everywhere.
     """
 
     NAME = "bvh"
@@ -73,7 +83,10 @@ class BVH(Accelerator):
     OPTIONS = {
         "method": "sah", "max_leaf_size": 8, "max_depth": 64, "bins": 16, "width": 4,
         "traversal_cost": 1.0, "intersection_cost": 1.0, "dtype": "float32", "volume": "aabb",
+        "hierarchy": "flat", "model_volume": None,
     }
+    #: Where the model's nodes are (:class:`spacetrees.bvh._model.ModelTree`) for ``hierarchy="model"``.
+    model = None
     Layout = BVHLayout
     kernels = _traverse
 
@@ -82,12 +95,22 @@ class BVH(Accelerator):
         depth = check_int("max_depth", o["max_depth"], 1, _traverse.MAX_DEPTH)
         width = check_choice("width", o["width"], (2, 4))
         bins = check_int("bins", o["bins"], 2, 256)
+        hierarchy = check_choice("hierarchy", o["hierarchy"], ("flat", "model"))
         tris, ids = valid_triangles(scene, self.dtype)
         lo, hi = triangle_boxes(tris)
-        bounds, meta, order, deepest = _build.build_tree(lo, hi, leaf, depth, bins, use_sah, ct, ci)
-        self.binary_depth = int(deepest)
-        self._sah = float(_build.sah_cost(bounds, meta, ct, ci))
-        boxes, refs = _build.collapse(bounds, meta, width)
+        self.model = None
+        if hierarchy == "model" and len(tris):
+            boxes, refs, order, self.model = _model.build(
+                scene, ids, lo, hi, width,
+                lambda a, b, left: _build.build_tree(a, b, leaf, min(depth, left), bins, use_sah, ct, ci)[:3])
+            self.binary_depth = None  # no binary tree above the model's levels
+            self._sah = None
+            bounds = np.concatenate([lo.min(axis=0), hi.max(axis=0)])[None]
+        else:
+            bounds, meta, order, deepest = _build.build_tree(lo, hi, leaf, depth, bins, use_sah, ct, ci)
+            self.binary_depth = int(deepest)
+            self._sah = float(_build.sah_cost(bounds, meta, ct, ci))
+            boxes, refs = _build.collapse(bounds, meta, width)
         W = _traverse.WIDTH  # rows always have WIDTH slots; a binary tree leaves two of them empty
         full_boxes = np.empty((len(boxes), W, 6))
         full_boxes[..., :3] = np.inf
@@ -110,13 +133,33 @@ class BVH(Accelerator):
 
     def _set_volume(self):
         """Check the ``volume`` option; fit sphere or OBB volumes over the tree (boxes: on first use)."""
-        volume = check_choice("volume", self.options["volume"], tuple(_volumes.KINDS))
         self._volumes = None
+        self._mix = _mixed.parse(self.options["volume"], self.options.get("model_volume"),
+                                 self.options.get("hierarchy", "flat"))
+        if self._mix is not None:  # volume kinds per level (and on the model's levels)
+            self._set_mixed()
+            return
+        volume = check_choice("volume", self.options["volume"], tuple(_volumes.KINDS))
         if volume != "aabb":
             self.kernels = _traverse_volumes
             self.volumes  # fit now: part of the build
         else:
             self.kernels = _traverse
+
+    def _set_mixed(self):
+        levels, model_kind = self._mix
+        if model_kind is not None and self.model is None:
+            raise ValueError("model_volume needs the model's node graph, which saved files do not keep: rebuild "
+                             "with hierarchy='model'")
+        L = self.layout
+        W = L.nodes.shape[1] // 8
+        refs = L.nodes.view(_int_type(L.nodes.dtype))[:, 6 * W:].reshape(-1, W, 2).astype(np.int64)
+        used = np.all(np.isfinite(_slot_boxes(L.nodes)), axis=-1)
+        rows = () if self.model is None else self.model.model_rows
+        self._vkinds = _mixed.kinds(refs, used, levels, model_kind, rows)
+        self.kernels = _traverse_volumes
+        self._volumes = _mixed.fit(L.root, L.nodes, L.nodes.view(_int_type(L.nodes.dtype)), L.tris, self._vkinds)
+        self._ray_refs = _mixed.ray_refs(self._volumes, self._vkinds)
 
     @property
     def volumes(self):
@@ -131,10 +174,16 @@ class BVH(Accelerator):
     def fit(self, per_level=64):
         """The lecture's fit measure of the tree's volumes: object volume (convex hull of the vertices
         under a node) over bounding-volume volume, per level (see :func:`._volumes.fit_report`)."""
+        if self._mix is not None:
+            return _volumes.fit_report(self.layout.tris, self.volumes, self.options["volume"], per_level,
+                                       kinds=self._vkinds)
         return _volumes.fit_report(self.layout.tris, self.volumes, self.options["volume"], per_level)
 
     def _kernel_args(self):
         L = self.layout
+        if self._mix is not None:
+            V = self.volumes
+            return (L.root, L.tris, L.prim_ids, _volumes.MIXED, self._ray_refs, V.spheres, V.obbs)
         if self.options["volume"] != "aabb":
             V = self.volumes
             return (L.root, L.tris, L.prim_ids, _volumes.KINDS[self.options["volume"]], V.vrefs, V.spheres, V.obbs)
@@ -163,6 +212,9 @@ class BVH(Accelerator):
         self.binary_depth = None
         self._sah = None
         self.options.setdefault("volume", "aabb")
+        self.options.setdefault("hierarchy", "flat")
+        self.options.setdefault("model_volume", None)
+        self.model = None
         self._set_volume()
 
     def _info(self):
@@ -183,6 +235,8 @@ class BVH(Accelerator):
                                        float(self.options["intersection_cost"])),
             "volume": self.options["volume"],
             "fit": self._fit_or_none(),
+            "hierarchy": self.options["hierarchy"],
+            **({"model": _model.summary(self.model, self.options["width"])} if self.model is not None else {}),
         }
 
     # ------------------------------------------------------------------ refit (dynamic scenes)

@@ -19,7 +19,7 @@ from .._kernels.queries import ANY, CLOSEST, FILL, count_work, record
 from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
 from ._traverse import STACK_SIZE, WIDTH, _scale
-from ._volumes import SPHERE
+from ._volumes import MIXED, SPHERE
 
 
 @inline_kernel
@@ -87,8 +87,10 @@ def ray_obb(obbs, v, ox, oy, oz, dx, dy, dz, tmin, tmax, slack):
 
 
 @inline_kernel
-def _test(vkind, spheres, obbs, v, ox, oy, oz, dx, dy, dz, tmin, tmax, slack):
-    if vkind == SPHERE:
+def _test(vkind, vrefs, spheres, obbs, v, ox, oy, oz, dx, dy, dz, tmin, tmax, slack):
+    """Test volume ``v`` of kind ``vkind``; for ``MIXED`` (volume types per level, :mod:`._mixed`) the
+    kind is ``vrefs[v, 2]`` and boxes are stored as axis-aligned OBBs."""
+    if vkind == SPHERE or (vkind == MIXED and vrefs[v, 2] == SPHERE):
         return ray_sphere(spheres, v, ox, oy, oz, dx, dy, dz, tmin, tmax, slack)
     return ray_obb(obbs, v, ox, oy, oz, dx, dy, dz, tmin, tmax, slack)
 
@@ -106,7 +108,7 @@ def _walk(root, tris, prim_ids, vkind, vrefs, spheres, obbs, O, D, TMIN, TMAX, i
     ok = tmin <= tmax and vrefs[rootv, 1] >= 0
     if ok:
         visits += 1
-        ok, t0 = _test(vkind, spheres, obbs, rootv, ox, oy, oz, dx, dy, dz, tmin, tmax, slack)
+        ok, t0 = _test(vkind, vrefs, spheres, obbs, rootv, ox, oy, oz, dx, dy, dz, tmin, tmax, slack)
     if ok:
         cur = rootv
         sp = 0
@@ -142,7 +144,7 @@ def _walk(root, tris, prim_ids, vkind, vrefs, spheres, obbs, O, D, TMIN, TMAX, i
                     c = W * idx + s
                     if vrefs[c, 1] < 0:
                         continue
-                    hit, t0 = _test(vkind, spheres, obbs, c, ox, oy, oz, dx, dy, dz, tmin, limit, slack)
+                    hit, t0 = _test(vkind, vrefs, spheres, obbs, c, ox, oy, oz, dx, dy, dz, tmin, limit, slack)
                     if hit:
                         q = nh
                         while q > 0 and hit_t[q - 1] > t0:

@@ -30,6 +30,8 @@ PAD = 1e-9
 #: Volume kinds (runtime constants of the volume traversals).
 AABB, SPHERE, OBB = 0, 1, 2
 KINDS = {"aabb": AABB, "sphere": SPHERE, "obb": OBB}
+#: The volume walk's kind for a tree that mixes kinds per volume (:mod:`._mixed`).
+MIXED = 3
 
 
 class VolumeLayout(NamedTuple):
@@ -344,12 +346,14 @@ def fit_volumes(root, nodes, refs_view, tris, volume):
     return VolumeLayout(vrefs, spheres, obbs, ranges)
 
 
-def fit_report(tris, vl, volume, per_level=64, seed=0):
+def fit_report(tris, vl, volume, per_level=64, seed=0, kinds=None):
     """The lecture's fit measure per level: object volume / bounding-volume volume.
 
     The object's volume under a node is the volume of the convex hull of its vertices (scipy's
     Qhull; a flat node has volume 0). At most ``per_level`` nodes per level are measured (a seeded
-    sample), so the report costs well under a second on 100k triangles.
+    sample), so the report costs well under a second on 100k triangles. ``kinds`` (``(V,)`` kind per
+    volume id, a tree mixing volume types, :mod:`._mixed`) measures each node against its own kind and
+    adds ``"kinds"`` (nodes of each kind) to every level.
 
     Returns
     -------
@@ -385,13 +389,20 @@ def fit_report(tris, vl, volume, per_level=64, seed=0):
                 hull = ConvexHull(pts).volume
             except (QhullError, ValueError):
                 hull = 0.0
-            fits.append(hull / max(_bv_volume(vl, v, volume), 1e-300))
+            kind = volume if kinds is None else _NAMES[kinds[v]]
+            fits.append(hull / max(_bv_volume(vl, v, kind), 1e-300))
         fits = np.array(fits)
         everything.extend(fits.tolist())
         levels.append({"level": L, "nodes": int(len(ids)), "measured": int(len(pick)), "mean": float(fits.mean()),
                        "p10": float(np.percentile(fits, 10)), "median": float(np.median(fits)),
                        "p90": float(np.percentile(fits, 90))})
+        if kinds is not None:
+            names, counts = np.unique(kinds[ids], return_counts=True)
+            levels[-1]["kinds"] = {_NAMES[int(c)]: int(n) for c, n in zip(names, counts)}
     return {"volume": volume, "mean": float(np.mean(everything)) if everything else 0.0, "levels": levels}
+
+
+_NAMES = {code: name for name, code in KINDS.items()}
 
 
 def _bv_volume(vl, v, volume):
