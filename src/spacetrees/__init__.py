@@ -28,13 +28,14 @@ from .collide import Collision, Distance, collide, collide_many, distance, self_
 from .camera import Camera
 from .demo import demo_scene, demo_scenes
 from .render import default_lights, render
-from .scene import Scene, load
+from .scene import Hierarchy, Scene, load
 from .painter import paint
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Accelerator", "AllHits", "BSPTree", "Camera", "ClosestPoints", "Collision", "Distance", "FrustumStats", "Hits",
+    "Accelerator", "AllHits", "BSPTree", "Camera", "ClosestPoints", "Collision", "Distance", "FrustumStats", "Hierarchy",
+    "Hits",
     "RAY_QUERIES", "RayStats", "RefitStats", "STRUCTURES", "Scene", "build", "collide", "collide_many", "dask_client",
     "default_lights", "demo_scene", "demo_scenes", "distance", "load", "load_structure", "paint", "render",
     "self_collide", "ship", "structure_class", "structures", "transfers", "__version__",

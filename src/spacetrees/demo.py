@@ -351,6 +351,13 @@ def figure(subdivisions=3, path=None):
     -------
     Scene
         ``15 * 20 * 4**subdivisions`` triangles, one geometry per part, y up.
+
+    Examples
+    --------
+    >>> import spacetrees as st
+    >>> fig = st.demo_scene("figure", subdivisions=1)
+    >>> fig.n_triangles, fig.hierarchy.names[:4]
+    (1200, ['world', 'pelvis', 'torso', 'thigh_l'])
     """
     import trimesh
 
