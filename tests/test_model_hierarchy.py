@@ -213,3 +213,15 @@ def test_one_object_and_one_leaf():
 def test_bad_options(figure, opts, name):
     with pytest.raises(ValueError, match=name):
         st.build(figure, "bvh", **opts)
+
+
+def test_point_queries_on_the_model_tree(figure, oracle, model_bvh):
+    P = np.random.default_rng(9).uniform(*figure.bounds, (300, 3))
+    a, b = model_bvh.closest_point(P), oracle.closest_point(P)
+    # float32 trees: the distance within the stored vertices' rounding (1e-7 of the figure's 2 m), and
+    # exactly the flat SAH tree's answer (the same stored triangles)
+    np.testing.assert_allclose(a.distance, b.distance, rtol=0, atol=1e-6)
+    flat = st.build(figure, "bvh").closest_point(P)
+    np.testing.assert_array_equal(a.distance, flat.distance)
+    np.testing.assert_array_equal(a.prim, flat.prim)
+    assert model_bvh.info()["depth"] <= st.bvh._traverse.MAX_DEPTH

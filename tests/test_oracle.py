@@ -189,7 +189,7 @@ def test_broadcasting_and_shapes(structure):
 VARIANTS = [
     ("bvh", {"width": 2}), ("bvh", {"method": "median"}), ("bvh", {"max_leaf_size": 1}),
     ("bvh", {"max_depth": 3}), ("bvh", {"width": 2, "method": "median", "dtype": "float64"}),
-    ("bvh", {"volume": "sphere"}), ("bvh", {"volume": "obb", "width": 2}),
+    ("bvh", {"volume": "sphere"}), ("bvh", {"volume": "obb", "width": 2}), ("bvh", {"hierarchy": "model"}),
     ("kdtree", {"method": "median"}), ("kdtree", {"max_depth": 2}), ("kdtree", {"method": "median", "max_leaf_size": 1}),
     ("grid", {"mailbox": 0}), ("grid", {"resolution": 1}), ("grid", {"resolution": (7, 1, 3), "mailbox": 0}),
     ("nested_grid", {"max_depth": 1}), ("nested_grid", {"threshold": 2, "mailbox": 0}),
