@@ -113,7 +113,8 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     _config.set_threads(args.threads)
-    load = [os.getloadavg()[0]]
+    st.build(st.demo_scene("figure", subdivisions=0), "bvh", hierarchy="model", volume=("sphere", "obb"))  # warm-up:
+    load = [os.getloadavg()[0]]  # the first build of a process loads the compiled kernels
     results = []
     for name, scene in scenes(args, out):
         trees, rows = {}, []
