@@ -87,6 +87,8 @@ class BVH(Accelerator):
     }
     #: Where the model's nodes are (:class:`spacetrees.bvh._model.ModelTree`) for ``hierarchy="model"``.
     model = None
+    #: ``(levels, model_kind)`` of a tree mixing volume kinds (:mod:`._mixed`), else ``None``.
+    _mix = None
     Layout = BVHLayout
     kernels = _traverse
 
