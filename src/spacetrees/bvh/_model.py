@@ -161,7 +161,9 @@ def build(scene, ids, lo, hi, width, sah_subtree):
                 return n, kids
             n = kids[0]
 
-    rows_box, rows_ref = [], []
+    chunks_box, chunks_ref = [], []  # rows in blocks: one per model row, one per SAH subtree
+    single = {}  # model row -> its (box, ref) arrays, filled in by fill()
+    n_rows = [0]
     order = np.empty(len(ids), np.int64)
     cursor = [0]
     kept = {}  # file node -> kept index
@@ -169,14 +171,17 @@ def build(scene, ids, lo, hi, width, sah_subtree):
     model_rows, groups = [], [0]
 
     def new_row():
-        box = np.empty((width, 6))
-        box[:, :3] = np.inf
-        box[:, 3:] = -np.inf
-        ref = np.zeros((width, 2), np.int64)
-        ref[:, 1] = 1  # an unreachable one-triangle leaf, as the flat build leaves unused slots
-        rows_box.append(box)
-        rows_ref.append(ref)
-        return len(rows_box) - 1
+        box = np.empty((1, width, 6))
+        box[..., :3] = np.inf
+        box[..., 3:] = -np.inf
+        ref = np.zeros((1, width, 2), np.int64)
+        ref[..., 1] = 1  # an unreachable one-triangle leaf, as the flat build leaves unused slots
+        chunks_box.append(box)
+        chunks_ref.append(ref)
+        r = n_rows[0]
+        n_rows[0] += 1
+        single[r] = (box[0], ref[0])
+        return r
 
     def own_slot(n, depth):
         S = own_idx[n]
@@ -191,15 +196,13 @@ def build(scene, ids, lo, hi, width, sah_subtree):
         if meta[0, 1] > 0:  # one leaf
             return bounds[0], a, len(S)
         boxes, refs = _build.collapse(bounds, meta, width)
-        base = len(rows_box)
-        for j in range(len(boxes)):
-            r = new_row()
-            used = boxes[j, :, 0] <= boxes[j, :, 3]
-            rows_box[r][:] = boxes[j]
-            ref = refs[j].copy()
-            ref[used & (ref[:, 1] > 0), 0] += a
-            ref[used & (ref[:, 1] == 0), 0] += base
-            rows_ref[r][:] = ref
+        base = n_rows[0]
+        used = boxes[..., 0] <= boxes[..., 3]
+        refs = refs.copy()
+        refs[..., 0] += np.where(used & (refs[..., 1] > 0), a, np.where(used & (refs[..., 1] == 0), base, 0))
+        chunks_box.append(boxes)
+        chunks_ref.append(refs)
+        n_rows[0] += len(boxes)
         return bounds[0], base, 0
 
     def node_slot(n, par, depth):
@@ -252,8 +255,8 @@ def build(scene, ids, lo, hi, width, sah_subtree):
                 groups[0] += 1
                 fill(idx, g, me, depth + 1)
                 box = _box_of(lo, hi, order[a:cursor[0]])
-            rows_box[r][s] = box
-            rows_ref[r][s] = (idx, cnt)
+            single[r][0][s] = box
+            single[r][1][s] = (idx, cnt)
 
     sub_box = {}
     for i in range(k - 1, -1, -1):  # subtree boxes, children first
@@ -275,10 +278,10 @@ def build(scene, ids, lo, hi, width, sah_subtree):
     box, idx, cnt, top = node_slot(roots[0], -1, 0)
     if cnt > 0:  # the whole scene is one leaf: one row holding it, as the flat build does
         r = new_row()
-        rows_box[r][0] = box
-        rows_ref[r][0] = (idx, cnt)
-    boxes = np.stack(rows_box)
-    refs = np.stack(rows_ref)
+        single[r][0][0] = box
+        single[r][1][0] = (idx, cnt)
+    boxes = np.concatenate(chunks_box)
+    refs = np.concatenate(chunks_ref)
     rec["volume"][top] = WIDTH * len(boxes)
     model = ModelTree(rec["names"], *(np.array(rec[f], np.int64) for f in
                                       ("node", "parent", "volume", "row", "own", "first", "count")),
