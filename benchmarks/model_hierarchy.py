@@ -4,7 +4,7 @@
 
 Scenes: the articulated human figure (``demo_scene("figure")``, 15 parts in a 5-level node graph)
 written to ``OUT/figure.glb`` and read back; ``cornell_box.obj`` (8 OBJ groups); ``kitchen.ply`` with
-its 2,400 connected components as the objects (the file itself is one merged mesh, so this is a flat
+its 3,729 connected components as the objects (1,551 hold non-degenerate triangles) (the file itself is one merged mesh, so this is a flat
 hierarchy of objects recovered from it, not the artist's). For each scene and configuration: build
 time, the SAH cost of the tree as traversed (``info()["sah_cost_wide"]``, the same formula for every
 tree), node visits ``n`` and triangle tests ``m`` per ray, closest-hit kernel time per ray (the

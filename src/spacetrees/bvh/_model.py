@@ -220,13 +220,11 @@ def build(scene, ids, lo, hi, width, sah_subtree):
         model_rows.append(r)
         parts = ([("own", n)] if len(own_idx[n]) else []) + [("node", c) for c in kids]
         fill(r, parts, me, depth + 1)
-        return _box_of(lo, hi, order[rec["first"][me]:cursor[0]]), r, 0, me
+        return sub_box[n], r, 0, me
 
     def part_box(p):
         kind, n = p
-        if kind == "own":
-            return _box_of(lo, hi, own_idx[n])
-        return sub_box[n]
+        return own_box[n] if kind == "own" else sub_box[n]
 
     def fill(r, parts, me, depth):
         if len(parts) <= width:
@@ -249,20 +247,22 @@ def build(scene, ids, lo, hi, width, sah_subtree):
                 box, idx, cnt, child = node_slot(g[0][1], me, depth)
                 rec["volume"][child] = WIDTH * r + s
             else:
-                a = cursor[0]
                 idx, cnt = new_row(), 0
                 model_rows.append(idx)
                 groups[0] += 1
                 fill(idx, g, me, depth + 1)
-                box = _box_of(lo, hi, order[a:cursor[0]])
+                b = np.stack([part_box(p) for p in g])  # the parts' boxes are exact: so is their union
+                box = np.concatenate([b[:, :3].min(axis=0), b[:, 3:].max(axis=0)])
             single[r][0][s] = box
             single[r][1][s] = (idx, cnt)
 
-    sub_box = {}
+    sub_box, own_box = {}, {}
     for i in range(k - 1, -1, -1):  # subtree boxes, children first
         if total[i] == 0:
             continue
-        parts = [_box_of(lo, hi, own_idx[i])] if len(own_idx[i]) else []
+        if len(own_idx[i]):
+            own_box[i] = _box_of(lo, hi, own_idx[i])
+        parts = [own_box[i]] if len(own_idx[i]) else []
         parts += [sub_box[c] for c in children[i] if total[c] > 0]
         b = np.stack(parts)
         sub_box[i] = np.concatenate([b[:, :3].min(axis=0), b[:, 3:].max(axis=0)])
