@@ -4,14 +4,15 @@
 
 Scenes: the articulated human figure (``demo_scene("figure")``, 15 parts in a 5-level node graph)
 written to ``OUT/figure.glb`` and read back; ``cornell_box.obj`` (8 OBJ groups); ``kitchen.ply`` with
-its 3,729 connected components as the objects (1,551 hold non-degenerate triangles) (the file itself is one merged mesh, so this is a flat
-hierarchy of objects recovered from it, not the artist's). For each scene and configuration: build
-time, the SAH cost of the tree as traversed (``info()["sah_cost_wide"]``, the same formula for every
-tree), node visits ``n`` and triangle tests ``m`` per ray, closest-hit kernel time per ray (the
-compiled walk alone; configurations alternated in each of ``--repeats`` rounds, medians) on camera
-rays and random rays, the predicted cost
-``n*B + m*I`` with ``B, I`` fitted (``spacetrees.bench.model``) over the box trees' rows of the run,
-and whether every ray hit the same triangle as the flat SAH tree. Writes ``model_hierarchy.json``.
+its 3,729 connected components as the objects (1,551 hold non-degenerate triangles; the file is one
+merged mesh, so this is a flat hierarchy of objects recovered from it, not the artist's). For each
+scene and configuration: build time (volume fits included), the SAH cost of the tree as traversed
+(``info()["sah_cost_wide"]``, the same formula for every tree), volume tests ``n`` and triangle tests
+``m`` per ray and ``n + m`` (the cost ``n*B + m*I`` in the SAH's units), the closest-hit kernel's
+time per ray (the compiled walk alone; configurations alternated in each of ``--repeats`` rounds,
+medians) on camera rays and random rays, and whether every ray hit the same triangle at the same ``t``
+as the flat SAH tree. ``B, I`` fitted over the box trees' rows (``spacetrees.bench.model``) go to the
+JSON. Writes ``OUT/model_hierarchy.json``.
 """
 
 from __future__ import annotations
