@@ -70,6 +70,47 @@ def _median_time(fn, repeats):
     return float(np.median(ts))
 
 
+def _per_call_ns(fn, n=10000, rounds=7):
+    """Median over ``rounds`` of the mean time of ``n`` back-to-back calls (ns)."""
+    fn()
+    out = []
+    for _ in range(rounds):
+        t0 = time.perf_counter_ns()
+        for _ in range(n):
+            fn()
+        out.append((time.perf_counter_ns() - t0) / n)
+    return float(np.median(out))
+
+
+def stages(A, B, oa, ob, poses, n=10000):
+    """Where the time of one ``collide(..., contacts="first")`` goes: the same call cut into stages,
+    10k calls each, against fcl's bare call, per pose (printed)."""
+    import fcl
+
+    import importlib
+
+    C = importlib.import_module("spacetrees.collide")  # the module (st.collide is the function)
+
+    ep = C._entry_point("first_b")
+    ba, bb = C._packed(A, "a")[1], C._packed(B, "b")[1]
+    thin = st.Collider(A, B)
+    import numba
+
+    # the cheapest compiled call with the same arguments: the floor of any kernel called from Python
+    floor = numba.njit(lambda a, b, p: a[0] + b[0] + p[0, 0]).compile(C._SIGS["first_b"])
+    print(f"stages (ns per call, mean of {n}, median of 7; load {os.getloadavg()}):")
+    print(f"  {'pose':22s} {'empty':>7s} {'floor':>7s} {'kernel':>7s} {'Collider':>8s} {'collide':>8s} {'fcl':>7s}")
+    for name, c in poses.items():
+        pose = np.eye(4)
+        pose[:3, 3] = c
+        ob.setTransform(fcl.Transform(pose[:3, :3], pose[:3, 3]))
+        req, res = fcl.CollisionRequest, fcl.CollisionResult
+        r = [_per_call_ns(lambda: None, n), _per_call_ns(lambda: floor(ba, bb, pose), n), _per_call_ns(lambda: ep(ba, bb, pose), n),
+             _per_call_ns(lambda: thin(pose), n), _per_call_ns(lambda: st.collide(A, B, pose_b=pose), n),
+             _per_call_ns(lambda: fcl.collide(oa, ob, req(), res()), n)]
+        print(f"  {name:22s} " + " ".join(f"{x:7.0f}" for x in r), flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small meshes, few poses")
@@ -77,6 +118,7 @@ def main(argv=None):
     ap.add_argument("--poses", type=int, default=10000)
     ap.add_argument("--volume", default="obb")
     ap.add_argument("--out", default="bench-results")
+    ap.add_argument("--stages", action="store_true", help="only the per-stage cost of one first-contact call")
     args = ap.parse_args(argv)
     import fcl
 
@@ -93,10 +135,11 @@ def main(argv=None):
     oa = fcl.CollisionObject(ma, fcl.Transform())
     ob = fcl.CollisionObject(mb, fcl.Transform())
     print(f"build: spacetrees {t_build:.2f} s (both), fcl {t_fcl_build:.2f} s (both)")
-    st._config.set_threads(1) if hasattr(st, "_config") else None
     from spacetrees import _config
 
     _config.set_threads(1)
+    if args.stages:
+        return stages(A, B, oa, ob, POSES)
     rows = []
     for name, c in POSES.items():
         pose = np.eye(4)
@@ -106,6 +149,8 @@ def main(argv=None):
         st.collide(A, B, pose_b=pose)
         st.collide(A, B, pose_b=pose, contacts="all")
         st.distance(A, B, pose_b=pose)
+        thin = st.Collider(A, B)  # the prepared pair: calling it with b's pose is the thin path
+        thin(pose)
 
         def f_first():
             return fcl.collide(oa, ob, fcl.CollisionRequest(), fcl.CollisionResult())
@@ -127,10 +172,11 @@ def main(argv=None):
             return res
 
         rep_fast = max(args.repeats, 200)
-        t = {k: [] for k in ("first", "fcl_first", "fcl_first_set", "all", "fcl_all", "dist", "fcl_dist")}
+        t = {k: [] for k in ("first", "collider", "fcl_first", "fcl_first_set", "all", "fcl_all", "dist", "fcl_dist")}
         for _ in range(args.repeats):  # alternate us and fcl
             t["first"].append(_median_time(lambda: st.collide(A, B, pose_b=pose), rep_fast))
             t["fcl_first"].append(_median_time(f_first, rep_fast))
+            t["collider"].append(_median_time(lambda: thin(pose), rep_fast))
             t["fcl_first_set"].append(_median_time(f_first_set, rep_fast))
             t["all"].append(_median_time(lambda: st.collide(A, B, pose_b=pose, contacts="all"), 3))
             t["fcl_all"].append(_median_time(f_all, 3))
@@ -159,12 +205,14 @@ def main(argv=None):
                "brute_seconds": t_brute + t_bd, **{f"t_{k}": v for k, v in t.items()}}
         row["ratio_first"] = t["first"] / t["fcl_first"]
         row["ratio_first_set"] = t["first"] / t["fcl_first_set"]
+        row["ratio_collider"] = t["collider"] / t["fcl_first"]
+        assert thin(pose).hit == ours_first.hit
         row["ratio_all"] = t["all"] / t["fcl_all"]
         row["ratio_dist"] = t["dist"] / t["fcl_dist"]
         rows.append(row)
         print(f"{name:22s} hit {row['hit']}/{row['fcl_hit']} first {t['first']*1e6:8.1f} us vs fcl "
               f"{t['fcl_first']*1e6:8.1f} ({t['fcl_first_set']*1e6:.1f} with setTransform) = {row['ratio_first']:.2f}x"
-              f" ({row['ratio_first_set']:.2f}x) | all {len(ours_all)} pairs (brute {len(brute)}, equal {same_brute}; "
+              f" ({row['ratio_first_set']:.2f}x); Collider {t['collider']*1e6:.1f} us = {row['ratio_collider']:.2f}x | all {len(ours_all)} pairs (brute {len(brute)}, equal {same_brute}; "
               f"fcl {len(fcl_pairs)}) {t['all']*1e3:.2f} ms vs {t['fcl_all']*1e3:.2f} = {row['ratio_all']:.2f}x | "
               f"dist {d.distance:.12f} (true {true_gap:.12f}, fcl {fd.min_distance:.12f}) {t['dist']*1e3:.3f} ms vs "
               f"{t['fcl_dist']*1e3:.3f} = {row['ratio_dist']:.2f}x", flush=True)

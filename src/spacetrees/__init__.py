@@ -24,7 +24,7 @@ from .accel import (
 )
 from ._dask import client as dask_client, ship, transfers
 from .bsp import BSPTree
-from .collide import Collision, Distance, collide, collide_many, distance, self_collide
+from .collide import Collider, Collision, Distance, collide, collide_many, distance, self_collide
 from .camera import Camera
 from .demo import demo_scene, demo_scenes
 from .render import default_lights, render
@@ -34,7 +34,8 @@ from .painter import paint
 __version__ = "0.1.0"
 
 __all__ = [
-    "Accelerator", "AllHits", "BSPTree", "Camera", "ClosestPoints", "Collision", "Distance", "FrustumStats", "Hits",
+    "Accelerator", "AllHits", "BSPTree", "Camera", "ClosestPoints", "Collider", "Collision", "Distance", "FrustumStats",
+    "Hits",
     "RAY_QUERIES", "RayStats", "RefitStats", "STRUCTURES", "Scene", "build", "collide", "collide_many", "dask_client",
     "default_lights", "demo_scene", "demo_scenes", "distance", "load", "load_structure", "paint", "render",
     "self_collide", "ship", "structure_class", "structures", "transfers", "__version__",

@@ -16,16 +16,18 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba import types
 
-from .._config import kernel, run_in_threads, set_threads
+from .._config import run_in_threads, set_threads
 from .._validate import as_float_array, check_choice
 from ..bvh import BVH
-from . import _traverse
+from . import _entry, _pack, _traverse
+from ._entry import RIGID_TOL
 
-#: Largest deviation of ``R^T R`` from the identity accepted in a rigid pose.
-RIGID_TOL = 1e-6
 _EYE = np.eye(4)
-_NO_FACES = np.zeros((0, 3), np.int64)
+_F8 = np.dtype(np.float64)
+_NO_PAIRS = np.zeros((0, 2), np.int64)
+_NO_PAIRS.flags.writeable = False  # shared by every empty result
 
 
 class Collision(NamedTuple):
@@ -37,7 +39,8 @@ class Collision(NamedTuple):
         Do the meshes meet?
     pairs : (k, 2) int64
         Intersecting triangles (scene index in ``a``, in ``b``): one pair for ``contacts="first"``,
-        every pair, sorted, for ``"all"``; ``(0, 2)`` when there is no contact.
+        every pair, sorted, for ``"all"``; ``(0, 2)`` when there is no contact (one shared, read-only
+        empty array).
     """
 
     hit: bool
@@ -63,86 +66,49 @@ class Distance(NamedTuple):
     pairs: np.ndarray
 
 
-@kernel
-def _rigid(P):
-    """0 when ``P`` is a finite 4x4 rigid transform, else 1."""
-    for i in range(4):
-        for j in range(4):
-            if not np.isfinite(P[i, j]):
-                return 1
-    if P[3, 0] != 0.0 or P[3, 1] != 0.0 or P[3, 2] != 0.0 or P[3, 3] != 1.0:
-        return 1
-    for i in range(3):
-        for j in range(3):
-            s = P[0, i] * P[0, j] + P[1, i] * P[1, j] + P[2, i] * P[2, j]
-            if abs(s - (1.0 if i == j else 0.0)) > RIGID_TOL:
-                return 1
-    det = (P[0, 0] * (P[1, 1] * P[2, 2] - P[1, 2] * P[2, 1]) - P[0, 1] * (P[1, 0] * P[2, 2] - P[1, 2] * P[2, 0])
-           + P[0, 2] * (P[1, 0] * P[2, 1] - P[1, 1] * P[2, 0]))
-    return 0 if det > 0.0 else 1
+_MISS = Collision(False, _NO_PAIRS)
+
+# ------------------------------------------------------------------ compiled entry points
+# The Python API calls the compiled functions through their entry points for one fixed signature
+# (trees as int64 buffers, poses as 2-D float64 arrays of any layout): no type dispatch per call, and
+# one specialisation of every kernel. Compiled (or loaded from Numba's cache) on first use.
+_BUF = types.Array(types.int64, 1, "C")
+_POSE = types.Array(types.float64, 2, "A")
+_SIGS = {"first_b": (_BUF, _BUF, _POSE), "first_ab": (_BUF, _BUF, _POSE, _POSE), "all_ab": (_BUF, _BUF, _POSE, _POSE),
+         "distance_ab": (_BUF, _BUF, _POSE, _POSE)}
+_EP = {}
 
 
-@kernel
-def _relative(pa, pb):
-    """``(code, R, t)``: ``b``'s pose in ``a``'s frame (``pa^-1 pb``); code 1/2 names a bad pose."""
-    R = np.empty((3, 3))
-    t = np.empty(3)
-    if _rigid(pa):
-        return 1, R, t
-    if _rigid(pb):
-        return 2, R, t
-    for i in range(3):
-        for j in range(3):
-            R[i, j] = pa[0, i] * pb[0, j] + pa[1, i] * pb[1, j] + pa[2, i] * pb[2, j]
-        t[i] = (pa[0, i] * (pb[0, 3] - pa[0, 3]) + pa[1, i] * (pb[1, 3] - pa[1, 3])
-                + pa[2, i] * (pb[2, 3] - pa[2, 3]))
-    return 0, R, t
+def _entry_point(name):
+    try:
+        return _EP[name]
+    except KeyError:
+        ep = _EP[name] = getattr(_entry, name).compile(_SIGS[name])
+        return ep
 
 
-@kernel
-def _collide(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, pa, pb, use_obb, first):
-    code, R, t = _relative(pa, pb)
-    if code:
-        return code, np.empty((0, 2), np.int64)
-    return 0, _traverse.collide_one(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t,
-                                    use_obb, first, _NO_FACES, False, True)
-
-
-@kernel
-def _distance(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, pa, pb, use_obb):
-    code, R, t = _relative(pa, pb)
-    x = np.zeros(3)
-    y = np.zeros(3)
-    if code:
-        return code, np.inf, x, y, -1, -1
-    d, p, q, i, j = _traverse.touching(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t,
-                                       use_obb)
-    if i < 0:  # apart: branch and bound
-        d, p, q, i, j = _traverse.distance_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b,
-                                                 ids_b, R, t, use_obb)
-    for k in range(3):  # back to the world
-        x[k] = pa[k, 0] * p[0] + pa[k, 1] * p[1] + pa[k, 2] * p[2] + pa[k, 3]
-        y[k] = pa[k, 0] * q[0] + pa[k, 1] * q[1] + pa[k, 2] * q[2] + pa[k, 3]
-    return 0, d, x, y, i, j
-
-
-def _tree(accel, name):
-    """The arrays a collision query reads from a BVH (cached on it while its layout is unchanged)."""
-    cached = accel.__dict__.get("_collide_cache") if isinstance(accel, BVH) else None
-    if cached is not None and cached[0][3] is accel.layout.tris and cached[0][0] is accel.volumes.vrefs:
-        return cached
+def _packed(accel, name):
+    """``(layout, buffer)`` of a tree: its :mod:`._pack` buffer, cached on it while its layout is unchanged."""
     if not isinstance(accel, BVH):
         raise TypeError(f"{name} must be a hierarchy from build(scene, 'bvh', volume=...), got {type(accel).__name__}")
-    V, L = accel.volumes, accel.layout
-    arrays = (V.vrefs, V.spheres, V.obbs, L.tris, L.prim_ids)
-    accel._collide_cache = (arrays, accel.options["volume"] != "sphere")
-    return accel._collide_cache
+    cached = accel.__dict__.get("_collide_pack")
+    L = accel.layout
+    if cached is not None and cached[0] is L:
+        return cached
+    if cached is not None and accel.options["volume"] == "aabb" and accel.__dict__.get("_volumes") is cached[2]:
+        accel._volumes = None  # refitted boxes: the collision volumes were fitted to the old layout
+    V = accel.volumes
+    buf = _pack.pack(V.vrefs, V.spheres, V.obbs, L.tris, L.prim_ids, accel.options["volume"] != "sphere",
+                     accel.scene.n_triangles)
+    accel._collide_pack = (L, buf, V)
+    return accel._collide_pack
 
 
 def _pose(pose, name):
+    """A pose as a 4x4 float64 array (``None``: the identity); rigidity is checked by the kernels."""
     if pose is None:
         return _EYE
-    if type(pose) is np.ndarray and pose.dtype == np.float64 and pose.shape == (4, 4):
+    if type(pose) is np.ndarray and pose.dtype is _F8 and pose.shape == (4, 4):
         return pose
     arr = as_float_array(pose, name, allow_nonfinite=True)  # NaN is refused with the rigidity check
     if arr.shape != (4, 4):
@@ -151,8 +117,94 @@ def _pose(pose, name):
 
 
 def _bad_pose(code):
-    name = "pose_a" if code == 1 else "pose_b"
+    name = "pose_a" if code == _entry.BAD_A else "pose_b"
     raise ValueError(f"{name} must be a finite rigid transform (orthonormal rotation with det +1, last row 0 0 0 1)")
+
+
+def _hit(code, n_b):
+    i, j = divmod(code, n_b)
+    pairs = np.empty((1, 2), np.int64)
+    pairs[0, 0] = i
+    pairs[0, 1] = j
+    return Collision(True, pairs)
+
+
+def _collide_checked(a, b, pose_a, pose_b, contacts):
+    """:func:`collide` with every argument checked (the path of first calls, odd inputs and errors)."""
+    A = _packed(a, "a")[1]
+    B = _packed(b, "b")[1]
+    check_choice("contacts", contacts, ("first", "all"))
+    pa = _pose(pose_a, "pose_a")
+    pb = _pose(pose_b, "pose_b")
+    if contacts == "first":
+        code = _entry_point("first_ab")(A, B, pa, pb)
+        if code >= 0:
+            return _hit(code, B[3])
+        pairs = None
+    else:
+        code, pairs = _entry_point("all_ab")(A, B, pa, pb)
+    if code < _entry.MISS:
+        _bad_pose(code)
+    return _MISS if pairs is None else Collision(True, pairs)
+
+
+class Collider:
+    """Two trees prepared for repeated collision queries: calling it with ``b``'s pose is the
+    thinnest path from Python to the walk (what a planner's inner loop wants).
+
+    ``Collider(a, b)(pose_b)`` answers as ``collide(a, b, pose_b=pose_b, contacts=contacts)``; the
+    trees' buffers are prepared once (and again after a tree is refitted or rebuilt).
+
+    Parameters
+    ----------
+    a, b : BVH
+        Hierarchies from ``build(scene, "bvh", volume=...)``.
+    contacts : {"first", "all"}
+
+    Examples
+    --------
+    >>> import numpy as np, spacetrees as st
+    >>> tet = st.Scene(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]), [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> a = st.build(tet, "bvh", volume="obb", dtype="float64")
+    >>> hits = st.Collider(a, a)
+    >>> far = np.eye(4); far[0, 3] = 5.0
+    >>> bool(hits(np.eye(4)).hit), bool(hits(far).hit)
+    (True, False)
+    """
+
+    __slots__ = ("a", "b", "contacts", "_la", "_lb", "_ba", "_bb", "_nb", "_first")
+
+    def __init__(self, a, b, contacts="first"):
+        self.a, self.b = a, b
+        self.contacts = check_choice("contacts", contacts, ("first", "all"))
+        self._first = _entry_point("first_b") if contacts == "first" else None
+        self._refresh()
+
+    def _refresh(self):
+        self._la, self._ba = _packed(self.a, "a")[:2]
+        self._lb, self._bb = _packed(self.b, "b")[:2]
+        self._nb = int(self._bb[3])
+
+    def __call__(self, pose_b=None, pose_a=None):
+        """:class:`Collision` of ``a`` (at ``pose_a``, default identity) and ``b`` at ``pose_b``."""
+        if self.a.layout is not self._la or self.b.layout is not self._lb:
+            self._refresh()
+        if pose_a is None and self._first is not None:
+            try:
+                fast = pose_b.ndim == 2 and pose_b.dtype is _F8
+            except AttributeError:
+                fast = False
+            if fast:
+                code = self._first(self._ba, self._bb, pose_b)
+                if code == -1:
+                    return _MISS
+                if code >= 0:
+                    return _hit(code, self._nb)
+        return _collide_checked(self.a, self.b, pose_a, pose_b, self.contacts)
+
+    def distance(self, pose_b=None, pose_a=None):
+        """:func:`distance` of the two trees."""
+        return distance(self.a, self.b, pose_a, pose_b)
 
 
 def collide(a, b, pose_a=None, pose_b=None, contacts="first"):
@@ -182,21 +234,16 @@ def collide(a, b, pose_a=None, pose_b=None, contacts="first"):
     >>> bool(hit.hit), hit.pairs.shape[1]
     (True, 2)
     """
-    A, obb_a = _tree(a, "a")
-    B, obb_b = _tree(b, "b")
-    first = contacts == "first"
-    if not first:
-        check_choice("contacts", contacts, ("first", "all"))
-    code, pairs = _traverse_call(A, B, _pose(pose_a, "pose_a"), _pose(pose_b, "pose_b"), obb_a and obb_b, first)
-    if code:
-        _bad_pose(code)
-    if not first and len(pairs) > 1:
-        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
-    return Collision(len(pairs) > 0, pairs)
-
-
-def _traverse_call(A, B, pa, pb, use_obb, first):
-    return _collide(A[0], A[1], A[2], A[3], A[4], B[0], B[1], B[2], B[3], B[4], pa, pb, use_obb, first)
+    ca = getattr(a, "_collide_pack", None)  # the thin path: trees seen before, a plain 4x4 pose of b
+    cb = getattr(b, "_collide_pack", None)
+    if pose_a is None and contacts == "first" and ca is not None and cb is not None and ca[0] is a.layout \
+            and cb[0] is b.layout and type(pose_b) is np.ndarray and pose_b.ndim == 2 and pose_b.dtype is _F8:
+        code = _entry_point("first_b")(ca[1], cb[1], pose_b)
+        if code == -1:
+            return _MISS
+        if code >= 0:
+            return _hit(code, cb[1][3])
+    return _collide_checked(a, b, pose_a, pose_b, contacts)
 
 
 def distance(a, b, pose_a=None, pose_b=None):
@@ -220,11 +267,10 @@ def distance(a, b, pose_a=None, pose_b=None):
     Distance
         ``.distance``, ``.point_a``, ``.point_b`` (world coordinates), ``.pairs`` ((1, 2) int64).
     """
-    A, obb_a = _tree(a, "a")
-    B, obb_b = _tree(b, "b")
-    code, d, x, y, i, j = _distance(A[0], A[1], A[2], A[3], A[4], B[0], B[1], B[2], B[3], B[4],
-                                    _pose(pose_a, "pose_a"), _pose(pose_b, "pose_b"), obb_a and obb_b)
-    if code:
+    A = _packed(a, "a")[1]
+    B = _packed(b, "b")[1]
+    code, d, x, y, i, j = _entry_point("distance_ab")(A, B, _pose(pose_a, "pose_a"), _pose(pose_b, "pose_b"))
+    if code < _entry.MISS:
         _bad_pose(code)
     pairs = np.array([[i, j]], np.int64) if i >= 0 else np.zeros((0, 2), np.int64)
     return Distance(float(d), x, y, pairs)
@@ -262,12 +308,12 @@ def collide_many(a, b, poses_b, pose_a=None, *, threads=None):
     -------
     (n,) bool
     """
-    A, obb_a = _tree(a, "a")
-    B, obb_b = _tree(b, "b")
+    A = _packed(a, "a")[1]
+    B = _packed(b, "b")[1]
     P = _poses(poses_b, "poses_b")
     pa = _pose(pose_a, "pose_a")
-    if _rigid(pa):
-        _bad_pose(1)
+    if _entry.rigid(pa):
+        _bad_pose(_entry.BAD_A)
     inv = np.eye(4)
     inv[:3, :3] = pa[:3, :3].T
     inv[:3, 3] = -pa[:3, :3].T @ pa[:3, 3]
@@ -277,10 +323,9 @@ def collide_many(a, b, poses_b, pose_a=None, *, threads=None):
     out = np.zeros(len(P), np.bool_)
     if threads is not None:  # checked as everywhere else; the poses run on that many Python threads
         set_threads(set_threads(threads))
-    use_obb = obb_a and obb_b
 
     def part(lo, hi):
-        _traverse.collide_poses(*A, *B, Rs, ts, use_obb, _NO_FACES, out, lo, hi)
+        _traverse.collide_poses(A, B, Rs, ts, out, lo, hi)
 
     run_in_threads(part, len(P), threads, min_rows=16)
     return out
@@ -300,45 +345,42 @@ def self_collide(a, contacts="all"):
     Collision
         ``.pairs`` ((k, 2) int64) with the smaller scene index first, sorted.
     """
-    A, use_obb = _tree(a, "a")
+    L, A, _ = _packed(a, "a")
     check_choice("contacts", contacts, ("first", "all"))
     faces = a.__dict__.get("_stored_faces")
-    if faces is None or len(faces) != len(A[4]):
-        faces = np.ascontiguousarray(np.asarray(a.scene.faces, np.int64)[A[4]])
-        a._stored_faces = faces
-    pairs = _traverse.collide_one(*A, *A, np.eye(3), np.zeros(3), use_obb, contacts == "first", faces, True, True)
-    if len(pairs) > 1:
-        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
-    return Collision(len(pairs) > 0, pairs)
+    if faces is None or faces[0] is not L:
+        faces = a._stored_faces = (L, np.ascontiguousarray(np.asarray(a.scene.faces, np.int64)[L.prim_ids]))
+    pairs = _entry.self_pairs(A, faces[1], contacts == "first")
+    return Collision(True, pairs) if len(pairs) else _MISS
 
 
 def brute_collide(a, b, pose_a=None, pose_b=None):
     """The oracle of ``collide(..., contacts="all")``: every triangle of ``a`` against every triangle
     of ``b`` whose box meets its box (a sweep over x, no hierarchy), the same exact test. Sorted pairs."""
-    A, _ = _tree(a, "a")
-    B, _ = _tree(b, "b")
+    A = _packed(a, "a")[1]
+    B = _packed(b, "b")[1]
     R, t = _rel_numpy(pose_a, pose_b)
-    counts = np.zeros(len(A[3]), np.int64)
+    counts = np.zeros(int(A[1]), np.int64)
     out = np.zeros((0, 2), np.int64)
-    _traverse.brute_pairs(A[3], A[4], B[3], B[4], R, t, counts, out, False)
+    _traverse.brute_pairs(A, B, R, t, counts, out, False)
     out = np.zeros((int(counts.sum()), 2), np.int64)
-    _traverse.brute_pairs(A[3], A[4], B[3], B[4], R, t, counts, out, True)
+    _traverse.brute_pairs(A, B, R, t, counts, out, True)
     return out[np.lexsort((out[:, 1], out[:, 0]))]
 
 
 def brute_distance(a, b, pose_a=None, pose_b=None, cutoff=np.inf):
     """The oracle of :func:`distance`: the smallest triangle/triangle distance over every pair whose
     boxes are within ``cutoff`` (every pair with the default), no hierarchy."""
-    A, _ = _tree(a, "a")
-    B, _ = _tree(b, "b")
+    A = _packed(a, "a")[1]
+    B = _packed(b, "b")[1]
     R, t = _rel_numpy(pose_a, pose_b)
-    out = np.empty(len(A[3]))
-    _traverse.brute_distance(A[3], B[3], R, t, float(cutoff), out)
+    out = np.empty(int(A[1]))
+    _traverse.brute_distance(A, B, R, t, float(cutoff), out)
     return float(out.min()) if len(out) else np.inf
 
 
 def _rel_numpy(pose_a, pose_b):
-    code, R, t = _relative(_pose(pose_a, "pose_a"), _pose(pose_b, "pose_b"))
+    code, R, t = _entry.relative(_pose(pose_a, "pose_a"), _pose(pose_b, "pose_b"))
     if code:
-        _bad_pose(code)
+        _bad_pose(-1 - code)
     return R, t

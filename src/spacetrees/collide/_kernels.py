@@ -1,8 +1,11 @@
 """Primitive tests of the collision and distance queries, on 3-tuples (no allocation in the loops).
 
-Everything here is inlined into the walks (as ordinary calls the collision walks ran 1.5-2x slower);
-the brute-force oracles and the one-off calls use the compiled-once wrappers ``tri_tri_call`` and
-``tri_tri_distance_call`` so that the big bodies are not compiled into every kernel.
+Compile time decides the decorators: Numba's IR inlining (``inline_kernel``) re-types the inlined
+body at every call site, so each big body here is compiled exactly once. The two triangle tests
+(:func:`tri_tri`, :func:`tri_tri_distance`) are ordinary kernels that every walk and oracle calls;
+only their hot inner helpers and the per-node-pair volume tests (one call site each) are inlined at
+the IR level; the tiny vector helpers are ordinary kernels that LLVM inlines (Numba links the
+callees into the caller's module before optimising it).
 
 * Triangle/triangle intersection: T. Moller, "A fast triangle-triangle intersection test", Journal
   of Graphics Tools 2(2), 1997 (interval overlap on the line of the two planes; coplanar triangles by
@@ -30,34 +33,34 @@ TRI_EPS = 1e-13
 SAT_EPS = 1e-12
 
 
-@inline_kernel
+@kernel
 def sub(a, b):
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
-@inline_kernel
+@kernel
 def dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@inline_kernel
+@kernel
 def cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-@inline_kernel
+@kernel
 def axpy(a, s, b):
     """``a + s b``."""
     return (a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2])
 
 
-@inline_kernel
+@kernel
 def vertex(tris, j, k):
     """Vertex ``k`` of row ``j`` of a ``(m, 9)`` triangle array, as float64."""
     return (np.float64(tris[j, 3 * k]), np.float64(tris[j, 3 * k + 1]), np.float64(tris[j, 3 * k + 2]))
 
 
-@inline_kernel
+@kernel
 def transform(R, t, p):
     """``R p + t`` for a ``(3, 3)`` rotation and ``(3,)`` translation."""
     return (R[0, 0] * p[0] + R[0, 1] * p[1] + R[0, 2] * p[2] + t[0],
@@ -66,12 +69,12 @@ def transform(R, t, p):
 
 
 # ---------------------------------------------------------------- triangle / triangle intersection
-@inline_kernel
+@kernel
 def _orient2(ax, ay, bx, by, cx, cy):
     return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
 
 
-@inline_kernel
+@kernel
 def _seg2(p1x, p1y, p2x, p2y, q1x, q1y, q2x, q2y):
     """Do two closed 2-D segments meet?"""
     o1 = _orient2(p1x, p1y, p2x, p2y, q1x, q1y)
@@ -84,7 +87,7 @@ def _seg2(p1x, p1y, p2x, p2y, q1x, q1y, q2x, q2y):
     return ((o1 <= 0.0 <= o2) or (o2 <= 0.0 <= o1)) and ((o3 <= 0.0 <= o4) or (o4 <= 0.0 <= o3))
 
 
-@inline_kernel
+@kernel
 def _in_tri2(px, py, ax, ay, bx, by, cx, cy):
     d1 = _orient2(ax, ay, bx, by, px, py)
     d2 = _orient2(bx, by, cx, cy, px, py)
@@ -94,7 +97,7 @@ def _in_tri2(px, py, ax, ay, bx, by, cx, cy):
     return not (neg and pos)
 
 
-@inline_kernel
+@kernel
 def _coplanar(n, v0, v1, v2, u0, u1, u2):
     """Moller's coplanar case: project on the plane where ``n`` is largest, then edge/edge and
     vertex-in-triangle tests."""
@@ -171,7 +174,7 @@ def _plane_dists(n, p, a, b, c):
     return da, db, dc
 
 
-@inline_kernel
+@kernel
 def tri_tri(v0, v1, v2, u0, u1, u2):
     """Do two triangles (closed sets) meet? Moller (1997)."""
     n1 = cross(sub(v1, v0), sub(v2, v0))
@@ -200,7 +203,7 @@ def tri_tri(v0, v1, v2, u0, u1, u2):
 
 
 # ---------------------------------------------------------------- distances
-@inline_kernel
+@kernel
 def _clamp01(x):
     return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
 
@@ -257,7 +260,7 @@ def point_face(p, a, b, c):
     return np.inf, p
 
 
-@inline_kernel
+@kernel
 def _edge_cross(p, q, a, b, c):
     """Where segment ``pq`` crosses triangle ``abc`` (``found``, point)."""
     n = cross(sub(b, a), sub(c, a))
@@ -273,7 +276,7 @@ def _edge_cross(p, q, a, b, c):
     return ok, x
 
 
-@inline_kernel
+@kernel
 def tri_tri_distance(v0, v1, v2, u0, u1, u2):
     """Distance of two triangles and a closest pair of points ``(d, pa, pb)``; 0 (and a point of
     the intersection) when they meet."""
@@ -419,13 +422,33 @@ def sphere_gap(spheres_a, va, spheres_b, vb, R, t):
     return np.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-12) - spheres_a[va, 3] - spheres_b[vb, 3]
 
 
-@kernel
-def tri_tri_call(v0, v1, v2, u0, u1, u2):
-    """:func:`tri_tri`, compiled once (for the oracles)."""
-    return tri_tri(v0, v1, v2, u0, u1, u2)
-
-
-@kernel
-def tri_tri_distance_call(v0, v1, v2, u0, u1, u2):
-    """:func:`tri_tri_distance`, compiled once (for the oracles and one-off calls)."""
-    return tri_tri_distance(v0, v1, v2, u0, u1, u2)
+@inline_kernel
+def sphere_box_gap(spheres_a, va, obbs_a, spheres_b, vb, obbs_b, R, t):
+    """Lower bound of the distance between volumes ``va`` of ``a`` and ``vb`` of ``b``: the larger of
+    the gaps between ``b``'s sphere and ``a``'s box and between ``a``'s sphere and ``b``'s box (a
+    sphere against a box is exact: the distance from its centre to the box, less its radius).
+    Negative when both pairs overlap. Far tighter than box/box or sphere/sphere where one volume is
+    round and the other flat (a ball in a torus's hole, a ball beside a tube)."""
+    # b's sphere centre in a's box frame
+    c = transform(R, t, (spheres_b[vb, 0], spheres_b[vb, 1], spheres_b[vb, 2]))
+    d = (c[0] - obbs_a[va, 0], c[1] - obbs_a[va, 1], c[2] - obbs_a[va, 2])
+    s = 0.0
+    for i in range(3):
+        x = abs(d[0] * obbs_a[va, 3 + 3 * i] + d[1] * obbs_a[va, 4 + 3 * i] + d[2] * obbs_a[va, 5 + 3 * i]) \
+            - obbs_a[va, 12 + i]
+        if x > 0.0:
+            s += x * x
+    g1 = np.sqrt(s) * (1.0 - 1e-12) - spheres_b[vb, 3]
+    # a's sphere centre in b's box frame: R^T (c_a - t) - centre_b
+    e = (spheres_a[va, 0] - t[0], spheres_a[va, 1] - t[1], spheres_a[va, 2] - t[2])
+    q = (R[0, 0] * e[0] + R[1, 0] * e[1] + R[2, 0] * e[2] - obbs_b[vb, 0],
+         R[0, 1] * e[0] + R[1, 1] * e[1] + R[2, 1] * e[2] - obbs_b[vb, 1],
+         R[0, 2] * e[0] + R[1, 2] * e[1] + R[2, 2] * e[2] - obbs_b[vb, 2])
+    s = 0.0
+    for j in range(3):
+        x = abs(q[0] * obbs_b[vb, 3 + 3 * j] + q[1] * obbs_b[vb, 4 + 3 * j] + q[2] * obbs_b[vb, 5 + 3 * j]) \
+            - obbs_b[vb, 12 + j]
+        if x > 0.0:
+            s += x * x
+    g2 = np.sqrt(s) * (1.0 - 1e-12) - spheres_a[va, 3]
+    return max(g1, g2)

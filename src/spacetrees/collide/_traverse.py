@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._config import kernel
-from ._kernels import (obb_disjoint, obb_gap, sphere_gap, transform, tri_tri, tri_tri_call, tri_tri_distance,
-                       tri_tri_distance_call, vertex)
+from ._kernels import obb_disjoint, obb_gap, sphere_box_gap, sphere_gap, transform, tri_tri, tri_tri_distance, vertex
+from ._pack import unpack
 
 #: Initial stack entries (grown on demand) and pair-buffer rows.
 STACK0 = 256
@@ -49,6 +49,8 @@ def _overlap(sph_a, obb_a, va, sph_b, obb_b, vb, R, t, use_obb):
     if sphere_gap(sph_a, va, sph_b, vb, R, t) > 0.0:
         return False
     if use_obb:
+        if sphere_box_gap(sph_a, va, obb_a, sph_b, vb, obb_b, R, t) > 0.0:
+            return False
         return not obb_disjoint(obb_a, va, obb_b, vb, R, t)
     return True
 
@@ -171,11 +173,14 @@ def collide_one(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tri
 
 
 @kernel
-def collide_poses(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, Rs, ts, use_obb, faces,
-                  out, lo, hi):
+def collide_poses(buf_a, buf_b, Rs, ts, out, lo, hi):
     """``out[k]`` for ``lo <= k < hi``: does ``b`` at pose ``(Rs[k], ts[k])`` (in ``a``'s frame) meet
-    ``a``? Serial and ``nogil``: callers run ranges of poses on several threads
-    (:func:`spacetrees._config.run_in_threads`), one set of stacks per range."""
+    ``a``? (Trees as :mod:`._pack` buffers.) Serial and ``nogil``: callers run ranges of poses on
+    several threads (:func:`spacetrees._config.run_in_threads`), one set of stacks per range."""
+    vrefs_a, sph_a, obb_a, tris_a, ids_a = unpack(buf_a)
+    vrefs_b, sph_b, obb_b, tris_b, ids_b = unpack(buf_b)
+    use_obb = buf_a[2] != 0 and buf_b[2] != 0
+    faces = np.zeros((0, 3), np.int64)
     sa = np.empty(STACK0, np.int64)
     sb = np.empty(STACK0, np.int64)
     sl = np.empty(STACK0)
@@ -198,7 +203,7 @@ def touching(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b
         return np.inf, pa, pb, -1, -1
     ia = pairs[0, 0]
     ib = pairs[0, 1]
-    d, x, y = tri_tri_distance_call(vertex(tris_a, ia, 0), vertex(tris_a, ia, 1), vertex(tris_a, ia, 2),
+    d, x, y = tri_tri_distance(vertex(tris_a, ia, 0), vertex(tris_a, ia, 1), vertex(tris_a, ia, 2),
                                     transform(R, t, vertex(tris_b, ib, 0)), transform(R, t, vertex(tris_b, ib, 1)),
                                     transform(R, t, vertex(tris_b, ib, 2)))
     for q in range(3):
@@ -211,7 +216,7 @@ def touching(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b
 def _lower_bound(sph_a, obb_a, va, sph_b, obb_b, vb, R, t, use_obb):
     g = sphere_gap(sph_a, va, sph_b, vb, R, t)
     if use_obb:  # the face axes of flat boxes bound far tighter than spheres on curved surfaces
-        g = max(g, obb_gap(obb_a, va, obb_b, vb, R, t))
+        g = max(g, obb_gap(obb_a, va, obb_b, vb, R, t), sphere_box_gap(sph_a, va, obb_a, sph_b, vb, obb_b, R, t))
     return max(g, 0.0)
 
 
@@ -324,11 +329,13 @@ def _sweep_boxes(tris_b, R, t):
 
 
 @kernel
-def brute_pairs(tris_a, ids_a, tris_b, ids_b, R, t, counts, out, fill):
+def brute_pairs(buf_a, buf_b, R, t, counts, out, fill):
     """The oracle: every triangle of ``a`` against the triangles of ``b`` whose boxes meet its box
     (``b`` sorted by the low x of its boxes, so each triangle of ``a`` scans a window), exact tests.
     ``fill=False`` counts pairs per triangle of ``a`` into ``counts``; ``fill=True`` writes them to
-    ``out`` from ``offsets = cumsum(counts)``."""
+    ``out`` from ``offsets = cumsum(counts)``. (Trees as :mod:`._pack` buffers.)"""
+    _va, _sa, _oa, tris_a, ids_a = unpack(buf_a)
+    _vb, _sb, _ob, tris_b, ids_b = unpack(buf_b)
     m = tris_b.shape[0]
     lo, hi, order, sorted_lo, width = _sweep_boxes(tris_b, R, t)
     starts = np.zeros(tris_a.shape[0] + 1, np.int64)
@@ -356,7 +363,7 @@ def brute_pairs(tris_a, ids_a, tris_b, ids_b, R, t, counts, out, fill):
             u0 = transform(R, t, vertex(tris_b, j, 0))
             u1 = transform(R, t, vertex(tris_b, j, 1))
             u2 = transform(R, t, vertex(tris_b, j, 2))
-            if tri_tri_call(v0, v1, v2, u0, u1, u2):
+            if tri_tri(v0, v1, v2, u0, u1, u2):
                 if fill:
                     out[starts[i] + n, 0] = ids_a[i]
                     out[starts[i] + n, 1] = ids_b[j]
@@ -366,9 +373,11 @@ def brute_pairs(tris_a, ids_a, tris_b, ids_b, R, t, counts, out, fill):
 
 
 @kernel
-def brute_distance(tris_a, tris_b, R, t, cutoff, out):
+def brute_distance(buf_a, buf_b, R, t, cutoff, out):
     """The oracle of ``distance``: ``out[i]`` the smallest distance from triangle ``i`` of ``a`` to any
     triangle of ``b`` whose box is within ``cutoff`` of its box (``inf`` when none is)."""
+    tris_a = unpack(buf_a)[3]
+    tris_b = unpack(buf_b)[3]
     m = tris_b.shape[0]
     lo, hi, order, sorted_lo, width = _sweep_boxes(tris_b, R, t)
     for i in range(tris_a.shape[0]):
@@ -392,7 +401,7 @@ def brute_distance(tris_a, tris_b, R, t, cutoff, out):
             u0 = transform(R, t, vertex(tris_b, j, 0))
             u1 = transform(R, t, vertex(tris_b, j, 1))
             u2 = transform(R, t, vertex(tris_b, j, 2))
-            d, x, y = tri_tri_distance_call(v0, v1, v2, u0, u1, u2)
+            d, x, y = tri_tri_distance(v0, v1, v2, u0, u1, u2)
             if d < best:
                 best = d
         out[i] = best
