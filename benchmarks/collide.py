@@ -1,13 +1,16 @@
 """Collision and distance against python-fcl (BVHModel, OBBRSS) on the lecture's torus and sphere.
 
-    python benchmarks/collide.py [--quick] [--repeats 7] [--poses 10000] [--out bench-results]
+    python benchmarks/collide.py [--quick] [--repeats 7] [--poses 10000] [--out bench-results] [--stages]
 
 Scene: a torus of ~100k triangles (major radius 1, tube 0.3) and a sphere of ~100k triangles (radius
-0.5) at five poses of the sphere's centre. Per pose: ``collide`` first contact (single thread), every
+0.5) at five poses of the sphere's centre. Per pose: ``collide`` first contact (single thread; also
+through a prepared ``Collider(a, b)``, the thin path), every
 contact (checked pair for pair against the brute-force triangle/triangle oracle), ``distance``
 (checked against the brute-force gap), each against fcl on the same meshes in the same run, timings
 alternated and the median of ``--repeats`` taken; then ``collide_many`` over random poses near the
 torus (2 threads) against a loop of fcl calls (one thread), same answers. Writes ``collide.json``.
+``--stages`` prints only where the time of one first-contact call goes (a compiled call with the
+same arguments that does nothing, the entry point alone, ``Collider``, ``collide``, fcl), 10k calls each.
 """
 
 from __future__ import annotations
@@ -135,6 +138,13 @@ def main(argv=None):
     oa = fcl.CollisionObject(ma, fcl.Transform())
     ob = fcl.CollisionObject(mb, fcl.Transform())
     print(f"build: spacetrees {t_build:.2f} s (both), fcl {t_fcl_build:.2f} s (both)")
+    import importlib
+
+    C = importlib.import_module("spacetrees.collide")
+    t0 = time.perf_counter()
+    mb = [C._packed(T, "a")[1].nbytes / 1e6 for T in (A, B)]
+    print(f"query buffers (packed once per tree, cached): {mb[0]:.1f} MB + {mb[1]:.1f} MB in "
+          f"{time.perf_counter() - t0:.3f} s")
     from spacetrees import _config
 
     _config.set_threads(1)

@@ -1,4 +1,9 @@
-"""Collision, distance, batched poses and self-collision against brute force and python-fcl."""
+"""Collision, distance, batched poses and self-collision against brute force and python-fcl.
+
+The collision tests run in the default run (their kernels compile in ~40 s on one worker of the
+2-core VM, cold); the distance tests, which compile the distance walk and its oracle, and the float32
+trees (another build specialisation) are marked ``slow`` (``python -m pytest -q -m slow``).
+"""
 
 from __future__ import annotations
 
@@ -7,10 +12,6 @@ import pytest
 
 import spacetrees as st
 from spacetrees.collide import brute_collide, brute_distance
-
-#: The collision walks take minutes to compile on 2 cores: run with ``python -m pytest -q -m slow``
-#: (the default run, and CI, leave them out to stay within ten minutes).
-pytestmark = pytest.mark.slow
 
 
 def _torus(R=1.0, r=0.3, nu=28, nv=14):
@@ -100,6 +101,7 @@ def test_all_contacts_equal_brute_force_for_every_volume(trees, poses):
     assert 10 < hits < len(poses)  # both outcomes are exercised
 
 
+@pytest.mark.slow
 def test_pose_of_a_is_relative(trees, poses):
     a, b = trees["obb"]
     rng = np.random.default_rng(4)
@@ -122,6 +124,7 @@ def test_contacts_agree_with_fcl(scenes, trees, poses):
         assert set(map(tuple, st.collide(a, b, pose_b=P, contacts="all").pairs.tolist())) == theirs
 
 
+@pytest.mark.slow
 def test_distance_equals_brute_force_and_fcl(scenes, trees, poses):
     fcl, (oa, ob) = _fcl_objects(scenes)
     A, B = scenes
@@ -146,8 +149,14 @@ def test_distance_equals_brute_force_and_fcl(scenes, trees, poses):
                 assert abs((p - tri[0]) @ n) / np.linalg.norm(n) < 1e-9
             if ref == 0:
                 assert st.collide(a, b, pose_b=P).hit
+    a, b = trees["obb"]
+    assert st.Collider(a, b).distance(poses[2]).distance == st.distance(a, b, pose_b=poses[2]).distance
+    for bad in (np.diag([2.0, 1, 1, 1]), np.full((4, 4), np.nan), np.eye(3)):
+        with pytest.raises(ValueError, match="pose_a"):
+            st.distance(a, b, pose_a=bad)
 
 
+@pytest.mark.slow
 def test_triangle_distance_against_sampling():
     """tri/tri distance on random triangle pairs against a dense sampling of both triangles."""
     rng = np.random.default_rng(8)
@@ -225,7 +234,7 @@ def test_bad_input_names_the_argument(trees):
         with pytest.raises(ValueError, match="pose_b"):
             st.collide(a, b, pose_b=bad)
         with pytest.raises(ValueError, match="pose_a"):
-            st.distance(a, b, pose_a=bad)
+            st.collide(a, b, pose_a=bad, contacts="all")
         with pytest.raises(ValueError, match="poses_b"):
             st.collide_many(a, b, bad[None])
     with pytest.raises(ValueError, match="pose_b"):
@@ -238,3 +247,74 @@ def test_bad_input_names_the_argument(trees):
         st.collide(a, st.build(st.Scene(np.eye(3), [[0, 1, 2]]), "grid"))
     with pytest.raises(TypeError, match="pose_a"):
         st.collide(a, b, pose_a="identity")
+    col = st.Collider(a, b)
+    for bad in (scaled, nan, shear, mirror, np.eye(3), np.zeros((4, 4, 1))):
+        with pytest.raises(ValueError, match="pose_b"):
+            col(bad)
+    with pytest.raises(ValueError, match="pose_a"):
+        col(np.eye(4), scaled)
+    with pytest.raises(ValueError, match="contacts"):
+        st.Collider(a, b, contacts="some")
+    with pytest.raises(TypeError, match="b must be"):
+        st.Collider(a, st.build(st.Scene(np.eye(3), [[0, 1, 2]]), "grid"))
+
+
+def test_collider_answers_as_collide(trees, poses):
+    a, b = trees["obb"]
+    first, every = st.Collider(a, b), st.Collider(a, b, contacts="all")
+    for k, P in enumerate(poses):
+        ref = st.collide(a, b, pose_b=P, contacts="all")
+        got = first(P)
+        assert got.hit == ref.hit and got.pairs.shape == (int(ref.hit), 2) and got.pairs.dtype == np.int64
+        if got.hit:
+            assert tuple(got.pairs[0]) in set(map(tuple, ref.pairs.tolist()))
+        np.testing.assert_array_equal(every(P).pairs, ref.pairs)
+        if k >= len(CENTRES):  # random poses (the lecture's symmetric ones have exactly touching pairs)
+            Q = _pose(np.random.default_rng(5), (0.2, 0.1, -0.3))
+            np.testing.assert_array_equal(every(Q @ P, Q).pairs, ref.pairs)
+
+
+def test_any_pose_layout_and_dtype(trees, poses):
+    a, b = trees["obb"]
+    P = poses[0]  # shallow contact
+    strided = np.zeros((4, 8))
+    strided[:, ::2] = P
+    ref = st.collide(a, b, pose_b=P, contacts="all").pairs
+    assert len(ref)
+    col = st.Collider(a, b)
+    for Q in (np.asfortranarray(P), strided[:, ::2], P.astype(np.float32), P.tolist()):
+        assert st.collide(a, b, pose_b=Q).hit and col(Q).hit
+        np.testing.assert_array_equal(st.collide(a, b, pose_a=np.eye(4, dtype=np.float32), pose_b=Q,
+                                                 contacts="all").pairs, ref)
+    far = np.eye(4)
+    far[0, 3] = 5.0
+    miss = st.collide(a, b, pose_b=far)
+    assert not miss.hit and miss.pairs.shape == (0, 2) and miss.pairs.dtype == np.int64
+    assert not miss.pairs.flags.writeable  # one shared empty result
+    assert col(far) == miss and st.collide(a, b, pose_b=far, contacts="all").pairs.shape == (0, 2)
+
+
+@pytest.mark.slow
+def test_float32_trees_answer_on_their_rounded_triangles(scenes, poses):
+    T, S = scenes
+    a32 = st.build(T, "bvh", volume="obb", max_leaf_size=4)  # float32 storage
+    b32 = st.build(S, "bvh", volume="obb", max_leaf_size=2)
+    rounded = [st.Scene(np.asarray(s.vertices, np.float32).astype(np.float64), s.faces) for s in (T, S)]
+    a64 = st.build(rounded[0], "bvh", volume="obb", dtype="float64")
+    b64 = st.build(rounded[1], "bvh", volume="obb", dtype="float64")
+    for P in poses[:12]:
+        np.testing.assert_array_equal(st.collide(a32, b32, pose_b=P, contacts="all").pairs,
+                                      st.collide(a64, b64, pose_b=P, contacts="all").pairs)
+
+
+def test_refitted_box_tree_collides_where_it_moved(scenes):
+    T, S = scenes
+    a = st.build(T, "bvh", volume="aabb", dtype="float64")
+    b = st.build(S, "bvh", volume="aabb", dtype="float64")
+    col = st.Collider(a, b)
+    b.refit(np.asarray(S.vertices) + [5.0, 0.0, 0.0])
+    assert not st.collide(a, b).hit and not col().hit
+    b.refit(np.asarray(S.vertices) + [1.7, 0.0, 0.0])  # back into the tube: the volumes must follow
+    ref = brute_collide(a, b)
+    assert len(ref) and st.collide(a, b).hit and col().hit
+    np.testing.assert_array_equal(st.collide(a, b, contacts="all").pairs, ref)

@@ -74,8 +74,10 @@ _MISS = Collision(False, _NO_PAIRS)
 # one specialisation of every kernel. Compiled (or loaded from Numba's cache) on first use.
 _BUF = types.Array(types.int64, 1, "C")
 _POSE = types.Array(types.float64, 2, "A")
-_SIGS = {"first_b": (_BUF, _BUF, _POSE), "first_ab": (_BUF, _BUF, _POSE, _POSE), "all_ab": (_BUF, _BUF, _POSE, _POSE),
-         "distance_ab": (_BUF, _BUF, _POSE, _POSE)}
+_FACES = types.Array(types.int64, 2, "C")
+_SIGS = {"first_b": (_BUF, _BUF, _POSE), "query": (_BUF, _BUF, _POSE, _POSE, _FACES, types.int64),
+         "distance_ab": (_BUF, _BUF, _POSE, _POSE), "rigid": (_POSE,), "relative": (_POSE, _POSE)}
+_NO_FACES = np.zeros((0, 3), np.int64)
 _EP = {}
 
 
@@ -136,16 +138,18 @@ def _collide_checked(a, b, pose_a, pose_b, contacts):
     check_choice("contacts", contacts, ("first", "all"))
     pa = _pose(pose_a, "pose_a")
     pb = _pose(pose_b, "pose_b")
-    if contacts == "first":
-        code = _entry_point("first_ab")(A, B, pa, pb)
-        if code >= 0:
-            return _hit(code, B[3])
-        pairs = None
-    else:
-        code, pairs = _entry_point("all_ab")(A, B, pa, pb)
+    first = contacts == "first"
+    code, pairs = _entry_point("query")(A, B, pa, pb, _NO_FACES, _entry.FIRST if first else _entry.ALL)
+    if first and code >= 0:
+        return _hit(code, B[3])
     if code < _entry.MISS:
         _bad_pose(code)
-    return _MISS if pairs is None else Collision(True, pairs)
+    return _MISS if pairs is None else Collision(True, _sorted(pairs))
+
+
+def _sorted(pairs):
+    """Pairs sorted by the first column, then the second."""
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))] if len(pairs) > 1 else pairs
 
 
 class Collider:
@@ -312,7 +316,7 @@ def collide_many(a, b, poses_b, pose_a=None, *, threads=None):
     B = _packed(b, "b")[1]
     P = _poses(poses_b, "poses_b")
     pa = _pose(pose_a, "pose_a")
-    if _entry.rigid(pa):
+    if _entry_point("rigid")(pa):
         _bad_pose(_entry.BAD_A)
     inv = np.eye(4)
     inv[:3, :3] = pa[:3, :3].T
@@ -350,8 +354,12 @@ def self_collide(a, contacts="all"):
     faces = a.__dict__.get("_stored_faces")
     if faces is None or faces[0] is not L:
         faces = a._stored_faces = (L, np.ascontiguousarray(np.asarray(a.scene.faces, np.int64)[L.prim_ids]))
-    pairs = _entry.self_pairs(A, faces[1], contacts == "first")
-    return Collision(True, pairs) if len(pairs) else _MISS
+    first = contacts == "first"
+    code, pairs = _entry_point("query")(A, A, _EYE, _EYE, faces[1], _entry.SELF | (_entry.FIRST if first else 0))
+    if first and code >= 0:
+        i, j = divmod(code, A[3])
+        return Collision(True, np.array([[min(i, j), max(i, j)]], np.int64))
+    return _MISS if pairs is None else Collision(True, _sorted(pairs))
 
 
 def brute_collide(a, b, pose_a=None, pose_b=None):
@@ -360,11 +368,12 @@ def brute_collide(a, b, pose_a=None, pose_b=None):
     A = _packed(a, "a")[1]
     B = _packed(b, "b")[1]
     R, t = _rel_numpy(pose_a, pose_b)
+    sweep, order = _sweep(B, R, t)
     counts = np.zeros(int(A[1]), np.int64)
     out = np.zeros((0, 2), np.int64)
-    _traverse.brute_pairs(A, B, R, t, counts, out, False)
+    _traverse.brute_pairs(A, B, R, t, sweep, order, counts, out, False)
     out = np.zeros((int(counts.sum()), 2), np.int64)
-    _traverse.brute_pairs(A, B, R, t, counts, out, True)
+    _traverse.brute_pairs(A, B, R, t, sweep, order, counts, out, True)
     return out[np.lexsort((out[:, 1], out[:, 0]))]
 
 
@@ -374,13 +383,24 @@ def brute_distance(a, b, pose_a=None, pose_b=None, cutoff=np.inf):
     A = _packed(a, "a")[1]
     B = _packed(b, "b")[1]
     R, t = _rel_numpy(pose_a, pose_b)
+    sweep, order = _sweep(B, R, t)
     out = np.empty(int(A[1]))
-    _traverse.brute_distance(A, B, R, t, float(cutoff), out)
+    _traverse.brute_distance(A, B, R, t, sweep, order, float(cutoff), out)
     return float(out.min()) if len(out) else np.inf
 
 
+def _sweep(buf, R, t):
+    """Boxes ``(m, 6)`` of a tree's triangles placed by ``R, t``, padded so that they contain the
+    kernels' own transformed vertices (rounding differs), and their order by low x."""
+    tris = _pack.views(buf)[3].reshape(-1, 3, 3)
+    p = tris @ R.T + t
+    pad = 1e-12 * (1.0 + (np.abs(p).max() if p.size else 0.0))
+    sweep = np.ascontiguousarray(np.concatenate([p.min(axis=1) - pad, p.max(axis=1) + pad], axis=1))
+    return sweep, np.argsort(sweep[:, 0], kind="stable")
+
+
 def _rel_numpy(pose_a, pose_b):
-    code, R, t = _entry.relative(_pose(pose_a, "pose_a"), _pose(pose_b, "pose_b"))
+    code, R, t = _entry_point("relative")(_pose(pose_a, "pose_a"), _pose(pose_b, "pose_b"))
     if code:
         _bad_pose(-1 - code)
     return R, t

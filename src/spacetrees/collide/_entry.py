@@ -7,7 +7,7 @@ volumes before anything is allocated (the far-pose early-out) and then walks the
 reruns its full validation, which names the argument.
 
 Return codes: ``-1`` no contact, ``-2`` bad ``pose_a``, ``-3`` bad ``pose_b``; a contact found by
-:func:`first_b` / :func:`first_ab` is ``i n_b + j`` (scene triangles ``i`` of ``a``, ``j`` of ``b``,
+:func:`first_b` / :func:`query` is ``i n_b + j`` (scene triangles ``i`` of ``a``, ``j`` of ``b``,
 ``n_b`` the scene triangles of ``b``).
 """
 
@@ -22,6 +22,8 @@ from ._traverse import _overlap, collide_one, distance_trees, touching
 #: Largest deviation of ``R^T R`` from the identity accepted in a rigid pose.
 RIGID_TOL = 1e-6
 MISS, BAD_A, BAD_B = -1, -2, -3
+#: Modes of :func:`query` (bits: ``FIRST | SELF`` is the first self-intersection).
+ALL, FIRST, SELF = 0, 1, 2
 
 
 @kernel
@@ -88,7 +90,7 @@ def _first(buf_a, buf_b, R, t):
     if not _overlap(sph_a, obb_a, ra, sph_b, obb_b, rb, R, t, use_obb):
         return MISS
     pairs = collide_one(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t, use_obb,
-                        True, np.zeros((0, 3), np.int64), False, True)
+                        np.bool_(True), np.zeros((0, 3), np.int64), np.bool_(False), np.bool_(True))
     if len(pairs) == 0:
         return MISS
     return pairs[0, 0] * buf_b[3] + pairs[0, 1]
@@ -104,21 +106,24 @@ def first_b(buf_a, buf_b, pb):
 
 
 @kernel
-def first_ab(buf_a, buf_b, pa, pb):
-    """First contact, ``a`` at ``pa`` and ``b`` at ``pb``."""
-    code, R, t = relative(pa, pb)
-    if code:
-        return -1 - code
-    return _first(buf_a, buf_b, R, t)
+def query(buf_a, buf_b, pa, pb, faces, mode):
+    """One entry for the other collision queries: ``(code, pairs)``.
 
-
-@kernel
-def all_ab(buf_a, buf_b, pa, pb):
-    """Every contact: ``(code, pairs)``, pairs ``(k, 2)`` sorted by ``a``'s then ``b``'s scene
-    triangle, or ``None`` when there is none (no array to hand back)."""
-    code, R, t = relative(pa, pb)
-    if code:
-        return -1 - code, None
+    ``mode`` :data:`FIRST`: the first contact, as a code (see the module), pairs ``None``;
+    :data:`ALL`: every contact, pairs ``(k, 2)`` of scene triangles, unsorted (``None`` when there is
+    none: no array to hand back; the caller sorts, so no sort is compiled here); :data:`SELF`: self-collision of ``a`` (``b`` and the
+    poses are not read), triangles sharing a vertex (``faces``, per stored triangle) excluded, each
+    pair once with the smaller scene index first.
+    """
+    self_mode = (mode & SELF) != 0
+    first = (mode & FIRST) != 0
+    if self_mode:
+        R = np.eye(3)
+        t = np.zeros(3)
+    else:
+        code, R, t = relative(pa, pb)
+        if code:
+            return -1 - code, None
     vrefs_a, sph_a, obb_a, tris_a, ids_a = unpack(buf_a)
     vrefs_b, sph_b, obb_b, tris_b, ids_b = unpack(buf_b)
     use_obb = buf_a[2] != 0 and buf_b[2] != 0
@@ -126,39 +131,15 @@ def all_ab(buf_a, buf_b, pa, pb):
     rb = vrefs_b.shape[0] - 1
     if vrefs_a[ra, 1] < 0 or vrefs_b[rb, 1] < 0:
         return MISS, None
-    if not _overlap(sph_a, obb_a, ra, sph_b, obb_b, rb, R, t, use_obb):
+    if not self_mode and not _overlap(sph_a, obb_a, ra, sph_b, obb_b, rb, R, t, use_obb):
         return MISS, None
     pairs = collide_one(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t, use_obb,
-                        False, np.zeros((0, 3), np.int64), False, True)
-    n = len(pairs)
-    if n == 0:
+                        first, faces, self_mode, np.bool_(True))
+    if len(pairs) == 0:
         return MISS, None
-    return 0, sort_pairs(pairs, buf_b[3])
-
-
-@kernel
-def sort_pairs(pairs, n_b):
-    """``pairs`` sorted by the first column, then the second (as codes ``i n_b + j``)."""
-    codes = np.empty(len(pairs), np.int64)
-    for k in range(len(pairs)):
-        codes[k] = pairs[k, 0] * n_b + pairs[k, 1]
-    codes.sort()
-    out = np.empty((len(pairs), 2), np.int64)
-    for k in range(len(pairs)):
-        out[k, 0] = codes[k] // n_b
-        out[k, 1] = codes[k] - out[k, 0] * n_b
-    return out
-
-
-@kernel
-def self_pairs(buf, faces, first):
-    """Self-collision pairs (smaller scene index first, sorted), triangles sharing a vertex excluded."""
-    vrefs, sph, obb, tris, ids = unpack(buf)
-    R = np.eye(3)
-    t = np.zeros(3)
-    pairs = collide_one(vrefs, sph, obb, tris, ids, vrefs, sph, obb, tris, ids, R, t, buf[2] != 0, first, faces, True,
-                        True)
-    return sort_pairs(pairs, max(buf[3], 1))
+    if first:
+        return pairs[0, 0] * buf_b[3] + pairs[0, 1], None
+    return 0, pairs
 
 
 @kernel

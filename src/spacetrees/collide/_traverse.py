@@ -6,6 +6,10 @@ spheres and oriented boxes. ``b`` is placed in ``a``'s frame by ``R, t``. A pair
 pruned by its bounding spheres, then (``use_obb``) by the 15-axis separating axis test; the larger
 volume (by sphere radius) of a surviving pair is opened, the other kept; two leaves test their
 triangles exactly. Stacks are NumPy arrays that grow by doubling, so no tree depth overflows them.
+
+Flags are passed as run-time booleans (``np.bool_(True)``, never a bare ``True``): Numba compiles a
+separate specialisation of a callee for every literal argument, and the walk is the costliest thing
+here to compile, so every caller shares one.
 """
 
 from __future__ import annotations
@@ -185,9 +189,11 @@ def collide_poses(buf_a, buf_b, Rs, ts, out, lo, hi):
     sb = np.empty(STACK0, np.int64)
     sl = np.empty(STACK0)
     pairs = np.empty((1, 2), np.int64)
+    first = np.bool_(True)
+    self_mode = np.bool_(False)
     for k in range(lo, hi):
         m, pairs, sa, sb, sl = collide_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b,
-                                             ids_b, Rs[k], ts[k], use_obb, True, faces, False, sa, sb, sl, pairs)
+                                             ids_b, Rs[k], ts[k], use_obb, first, faces, self_mode, sa, sb, sl, pairs)
         out[k] = m > 0
 
 
@@ -196,7 +202,7 @@ def touching(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b
     """First intersecting pair, as :func:`distance_trees` returns it (distance 0 and a point of the
     intersection), or prim ``-1`` when the meshes are apart."""
     pairs = collide_one(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t, use_obb,
-                        True, np.zeros((0, 3), np.int64), False, False)
+                        np.bool_(True), np.zeros((0, 3), np.int64), np.bool_(False), np.bool_(False))
     pa = np.zeros(3)
     pb = np.zeros(3)
     if len(pairs) == 0:
@@ -306,38 +312,23 @@ def distance_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, 
 
 
 @kernel
-def _sweep_boxes(tris_b, R, t):
-    """Boxes of ``b``'s triangles placed by ``R, t``, their order by low x, the sorted low x and the
-    widest box in x (the window of a sweep over x)."""
-    m = tris_b.shape[0]
-    lo = np.empty((m, 3))
-    hi = np.empty((m, 3))
-    for j in range(m):
-        for k in range(3):
-            p = transform(R, t, vertex(tris_b, j, k))
-            for q in range(3):
-                if k == 0 or p[q] < lo[j, q]:
-                    lo[j, q] = p[q]
-                if k == 0 or p[q] > hi[j, q]:
-                    hi[j, q] = p[q]
-    order = np.argsort(lo[:, 0])
-    sorted_lo = lo[order, 0].copy()
-    width = 0.0
-    for j in range(m):
-        width = max(width, hi[j, 0] - lo[j, 0])
-    return lo, hi, order, sorted_lo, width
-
-
-@kernel
-def brute_pairs(buf_a, buf_b, R, t, counts, out, fill):
+def brute_pairs(buf_a, buf_b, R, t, sweep, order, counts, out, fill):
     """The oracle: every triangle of ``a`` against the triangles of ``b`` whose boxes meet its box
     (``b`` sorted by the low x of its boxes, so each triangle of ``a`` scans a window), exact tests.
+    ``sweep`` ``(m, 6)``: the boxes of ``b``'s triangles placed by ``R, t`` (padded, conservative),
+    ``order`` their order by low x (both from :func:`spacetrees.collide._sweep`: NumPy's sort, so
+    no sort is compiled here).
     ``fill=False`` counts pairs per triangle of ``a`` into ``counts``; ``fill=True`` writes them to
     ``out`` from ``offsets = cumsum(counts)``. (Trees as :mod:`._pack` buffers.)"""
     _va, _sa, _oa, tris_a, ids_a = unpack(buf_a)
     _vb, _sb, _ob, tris_b, ids_b = unpack(buf_b)
     m = tris_b.shape[0]
-    lo, hi, order, sorted_lo, width = _sweep_boxes(tris_b, R, t)
+    lo = sweep[:, 0:3]
+    hi = sweep[:, 3:6]
+    sorted_lo = sweep[order, 0]
+    width = 0.0
+    for j in range(m):
+        width = max(width, hi[j, 0] - lo[j, 0])
     starts = np.zeros(tris_a.shape[0] + 1, np.int64)
     if fill:
         for i in range(tris_a.shape[0]):
@@ -373,13 +364,18 @@ def brute_pairs(buf_a, buf_b, R, t, counts, out, fill):
 
 
 @kernel
-def brute_distance(buf_a, buf_b, R, t, cutoff, out):
+def brute_distance(buf_a, buf_b, R, t, sweep, order, cutoff, out):
     """The oracle of ``distance``: ``out[i]`` the smallest distance from triangle ``i`` of ``a`` to any
     triangle of ``b`` whose box is within ``cutoff`` of its box (``inf`` when none is)."""
     tris_a = unpack(buf_a)[3]
     tris_b = unpack(buf_b)[3]
     m = tris_b.shape[0]
-    lo, hi, order, sorted_lo, width = _sweep_boxes(tris_b, R, t)
+    lo = sweep[:, 0:3]
+    hi = sweep[:, 3:6]
+    sorted_lo = sweep[order, 0]
+    width = 0.0
+    for j in range(m):
+        width = max(width, hi[j, 0] - lo[j, 0])
     for i in range(tris_a.shape[0]):
         v0 = vertex(tris_a, i, 0)
         v1 = vertex(tris_a, i, 1)
