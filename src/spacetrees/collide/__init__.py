@@ -82,6 +82,7 @@ _EP = {}
 
 
 def _entry_point(name):
+    """The entry point of the :mod:`._entry` kernel ``name`` for its one signature (:data:`_SIGS`)."""
     try:
         return _EP[name]
     except KeyError:
@@ -90,7 +91,8 @@ def _entry_point(name):
 
 
 def _packed(accel, name):
-    """``(layout, buffer)`` of a tree: its :mod:`._pack` buffer, cached on it while its layout is unchanged."""
+    """``(layout, buffer, volumes)`` of a tree: its :mod:`._pack` buffer, cached on it while its
+    layout is unchanged (a refit or rebuild replaces the layout)."""
     if not isinstance(accel, BVH):
         raise TypeError(f"{name} must be a hierarchy from build(scene, 'bvh', volume=...), got {type(accel).__name__}")
     cached = accel.__dict__.get("_collide_pack")
@@ -176,12 +178,13 @@ class Collider:
     (True, False)
     """
 
-    __slots__ = ("a", "b", "contacts", "_la", "_lb", "_ba", "_bb", "_nb", "_first")
+    __slots__ = ("a", "b", "contacts", "_la", "_lb", "_ba", "_bb", "_nb", "_first", "_query")
 
     def __init__(self, a, b, contacts="first"):
         self.a, self.b = a, b
         self.contacts = check_choice("contacts", contacts, ("first", "all"))
         self._first = _entry_point("first_b") if contacts == "first" else None
+        self._query = _entry_point("query")
         self._refresh()
 
     def _refresh(self):
@@ -193,17 +196,23 @@ class Collider:
         """:class:`Collision` of ``a`` (at ``pose_a``, default identity) and ``b`` at ``pose_b``."""
         if self.a.layout is not self._la or self.b.layout is not self._lb:
             self._refresh()
-        if pose_a is None and self._first is not None:
+        if pose_a is None:
             try:
                 fast = pose_b.ndim == 2 and pose_b.dtype is _F8
             except AttributeError:
                 fast = False
-            if fast:
+            if fast and self._first is not None:
                 code = self._first(self._ba, self._bb, pose_b)
                 if code == -1:
                     return _MISS
                 if code >= 0:
                     return _hit(code, self._nb)
+            elif fast:
+                code, pairs = self._query(self._ba, self._bb, _EYE, pose_b, _NO_FACES, _entry.ALL)
+                if code == -1:
+                    return _MISS
+                if code == 0:
+                    return Collision(True, _sorted(pairs))
         return _collide_checked(self.a, self.b, pose_a, pose_b, self.contacts)
 
     def distance(self, pose_b=None, pose_a=None):
@@ -240,13 +249,20 @@ def collide(a, b, pose_a=None, pose_b=None, contacts="first"):
     """
     ca = getattr(a, "_collide_pack", None)  # the thin path: trees seen before, a plain 4x4 pose of b
     cb = getattr(b, "_collide_pack", None)
-    if pose_a is None and contacts == "first" and ca is not None and cb is not None and ca[0] is a.layout \
-            and cb[0] is b.layout and type(pose_b) is np.ndarray and pose_b.ndim == 2 and pose_b.dtype is _F8:
-        code = _entry_point("first_b")(ca[1], cb[1], pose_b)
-        if code == -1:
-            return _MISS
-        if code >= 0:
-            return _hit(code, cb[1][3])
+    if pose_a is None and ca is not None and cb is not None and ca[0] is a.layout and cb[0] is b.layout \
+            and type(pose_b) is np.ndarray and pose_b.ndim == 2 and pose_b.dtype is _F8:
+        if contacts == "first":
+            code = _entry_point("first_b")(ca[1], cb[1], pose_b)
+            if code == -1:
+                return _MISS
+            if code >= 0:
+                return _hit(code, cb[1][3])
+        elif contacts == "all":
+            code, pairs = _entry_point("query")(ca[1], cb[1], _EYE, pose_b, _NO_FACES, _entry.ALL)
+            if code == -1:
+                return _MISS
+            if code == 0:
+                return Collision(True, _sorted(pairs))
     return _collide_checked(a, b, pose_a, pose_b, contacts)
 
 

@@ -1,10 +1,11 @@
 """Primitive tests of the collision and distance queries, on 3-tuples (no allocation in the loops).
 
 Compile time decides the decorators: Numba's IR inlining (``inline_kernel``) re-types the inlined
-body at every call site, so each big body here is compiled exactly once. The two triangle tests
-(:func:`tri_tri`, :func:`tri_tri_distance`) are ordinary kernels that every walk and oracle calls;
-only their hot inner helpers and the per-node-pair volume tests (one call site each) are inlined at
-the IR level; the tiny vector helpers are ordinary kernels that LLVM inlines (Numba links the
+body at every call site, so each big body here is compiled as few times as possible. The two
+triangle tests (:func:`tri_tri`, :func:`tri_tri_distance`) are ordinary kernels that the oracles and
+one-off calls use, and inlined once each into the walk that runs them per leaf pair
+(``tri_tri_inline``, ``tri_tri_distance_inline``); their hot inner helpers and the per-node-pair
+volume tests (one call site each) are inlined at the IR level; the tiny vector helpers are ordinary kernels that LLVM inlines (Numba links the
 callees into the caller's module before optimising it).
 
 * Triangle/triangle intersection: T. Moller, "A fast triangle-triangle intersection test", Journal
@@ -422,33 +423,8 @@ def sphere_gap(spheres_a, va, spheres_b, vb, R, t):
     return np.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-12) - spheres_a[va, 3] - spheres_b[vb, 3]
 
 
-@inline_kernel
-def sphere_box_gap(spheres_a, va, obbs_a, spheres_b, vb, obbs_b, R, t):
-    """Lower bound of the distance between volumes ``va`` of ``a`` and ``vb`` of ``b``: the larger of
-    the gaps between ``b``'s sphere and ``a``'s box and between ``a``'s sphere and ``b``'s box (a
-    sphere against a box is exact: the distance from its centre to the box, less its radius).
-    Negative when both pairs overlap. Far tighter than box/box or sphere/sphere where one volume is
-    round and the other flat (a ball in a torus's hole, a ball beside a tube)."""
-    # b's sphere centre in a's box frame
-    c = transform(R, t, (spheres_b[vb, 0], spheres_b[vb, 1], spheres_b[vb, 2]))
-    d = (c[0] - obbs_a[va, 0], c[1] - obbs_a[va, 1], c[2] - obbs_a[va, 2])
-    s = 0.0
-    for i in range(3):
-        x = abs(d[0] * obbs_a[va, 3 + 3 * i] + d[1] * obbs_a[va, 4 + 3 * i] + d[2] * obbs_a[va, 5 + 3 * i]) \
-            - obbs_a[va, 12 + i]
-        if x > 0.0:
-            s += x * x
-    g1 = np.sqrt(s) * (1.0 - 1e-12) - spheres_b[vb, 3]
-    # a's sphere centre in b's box frame: R^T (c_a - t) - centre_b
-    e = (spheres_a[va, 0] - t[0], spheres_a[va, 1] - t[1], spheres_a[va, 2] - t[2])
-    q = (R[0, 0] * e[0] + R[1, 0] * e[1] + R[2, 0] * e[2] - obbs_b[vb, 0],
-         R[0, 1] * e[0] + R[1, 1] * e[1] + R[2, 1] * e[2] - obbs_b[vb, 1],
-         R[0, 2] * e[0] + R[1, 2] * e[1] + R[2, 2] * e[2] - obbs_b[vb, 2])
-    s = 0.0
-    for j in range(3):
-        x = abs(q[0] * obbs_b[vb, 3 + 3 * j] + q[1] * obbs_b[vb, 4 + 3 * j] + q[2] * obbs_b[vb, 5 + 3 * j]) \
-            - obbs_b[vb, 12 + j]
-        if x > 0.0:
-            s += x * x
-    g2 = np.sqrt(s) * (1.0 - 1e-12) - spheres_a[va, 3]
-    return max(g1, g2)
+#: The two triangle tests inlined (at the IR level) into the collision and distance walks, where they
+#: run per pair of leaf triangles (as calls the walks ran 1.3-1.5x slower); the walks have one
+#: specialisation each, so this is one more copy of each body, and the oracles call the plain kernels.
+tri_tri_inline = inline_kernel(tri_tri.py_func)
+tri_tri_distance_inline = inline_kernel(tri_tri_distance.py_func)

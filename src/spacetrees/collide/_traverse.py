@@ -17,7 +17,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._config import kernel
-from ._kernels import obb_disjoint, obb_gap, sphere_box_gap, sphere_gap, transform, tri_tri, tri_tri_distance, vertex
+from ._kernels import (obb_disjoint, obb_gap, sphere_gap, transform, tri_tri, tri_tri_distance,
+                       tri_tri_distance_inline, tri_tri_inline, vertex)
 from ._pack import unpack
 
 #: Initial stack entries (grown on demand) and pair-buffer rows.
@@ -53,8 +54,6 @@ def _overlap(sph_a, obb_a, va, sph_b, obb_b, vb, R, t, use_obb):
     if sphere_gap(sph_a, va, sph_b, vb, R, t) > 0.0:
         return False
     if use_obb:
-        if sphere_box_gap(sph_a, va, obb_a, sph_b, vb, obb_b, R, t) > 0.0:
-            return False
         return not obb_disjoint(obb_a, va, obb_b, vb, R, t)
     return True
 
@@ -81,7 +80,7 @@ def _leaf_pairs(tris_a, ids_a, ia, ca, tris_b, ids_b, ib, cb, R, t, first, pairs
         for i in range(start, ia + ca):
             if self_mode and _adjacent(faces, i, j):
                 continue
-            if tri_tri(vertex(tris_a, i, 0), vertex(tris_a, i, 1), vertex(tris_a, i, 2), u0, u1, u2):
+            if tri_tri_inline(vertex(tris_a, i, 0), vertex(tris_a, i, 1), vertex(tris_a, i, 2), u0, u1, u2):
                 pairs = _push_pair(pairs, n, i, j)
                 n += 1
                 if first:
@@ -222,7 +221,7 @@ def touching(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b
 def _lower_bound(sph_a, obb_a, va, sph_b, obb_b, vb, R, t, use_obb):
     g = sphere_gap(sph_a, va, sph_b, vb, R, t)
     if use_obb:  # the face axes of flat boxes bound far tighter than spheres on curved surfaces
-        g = max(g, obb_gap(obb_a, va, obb_b, vb, R, t), sphere_box_gap(sph_a, va, obb_a, sph_b, vb, obb_b, R, t))
+        g = max(g, obb_gap(obb_a, va, obb_b, vb, R, t))
     return max(g, 0.0)
 
 
@@ -263,7 +262,7 @@ def distance_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, 
                 u1 = transform(R, t, vertex(tris_b, j, 1))
                 u2 = transform(R, t, vertex(tris_b, j, 2))
                 for i in range(ia, ia + ca):
-                    d, x, y = tri_tri_distance(vertex(tris_a, i, 0), vertex(tris_a, i, 1), vertex(tris_a, i, 2),
+                    d, x, y = tri_tri_distance_inline(vertex(tris_a, i, 0), vertex(tris_a, i, 1), vertex(tris_a, i, 2),
                                                u0, u1, u2)
                     if d < best:
                         best = d
