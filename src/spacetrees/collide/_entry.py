@@ -79,21 +79,19 @@ def _split(pb):
 
 
 @kernel
-def _first(buf_a, buf_b, R, t):
+def _walk(buf_a, buf_b, R, t, first, faces, self_mode):
+    """Contacts of the trees of two buffers (``b`` placed by ``R, t``), as scene triangle pairs; the
+    root pair is tested before anything is allocated for the walk (the far-pose early-out)."""
     vrefs_a, sph_a, obb_a, tris_a, ids_a = unpack(buf_a)
     vrefs_b, sph_b, obb_b, tris_b, ids_b = unpack(buf_b)
     use_obb = buf_a[2] != 0 and buf_b[2] != 0
     ra = vrefs_a.shape[0] - 1
     rb = vrefs_b.shape[0] - 1
-    if vrefs_a[ra, 1] < 0 or vrefs_b[rb, 1] < 0:
-        return MISS
-    if not _overlap(sph_a, obb_a, ra, sph_b, obb_b, rb, R, t, use_obb):
-        return MISS
-    pairs = collide_one(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t, use_obb,
-                        np.bool_(True), np.zeros((0, 3), np.int64), np.bool_(False), np.bool_(True))
-    if len(pairs) == 0:
-        return MISS
-    return pairs[0, 0] * buf_b[3] + pairs[0, 1]
+    if vrefs_a[ra, 1] < 0 or vrefs_b[rb, 1] < 0 or (
+            not self_mode and not _overlap(sph_a, obb_a, ra, sph_b, obb_b, rb, R, t, use_obb)):
+        return np.empty((0, 2), np.int64)
+    return collide_one(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t, use_obb,
+                       first, faces, self_mode, np.bool_(True))
 
 
 @kernel
@@ -102,7 +100,10 @@ def first_b(buf_a, buf_b, pb):
     code, R, t = _split(pb)
     if code:
         return BAD_B
-    return _first(buf_a, buf_b, R, t)
+    pairs = _walk(buf_a, buf_b, R, t, np.bool_(True), np.zeros((0, 3), np.int64), np.bool_(False))
+    if len(pairs) == 0:
+        return MISS
+    return pairs[0, 0] * buf_b[3] + pairs[0, 1]
 
 
 @kernel
@@ -111,8 +112,8 @@ def query(buf_a, buf_b, pa, pb, faces, mode):
 
     ``mode`` :data:`FIRST`: the first contact, as a code (see the module), pairs ``None``;
     :data:`ALL`: every contact, pairs ``(k, 2)`` of scene triangles, unsorted (``None`` when there is
-    none: no array to hand back; the caller sorts, so no sort is compiled here); :data:`SELF`: self-collision of ``a`` (``b`` and the
-    poses are not read), triangles sharing a vertex (``faces``, per stored triangle) excluded, each
+    none: no array to hand back; the caller sorts, so no sort is compiled here); :data:`SELF`:
+    self-collision of ``a`` (``b`` and the poses are not read), triangles sharing a vertex (``faces``, per stored triangle) excluded, each
     pair once with the smaller scene index first.
     """
     self_mode = (mode & SELF) != 0
@@ -124,17 +125,7 @@ def query(buf_a, buf_b, pa, pb, faces, mode):
         code, R, t = relative(pa, pb)
         if code:
             return -1 - code, None
-    vrefs_a, sph_a, obb_a, tris_a, ids_a = unpack(buf_a)
-    vrefs_b, sph_b, obb_b, tris_b, ids_b = unpack(buf_b)
-    use_obb = buf_a[2] != 0 and buf_b[2] != 0
-    ra = vrefs_a.shape[0] - 1
-    rb = vrefs_b.shape[0] - 1
-    if vrefs_a[ra, 1] < 0 or vrefs_b[rb, 1] < 0:
-        return MISS, None
-    if not self_mode and not _overlap(sph_a, obb_a, ra, sph_b, obb_b, rb, R, t, use_obb):
-        return MISS, None
-    pairs = collide_one(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t, use_obb,
-                        first, faces, self_mode, np.bool_(True))
+    pairs = _walk(buf_a, buf_b, R, t, first, faces, self_mode)
     if len(pairs) == 0:
         return MISS, None
     if first:

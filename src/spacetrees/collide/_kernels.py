@@ -1,12 +1,13 @@
 """Primitive tests of the collision and distance queries, on 3-tuples (no allocation in the loops).
 
-Compile time decides the decorators: Numba's IR inlining (``inline_kernel``) re-types the inlined
-body at every call site, so each big body here is compiled as few times as possible. The two
-triangle tests (:func:`tri_tri`, :func:`tri_tri_distance`) are ordinary kernels that the oracles and
-one-off calls use, and inlined once each into the walk that runs them per leaf pair
-(``tri_tri_inline``, ``tri_tri_distance_inline``); their hot inner helpers and the per-node-pair
-volume tests (one call site each) are inlined at the IR level; the tiny vector helpers are ordinary kernels that LLVM inlines (Numba links the
-callees into the caller's module before optimising it).
+Compile time and speed decide the decorators. A call from one kernel to another that Numba loaded
+from its on-disk cache is an indirect call into machine code (LLVM cannot inline it), so everything
+on a hot path is inlined at the IR level (``inline_kernel``): the vector helpers, the volume tests and
+the triangle tests in the walks (``tri_tri_inline``, ``tri_tri_distance_inline``). IR inlining
+re-types the body at every call site, so each big body is inlined in as few places as possible: the
+walks have one specialisation each, and the oracles and one-off calls use the plain kernels
+:func:`tri_tri` and :func:`tri_tri_distance`. Rare branches (the coplanar case, the crossing point of
+intersecting triangles) stay plain calls.
 
 * Triangle/triangle intersection: T. Moller, "A fast triangle-triangle intersection test", Journal
   of Graphics Tools 2(2), 1997 (interval overlap on the line of the two planes; coplanar triangles by
@@ -34,34 +35,34 @@ TRI_EPS = 1e-13
 SAT_EPS = 1e-12
 
 
-@kernel
+@inline_kernel
 def sub(a, b):
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
-@kernel
+@inline_kernel
 def dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@kernel
+@inline_kernel
 def cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-@kernel
+@inline_kernel
 def axpy(a, s, b):
     """``a + s b``."""
     return (a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2])
 
 
-@kernel
+@inline_kernel
 def vertex(tris, j, k):
     """Vertex ``k`` of row ``j`` of a ``(m, 9)`` triangle array, as float64."""
     return (np.float64(tris[j, 3 * k]), np.float64(tris[j, 3 * k + 1]), np.float64(tris[j, 3 * k + 2]))
 
 
-@kernel
+@inline_kernel
 def transform(R, t, p):
     """``R p + t`` for a ``(3, 3)`` rotation and ``(3,)`` translation."""
     return (R[0, 0] * p[0] + R[0, 1] * p[1] + R[0, 2] * p[2] + t[0],
@@ -175,8 +176,7 @@ def _plane_dists(n, p, a, b, c):
     return da, db, dc
 
 
-@kernel
-def tri_tri(v0, v1, v2, u0, u1, u2):
+def _tri_tri(v0, v1, v2, u0, u1, u2):
     """Do two triangles (closed sets) meet? Moller (1997)."""
     n1 = cross(sub(v1, v0), sub(v2, v0))
     du0, du1, du2 = _plane_dists(n1, v0, u0, u1, u2)
@@ -203,8 +203,12 @@ def tri_tri(v0, v1, v2, u0, u1, u2):
     return not (b1 < a2 or b2 < a1)
 
 
+tri_tri = kernel(_tri_tri)
+tri_tri_inline = inline_kernel(_tri_tri)
+
+
 # ---------------------------------------------------------------- distances
-@kernel
+@inline_kernel
 def _clamp01(x):
     return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
 
@@ -281,7 +285,7 @@ def _edge_cross(p, q, a, b, c):
 def tri_tri_distance(v0, v1, v2, u0, u1, u2):
     """Distance of two triangles and a closest pair of points ``(d, pa, pb)``; 0 (and a point of
     the intersection) when they meet."""
-    if tri_tri(v0, v1, v2, u0, u1, u2):
+    if tri_tri_inline(v0, v1, v2, u0, u1, u2):
         V = (v0, v1, v2)
         U = (u0, u1, u2)
         for k in range(3):
@@ -426,5 +430,4 @@ def sphere_gap(spheres_a, va, spheres_b, vb, R, t):
 #: The two triangle tests inlined (at the IR level) into the collision and distance walks, where they
 #: run per pair of leaf triangles (as calls the walks ran 1.3-1.5x slower); the walks have one
 #: specialisation each, so this is one more copy of each body, and the oracles call the plain kernels.
-tri_tri_inline = inline_kernel(tri_tri.py_func)
 tri_tri_distance_inline = inline_kernel(tri_tri_distance.py_func)

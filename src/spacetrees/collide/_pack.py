@@ -52,13 +52,8 @@ def views(buf):
 @kernel
 def unpack(buf):
     """``(vrefs, spheres, obbs, tris, ids)``: views into a buffer (no copy)."""
-    V = buf[0]
-    m = buf[1]
-    o0 = buf[4]
-    o1 = buf[5]
-    o2 = buf[6]
-    o3 = buf[7]
-    o4 = buf[8]
+    V, m = buf[0], buf[1]
+    o0, o1, o2, o3, o4 = buf[4], buf[5], buf[6], buf[7], buf[8]
     vrefs = buf[o0: o0 + 2 * V].reshape((V, 2))
     sph = buf[o1: o1 + 4 * V].view(np.float64).reshape((V, 4))
     obb = buf[o2: o2 + 15 * V].view(np.float64).reshape((V, 15))

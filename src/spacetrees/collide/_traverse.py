@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._config import kernel
+from .._config import inline_kernel, kernel
 from ._kernels import (obb_disjoint, obb_gap, sphere_gap, transform, tri_tri, tri_tri_distance,
                        tri_tri_distance_inline, tri_tri_inline, vertex)
 from ._pack import unpack
@@ -49,7 +49,7 @@ def _push_pair(pairs, n, p, q):
     return pairs
 
 
-@kernel
+@inline_kernel
 def _overlap(sph_a, obb_a, va, sph_b, obb_b, vb, R, t, use_obb):
     if sphere_gap(sph_a, va, sph_b, vb, R, t) > 0.0:
         return False
@@ -67,7 +67,7 @@ def _adjacent(faces, i, j):
     return False
 
 
-@kernel
+@inline_kernel
 def _leaf_pairs(tris_a, ids_a, ia, ca, tris_b, ids_b, ib, cb, R, t, first, pairs, n, faces, self_mode, same):
     """Exact triangle tests of two leaves; returns ``(pairs, n, stop)``."""
     for j in range(ib, ib + cb):
@@ -217,7 +217,7 @@ def touching(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b
     return 0.0, pa, pb, ids_a[ia], ids_b[ib]
 
 
-@kernel
+@inline_kernel
 def _lower_bound(sph_a, obb_a, va, sph_b, obb_b, vb, R, t, use_obb):
     g = sphere_gap(sph_a, va, sph_b, vb, R, t)
     if use_obb:  # the face axes of flat boxes bound far tighter than spheres on curved surfaces
@@ -311,6 +311,19 @@ def distance_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, 
 
 
 @kernel
+def _window(sweep, order):
+    """``(lo, hi, sorted_lo, width)`` of a sweep over x: the boxes, their low x in sweep order and the
+    widest box in x (so a box that starts before ``x - width`` ends before ``x``)."""
+    lo = sweep[:, 0:3]
+    hi = sweep[:, 3:6]
+    sorted_lo = sweep[order, 0]
+    width = 0.0
+    for j in range(sweep.shape[0]):
+        width = max(width, hi[j, 0] - lo[j, 0])
+    return lo, hi, sorted_lo, width
+
+
+@kernel
 def brute_pairs(buf_a, buf_b, R, t, sweep, order, counts, out, fill):
     """The oracle: every triangle of ``a`` against the triangles of ``b`` whose boxes meet its box
     (``b`` sorted by the low x of its boxes, so each triangle of ``a`` scans a window), exact tests.
@@ -322,12 +335,7 @@ def brute_pairs(buf_a, buf_b, R, t, sweep, order, counts, out, fill):
     _va, _sa, _oa, tris_a, ids_a = unpack(buf_a)
     _vb, _sb, _ob, tris_b, ids_b = unpack(buf_b)
     m = tris_b.shape[0]
-    lo = sweep[:, 0:3]
-    hi = sweep[:, 3:6]
-    sorted_lo = sweep[order, 0]
-    width = 0.0
-    for j in range(m):
-        width = max(width, hi[j, 0] - lo[j, 0])
+    lo, hi, sorted_lo, width = _window(sweep, order)
     starts = np.zeros(tris_a.shape[0] + 1, np.int64)
     if fill:
         for i in range(tris_a.shape[0]):
@@ -369,12 +377,7 @@ def brute_distance(buf_a, buf_b, R, t, sweep, order, cutoff, out):
     tris_a = unpack(buf_a)[3]
     tris_b = unpack(buf_b)[3]
     m = tris_b.shape[0]
-    lo = sweep[:, 0:3]
-    hi = sweep[:, 3:6]
-    sorted_lo = sweep[order, 0]
-    width = 0.0
-    for j in range(m):
-        width = max(width, hi[j, 0] - lo[j, 0])
+    lo, hi, sorted_lo, width = _window(sweep, order)
     for i in range(tris_a.shape[0]):
         v0 = vertex(tris_a, i, 0)
         v1 = vertex(tris_a, i, 1)
