@@ -34,9 +34,9 @@ from .painter import paint
 __version__ = "0.1.0"
 
 __all__ = [
-    "Accelerator", "AllHits", "BSPTree", "Camera", "ClosestPoints", "Collider", "Collision", "Distance", "FrustumStats",
-    "Hits",
+    "Accelerator", "AllHits", "BSPTree", "Camera", "ClosestPoints", "Collision", "Distance", "FrustumStats", "Hits",
     "RAY_QUERIES", "RayStats", "RefitStats", "STRUCTURES", "Scene", "build", "collide", "collide_many", "dask_client",
     "default_lights", "demo_scene", "demo_scenes", "distance", "load", "load_structure", "paint", "render",
     "self_collide", "ship", "structure_class", "structures", "transfers", "__version__",
+    "Collider",
 ]
