@@ -268,6 +268,7 @@ class BVH(Accelerator):
         _refit.refit(root, nodes, nodes.view(_int_type(nodes.dtype)), moved)
         self.layout = BVHLayout(root, nodes, moved, L.prim_ids)
         self._sah = None  # the binary tree's cost is not kept up to date; the wide cost is
+        self._volumes = None  # volumes fitted to the old vertices (collision, fit()) are refitted on demand
         return True, "refitted"
 
     def _fit_or_none(self):
