@@ -120,7 +120,11 @@ class Octree(Accelerator):
 
     def _frustum_cull(self, planes, tol, exact, mark, counters):
         L = self.layout  # the walk reads the plain cells (the chain jumps are for rays)
-        _frustum.cull(L.cube, L.nodes, L.leaf_ids, L.tris, L.prim_ids, planes, tol, exact, mark, counters)
+        cached = getattr(self, "_frustum_spans", None)
+        if cached is None or cached[0] is not L.nodes:  # derived once per layout, not saved
+            cached = self._frustum_spans = (L.nodes, _frustum.subtree_spans(L.nodes))
+        _frustum.cull(L.cube, L.nodes, L.leaf_ids, L.tris, L.prim_ids, cached[1], planes, tol, exact, mark,
+                      counters)
 
     def _restore(self):
         L = self.layout
