@@ -8,13 +8,14 @@
    exact triangle/frustum clip finds (``brute.frustum``); the exact set is checked to be
    contained in the returned one.
 2. **The aircraft carrier** (``demo_scene("carrier")``: 2,000 objects, most off screen): milliseconds
-   of ``bvh.frustum`` and ``octree.frustum`` against testing every triangle (the same plane test,
+   of ``bvh.frustum`` and ``octree.frustum`` (exact leaves and the plane test) against testing every
+   triangle (the same plane test,
    ``brute.frustum(exact=False)``), the exact clip of every triangle (``brute.frustum``), and a NumPy
    test of every object's box; median of ``--repeats`` alternating rounds, one thread.
 
 Usage::
 
-    python benchmarks/frustum.py [--quick] [--out frustum.json]
+    python benchmarks/frustum.py [--quick] [--only carrier|superset] [--repeats 9] [--out frustum.json]
 """
 
 from __future__ import annotations
@@ -125,6 +126,7 @@ def carrier(repeats, objects):
         "bvh (exact leaves)": lambda: bvh.frustum(cam),
         "bvh (plane test)": lambda: bvh.frustum(cam, exact=False),
         "octree (exact leaves)": lambda: octree.frustum(cam),
+        "octree (plane test)": lambda: octree.frustum(cam, exact=False),
     }
     for f in runs.values():
         f()
@@ -157,19 +159,22 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=None)
     ap.add_argument("--repeats", type=int, default=9)
+    ap.add_argument("--only", choices=["carrier", "superset"], default=None, help="run one of the two parts")
     args = ap.parse_args()
     import numba
 
     numba.set_num_threads(1)
-    scenes = [("stadium", st.demo_scene("stadium", triangles=20_000 if args.quick else 200_000)),
-              ("carrier", st.demo_scene("carrier", objects=200 if args.quick else 2000))]
-    if (MESHES / "bunny.obj").exists():
-        scenes.append(("bunny", st.load(MESHES / "bunny.obj")))
-    if (MESHES / "kitchen.ply").exists() and not args.quick:
-        scenes.append(("kitchen", st.load(MESHES / "kitchen.ply")))
     result = {"uptime_load": os.getloadavg()}
-    result["carrier"] = carrier(3 if args.quick else args.repeats, 200 if args.quick else 2000)
-    result["superset"] = superset(scenes, 5 if args.quick else 20)
+    if args.only != "superset":
+        result["carrier"] = carrier(3 if args.quick else args.repeats, 200 if args.quick else 2000)
+    if args.only != "carrier":
+        scenes = [("stadium", st.demo_scene("stadium", triangles=20_000 if args.quick else 200_000)),
+                  ("carrier", st.demo_scene("carrier", objects=200 if args.quick else 2000))]
+        if (MESHES / "bunny.obj").exists():
+            scenes.append(("bunny", st.load(MESHES / "bunny.obj")))
+        if (MESHES / "kitchen.ply").exists() and not args.quick:
+            scenes.append(("kitchen", st.load(MESHES / "kitchen.ply")))
+        result["superset"] = superset(scenes, 5 if args.quick else 20)
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=1, default=str))
 

@@ -160,3 +160,67 @@ def test_frustum_errors(built):
     empty = st.build(st.Scene(np.zeros((0, 3)), np.zeros((0, 3), np.int64)), "bvh")
     assert empty.frustum(cam).shape == (0,)
     assert st.structures("frustum") == ["brute", "bvh", "octree"]
+
+
+def _leaves_below(nodes, i):
+    """Reference positions and cell count of the subtree below interior cell ``i`` (a plain walk)."""
+    refs, cells, todo = [], 0, [i]
+    while todo:
+        n = todo.pop()
+        if nodes[n, 1] < 0:
+            todo.extend(range(nodes[n, 0], nodes[n, 0] + 8))
+            cells += 8
+        else:
+            refs.extend(range(nodes[n, 0], nodes[n, 0] + nodes[n, 1]))
+    return np.sort(np.array(refs, np.int64)), cells
+
+
+def test_octree_subtree_spans_are_the_subtrees(built):
+    from spacetrees.octree._frustum import subtree_spans
+
+    nodes = built[("octree", "float32")].layout.nodes
+    spans = subtree_spans(nodes)
+    inner = np.flatnonzero(nodes[:, 1] < 0)
+    assert len(inner) > 10 and spans.shape == ((len(nodes) - 1) // 8, 3) and spans.dtype == np.int32
+    for i in inner:
+        refs, cells = _leaves_below(nodes, i)
+        lo, hi, n = spans[(nodes[i, 0] - 1) // 8]
+        assert n == cells and lo >= 0, i  # the build writes references depth-first: every span holds
+        assert np.array_equal(np.arange(lo, hi), refs) or (len(refs) == 0 and lo == hi), i
+
+
+def test_octree_frustum_same_without_depth_first_references(soup, built):
+    """A layout whose leaves list their references in another order (ranges broken) answers the same,
+    with the same counters; and the walk without spans at all, too."""
+    from spacetrees._kernels.frustums import N_COUNTERS
+    from spacetrees.octree import _frustum
+
+    accel = built[("octree", "float32")]
+    L = accel.layout
+    cams = _cameras()
+    expect = {k: accel.frustum(c, stats=True) for k, c in cams.items()}
+    assert expect["inside_wide"][1].inside > 0 and expect["outside_all"][1].taken > 0
+    # shuffle the leaves' reference blocks: most subtrees no longer hold one contiguous range
+    leaves = np.flatnonzero(L.nodes[:, 1] > 0)
+    nodes, ids, at = L.nodes.copy(), [], 0
+    for i in np.random.default_rng(0).permutation(leaves):
+        a, b = L.nodes[i]
+        nodes[i, 0] = at
+        ids.append(L.leaf_ids[a:a + b])
+        at += b
+    shuffled = L._replace(nodes=nodes, leaf_ids=np.concatenate(ids))
+    import copy
+
+    other = copy.copy(accel)
+    other.layout = shuffled
+    spans = _frustum.subtree_spans(nodes)
+    assert (spans[:, 0] < 0).sum() > 0
+    for k, c in cams.items():
+        got, s = other.frustum(c, stats=True)
+        assert np.array_equal(got, expect[k][0]) and s == expect[k][1], k
+        mark = np.zeros(soup.n_triangles, bool)
+        counters = np.zeros(N_COUNTERS, np.int64)
+        tol = 2.0 * float(np.finfo(np.float32).eps) * max(accel._frustum_scale, float(np.abs(c.eye).max()))
+        _frustum.cull(L.cube, L.nodes, L.leaf_ids, L.tris, L.prim_ids, spans[:0], c.frustum_planes(), tol, True,
+                      mark, counters)
+        assert np.array_equal(np.flatnonzero(mark), expect[k][0]) and tuple(counters) == tuple(expect[k][1]), k
