@@ -11,7 +11,8 @@
    of ``bvh.frustum`` and ``octree.frustum`` (exact leaves and the plane test) against testing every
    triangle (the same plane test,
    ``brute.frustum(exact=False)``), the exact clip of every triangle (``brute.frustum``), and a NumPy
-   test of every object's box; median of ``--repeats`` alternating rounds, one thread.
+   test of every object's box; median of ``--repeats`` alternating rounds, one thread, in wall time and
+   in the thread's CPU time (which a loaded machine's preemptions do not inflate).
 
 Usage::
 
@@ -130,12 +131,17 @@ def carrier(repeats, objects):
     }
     for f in runs.values():
         f()
+    # wall time and this thread's CPU time per call: on a loaded machine a call that is preempted
+    # loses a whole time slice (~10 ms) of wall time, which its CPU time does not count
     times = {k: [] for k in runs}
+    cpu = {k: [] for k in runs}
     for _ in range(repeats):
         for k, f in runs.items():
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             f()
             times[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.thread_time() - c0)
     exact, objs = brute.frustum(cam, geoms=True)
     out = {"triangles": scene.n_triangles, "objects": len(scene.names), "exact_triangles": len(exact),
            "exact_objects": len(objs), "load": os.getloadavg(), "threads": 1, "repeats": repeats, "ms": {}}
@@ -145,12 +151,16 @@ def carrier(repeats, objects):
     out["objects_by_box_test"] = int(len(boxes_in_frustum(planes, blo, bhi)))
     base = statistics.median(times["every triangle (plane test)"])
     base_exact = statistics.median(times["every triangle (exact clip)"])
+    base_cpu = statistics.median(cpu["every triangle (plane test)"])
     for k, v in times.items():
         med = statistics.median(v)
+        med_cpu = statistics.median(cpu[k])
         out["ms"][k] = {"median": med * 1e3, "min": min(v) * 1e3, "max": max(v) * 1e3, "speedup": base / med,
-                        "speedup_exact": base_exact / med}
-        print(f"{k:30s} {med * 1e3:8.2f} ms  (x{base / med:.1f} against every triangle's plane test, "
-              f"x{base_exact / med:.1f} against its exact clip)", flush=True)
+                        "speedup_exact": base_exact / med, "cpu_median": med_cpu * 1e3,
+                        "speedup_cpu": base_cpu / med_cpu if med_cpu > 0 else None}
+        print(f"{k:30s} {med * 1e3:8.2f} ms (min {min(v) * 1e3:7.2f}, CPU {med_cpu * 1e3:7.2f})  x{base / med:.1f} "
+              f"against every triangle's plane test (CPU x{base_cpu / max(med_cpu, 1e-9):.1f}), x{base_exact / med:.1f} "
+              f"against its exact clip", flush=True)
     return out
 
 
@@ -158,7 +168,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=None)
-    ap.add_argument("--repeats", type=int, default=9)
+    ap.add_argument("--repeats", type=int, default=25)
     ap.add_argument("--only", choices=["carrier", "superset"], default=None, help="run one of the two parts")
     args = ap.parse_args()
     import numba

@@ -163,13 +163,14 @@ def test_frustum_errors(built):
 
 
 def _leaves_below(nodes, i):
-    """Reference positions and cell count of the subtree below interior cell ``i`` (a plain walk)."""
+    """Reference positions and the cells that list something below interior cell ``i`` (a plain walk)."""
     refs, cells, todo = [], 0, [i]
     while todo:
         n = todo.pop()
         if nodes[n, 1] < 0:
-            todo.extend(range(nodes[n, 0], nodes[n, 0] + 8))
-            cells += 8
+            kids = range(nodes[n, 0], nodes[n, 0] + 8)
+            todo.extend(kids)
+            cells += sum(1 for c in kids if nodes[c, 1] != 0)
         else:
             refs.extend(range(nodes[n, 0], nodes[n, 0] + nodes[n, 1]))
     return np.sort(np.array(refs, np.int64)), cells

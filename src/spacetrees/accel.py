@@ -687,11 +687,22 @@ class Accelerator:
         scale = max(scale, float(np.abs(camera.eye).max()), 1e-300)
         unit = np.finfo(self.dtype).eps  # storage rounding of a vertex, relative
         tol = 2.0 * float(unit) * scale  # > sqrt(3)/2 ulp: a rounded vertex moves a plane value by less
-        mark = np.zeros(self.scene.n_triangles, bool)
+        # the cleared marks are kept for the next query (fresh pages cost more than the walk on large
+        # scenes); a query in another thread meanwhile, or a copy of this object, takes a new array
+        kept = self.__dict__.pop("_frustum_mark", None)  # atomic: no two queries share one
+        if kept is not None and kept[0] == id(self) and len(kept[1]) == self.scene.n_triangles:
+            mark = kept[1]
+        else:
+            mark = np.zeros(self.scene.n_triangles, bool)
         counters = np.zeros(N_COUNTERS, np.int64)
         if self.scene.n_triangles:
             self._frustum_cull(planes, tol, bool(exact), mark, counters)
         out = np.flatnonzero(mark).astype(np.int64)
+        if 64 * len(out) < len(mark):
+            mark[out] = False
+        else:
+            mark.fill(False)  # a memset is cheaper than that many scattered stores
+        self._frustum_mark = (id(self), mark)
         result = [out]
         if geoms:
             result.append(np.unique(self.scene.geom[out]).astype(np.int64))

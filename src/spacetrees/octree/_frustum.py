@@ -39,7 +39,8 @@ def subtree_spans(nodes):
     spans : (t, 3) int32
         Per block: ``first, last`` such that ``leaf_ids[first:last]`` lists exactly the references of
         the leaves below the cell (in some order, each once), or ``-1, -1`` when they are not one
-        contiguous range; then the number of cells below it. Empty (0 rows) when the children do not
+        contiguous range; then the number of cells below it that the walk would visit (interior
+        cells and leaves that list something; empty leaves are never visited). Empty (0 rows) when the children do not
         come in such blocks: the walk then takes every subtree cell by cell.
     """
     k = nodes.shape[0]
@@ -61,7 +62,7 @@ def subtree_spans(nodes):
         lo = np.int64(-1)
         hi = np.int64(-1)
         n = np.int64(0)
-        cells = np.int64(8)
+        cells = np.int64(0)
         contiguous = True
         for c in range(a, a + 8):
             if nodes[c, 1] < 0:
@@ -69,13 +70,15 @@ def subtree_spans(nodes):
                 clo = np.int64(spans[u, 0])
                 chi = np.int64(spans[u, 1])
                 cn = refs[u]
-                cells += spans[u, 2]
+                cells += 1 + spans[u, 2]
                 if cn > 0 and clo < 0:
                     contiguous = False
             else:
                 clo = np.int64(nodes[c, 0])
                 cn = np.int64(nodes[c, 1])
                 chi = clo + cn
+                if cn > 0:
+                    cells += 1
             if cn > 0:
                 lo = clo if lo < 0 else min(lo, clo)
                 hi = max(hi, chi)
@@ -142,6 +145,8 @@ def cull(cube, nodes, leaf_ids, tris, prim_ids, spans, planes, tol, exact, mark,
         if b < 0:
             q = 0.5 * h
             for c in range(8):
+                if nodes[a + c, 1] == 0:  # an empty leaf: nothing to take, nothing to test
+                    continue
                 s_node[sp] = a + c
                 s_mask[sp] = m
                 s_c[sp, 0] = cx + (q if c & 1 else -q)
