@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._config import inline_kernel, kernel
+from .._config import kernel
 
 OUTSIDE = 0
 INSIDE = 1
@@ -34,7 +34,7 @@ MAX_PLANES = 32
 N_COUNTERS = 5
 
 
-@inline_kernel
+@kernel
 def classify_box(planes, mask, lox, loy, loz, hix, hiy, hiz, tol):
     """The three answers for the box ``lo..hi`` against the planes whose bits are set in ``mask``.
 
@@ -65,7 +65,7 @@ def classify_box(planes, mask, lox, loy, loz, hix, hiy, hiz, tol):
     return PARTIAL, out
 
 
-@inline_kernel
+@kernel
 def keep_triangle(planes, mask, tris, j, tol, exact, buf):
     """The leaf test of the culling walks: :func:`triangle_in_frustum` when ``exact``, else not
     :func:`triangle_outside`."""
@@ -74,7 +74,7 @@ def keep_triangle(planes, mask, tris, j, tol, exact, buf):
     return not triangle_outside(planes, mask, tris, j, tol)
 
 
-@inline_kernel
+@kernel
 def triangle_outside(planes, mask, tris, j, tol):
     """True when row ``j`` of ``tris`` lies wholly behind one of the planes in ``mask`` (by ``tol``).
 
@@ -96,13 +96,13 @@ def triangle_outside(planes, mask, tris, j, tol):
     return False
 
 
-@inline_kernel
+@kernel
 def clip_scratch(planes):
     """Scratch rows for :func:`triangle_in_frustum` (allocated once per walk, not per triangle)."""
     return np.empty((7, planes.shape[0] + 4))
 
 
-@inline_kernel
+@kernel
 def triangle_in_frustum(planes, mask, tris, j, tol, buf):
     """Exact test: does triangle ``j`` of ``tris`` meet the closed convex set of the planes in ``mask``,
     each moved out by ``tol``?

@@ -156,7 +156,7 @@ def cull(cube, nodes, leaf_ids, tris, prim_ids, spans, planes, tol, exact, mark,
                 sp += 1
         else:
             for r in range(a, a + b):
-                j = leaf_ids[r]
+                j = np.int64(leaf_ids[r])  # the helpers are compiled for int64 rows (shared with the BVH)
                 p = prim_ids[j]
                 if mark[p]:  # already taken through another cell
                     continue
