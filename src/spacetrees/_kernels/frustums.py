@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._config import kernel
+from .._config import inline_kernel, kernel
 
 OUTSIDE = 0
 INSIDE = 1
@@ -37,6 +37,8 @@ N_COUNTERS = 5
 @kernel
 def classify_box(planes, mask, lox, loy, loz, hix, hiy, hiz, tol):
     """The three answers for the box ``lo..hi`` against the planes whose bits are set in ``mask``.
+
+    Not inlined: compiled once for every walk (it does not depend on the storage dtype).
 
     Returns
     -------
@@ -67,14 +69,21 @@ def classify_box(planes, mask, lox, loy, loz, hix, hiy, hiz, tol):
 
 @kernel
 def keep_triangle(planes, mask, tris, j, tol, exact, buf):
-    """The leaf test of the culling walks: :func:`triangle_in_frustum` when ``exact``, else not
-    :func:`triangle_outside`."""
+    """The leaf test of the culling walks (:func:`triangle_kept`, not inlined: compiled once per
+    dtype and shared by the BVH and octree walks, which test ~1,000 triangles per view)."""
+    return triangle_kept(planes, mask, tris, j, tol, exact, buf)
+
+
+@inline_kernel
+def triangle_kept(planes, mask, tris, j, tol, exact, buf):
+    """:func:`triangle_in_frustum` when ``exact``, else not :func:`triangle_outside` (inlined into
+    :func:`cull_triangles`, whose loop over every triangle a call per triangle would slow 3x)."""
     if exact:
         return triangle_in_frustum(planes, mask, tris, j, tol, buf)
     return not triangle_outside(planes, mask, tris, j, tol)
 
 
-@kernel
+@inline_kernel
 def triangle_outside(planes, mask, tris, j, tol):
     """True when row ``j`` of ``tris`` lies wholly behind one of the planes in ``mask`` (by ``tol``).
 
@@ -96,13 +105,13 @@ def triangle_outside(planes, mask, tris, j, tol):
     return False
 
 
-@kernel
+@inline_kernel
 def clip_scratch(planes):
     """Scratch rows for :func:`triangle_in_frustum` (allocated once per walk, not per triangle)."""
     return np.empty((7, planes.shape[0] + 4))
 
 
-@kernel
+@inline_kernel
 def triangle_in_frustum(planes, mask, tris, j, tol, buf):
     """Exact test: does triangle ``j`` of ``tris`` meet the closed convex set of the planes in ``mask``,
     each moved out by ``tol``?
@@ -181,6 +190,6 @@ def cull_triangles(planes, tris, prim_ids, tol, exact, mark, counters):
     full = (np.int64(1) << planes.shape[0]) - 1
     buf = clip_scratch(planes)
     for j in range(tris.shape[0]):
-        if keep_triangle(planes, full, tris, j, tol, exact, buf):
+        if triangle_kept(planes, full, tris, j, tol, exact, buf):
             mark[prim_ids[j]] = True
     counters[4] += tris.shape[0]
