@@ -12,8 +12,6 @@ import spacetrees as st
 
 from conftest import mesh_path
 
-#: Long to compile on 2 cores: left out of the default run (and CI); `python -m pytest -q -m slow` runs it.
-pytestmark = pytest.mark.slow
 
 TREES = ["bvh", "octree"]
 
@@ -31,13 +29,23 @@ def soup():
     return _soup()
 
 
+class _Built(dict):
+    """``built[(structure, dtype)]``: the soup's structures, each built on first use (the float64 trees
+    only in the slow run)."""
+
+    def __init__(self, soup):
+        super().__init__()
+        self.soup = soup
+
+    def __missing__(self, key):
+        s, dt = key
+        self[key] = st.build(self.soup, s, dtype=dt, **({} if s == "brute" else {"max_leaf_size": 4}))
+        return self[key]
+
+
 @pytest.fixture(scope="session")
 def built(soup):
-    out = {("brute", "float64"): st.build(soup, "brute")}
-    for s in TREES:
-        for dt in ("float32", "float64"):
-            out[(s, dt)] = st.build(soup, s, dtype=dt, max_leaf_size=4)
-    return out
+    return _Built(soup)
 
 
 def _cameras():
@@ -74,16 +82,16 @@ def test_exact_clip_matches_linear_programming():
         assert np.array_equal(got, expect), name
 
 
-@pytest.mark.parametrize("dtype", ["float32", "float64"])
-@pytest.mark.parametrize("structure", TREES)
-def test_superset_of_exact_and_at_most_twice(built, structure, dtype):
+@pytest.mark.parametrize("dtype", ["float32", pytest.param("float64", marks=pytest.mark.slow)])  # a kernel each
+@pytest.mark.parametrize("tree", TREES)  # not "structure": the module stays one xdist group (conftest), so
+def test_superset_of_exact_and_at_most_twice(built, tree, dtype):  # one worker compiles the frustum kernels
     brute = built[("brute", "float64")]
-    accel = built[(structure, dtype)]
+    accel = built[(tree, dtype)]
     for name, cam in _cameras().items():
         exact = brute.frustum(cam)
         got, stats = accel.frustum(cam, stats=True)
         assert got.dtype == np.int64 and np.all(np.diff(got) > 0), name
-        assert np.isin(exact, got).all(), f"{structure} misses triangles in view {name}"
+        assert np.isin(exact, got).all(), f"{tree} misses triangles in view {name}"
         assert len(got) <= max(2 * len(exact), 0), (name, len(got), len(exact))
         assert stats.nodes >= 1
         assert np.array_equal(got, exact), name  # the soup has no triangle within rounding of a plane
