@@ -12,8 +12,6 @@ import spacetrees as st
 
 from conftest import mesh_path
 
-#: Long to compile on 2 cores: left out of the default run (and CI); `python -m pytest -q -m slow` runs it.
-pytestmark = pytest.mark.slow
 
 TREES = ["bvh", "octree"]
 
@@ -31,13 +29,23 @@ def soup():
     return _soup()
 
 
+class _Built(dict):
+    """``built[(structure, dtype)]``: the soup's structures, each built on first use (the float64 trees
+    only in the slow run)."""
+
+    def __init__(self, soup):
+        super().__init__()
+        self.soup = soup
+
+    def __missing__(self, key):
+        s, dt = key
+        self[key] = st.build(self.soup, s, dtype=dt, **({} if s == "brute" else {"max_leaf_size": 4}))
+        return self[key]
+
+
 @pytest.fixture(scope="session")
 def built(soup):
-    out = {("brute", "float64"): st.build(soup, "brute")}
-    for s in TREES:
-        for dt in ("float32", "float64"):
-            out[(s, dt)] = st.build(soup, s, dtype=dt, max_leaf_size=4)
-    return out
+    return _Built(soup)
 
 
 def _cameras():
@@ -74,16 +82,16 @@ def test_exact_clip_matches_linear_programming():
         assert np.array_equal(got, expect), name
 
 
-@pytest.mark.parametrize("dtype", ["float32", "float64"])
-@pytest.mark.parametrize("structure", TREES)
-def test_superset_of_exact_and_at_most_twice(built, structure, dtype):
+@pytest.mark.parametrize("dtype", ["float32", pytest.param("float64", marks=pytest.mark.slow)])  # a kernel each
+@pytest.mark.parametrize("tree", TREES)  # not "structure": the module stays one xdist group (conftest), so
+def test_superset_of_exact_and_at_most_twice(built, tree, dtype):  # one worker compiles the frustum kernels
     brute = built[("brute", "float64")]
-    accel = built[(structure, dtype)]
+    accel = built[(tree, dtype)]
     for name, cam in _cameras().items():
         exact = brute.frustum(cam)
         got, stats = accel.frustum(cam, stats=True)
         assert got.dtype == np.int64 and np.all(np.diff(got) > 0), name
-        assert np.isin(exact, got).all(), f"{structure} misses triangles in view {name}"
+        assert np.isin(exact, got).all(), f"{tree} misses triangles in view {name}"
         assert len(got) <= max(2 * len(exact), 0), (name, len(got), len(exact))
         assert stats.nodes >= 1
         assert np.array_equal(got, exact), name  # the soup has no triangle within rounding of a plane
@@ -160,3 +168,68 @@ def test_frustum_errors(built):
     empty = st.build(st.Scene(np.zeros((0, 3)), np.zeros((0, 3), np.int64)), "bvh")
     assert empty.frustum(cam).shape == (0,)
     assert st.structures("frustum") == ["brute", "bvh", "octree"]
+
+
+def _leaves_below(nodes, i):
+    """Reference positions and the cells that list something below interior cell ``i`` (a plain walk)."""
+    refs, cells, todo = [], 0, [i]
+    while todo:
+        n = todo.pop()
+        if nodes[n, 1] < 0:
+            kids = range(nodes[n, 0], nodes[n, 0] + 8)
+            todo.extend(kids)
+            cells += sum(1 for c in kids if nodes[c, 1] != 0)
+        else:
+            refs.extend(range(nodes[n, 0], nodes[n, 0] + nodes[n, 1]))
+    return np.sort(np.array(refs, np.int64)), cells
+
+
+def test_octree_subtree_spans_are_the_subtrees(built):
+    from spacetrees.octree._frustum import subtree_spans
+
+    nodes = built[("octree", "float32")].layout.nodes
+    spans = subtree_spans(nodes)
+    inner = np.flatnonzero(nodes[:, 1] < 0)
+    assert len(inner) > 10 and spans.shape == ((len(nodes) - 1) // 8, 3) and spans.dtype == np.int32
+    for i in inner:
+        refs, cells = _leaves_below(nodes, i)
+        lo, hi, n = spans[(nodes[i, 0] - 1) // 8]
+        assert n == cells and lo >= 0, i  # the build writes references depth-first: every span holds
+        assert np.array_equal(np.arange(lo, hi), refs) or (len(refs) == 0 and lo == hi), i
+
+
+def test_octree_frustum_same_without_depth_first_references(soup, built):
+    """A layout whose leaves list their references in another order (ranges broken) answers the same,
+    with the same counters; and the walk without spans at all, too."""
+    from spacetrees._kernels.frustums import N_COUNTERS
+    from spacetrees.octree import _frustum
+
+    accel = built[("octree", "float32")]
+    L = accel.layout
+    cams = _cameras()
+    expect = {k: accel.frustum(c, stats=True) for k, c in cams.items()}
+    assert expect["inside_wide"][1].inside > 0 and expect["outside_all"][1].taken > 0
+    # shuffle the leaves' reference blocks: most subtrees no longer hold one contiguous range
+    leaves = np.flatnonzero(L.nodes[:, 1] > 0)
+    nodes, ids, at = L.nodes.copy(), [], 0
+    for i in np.random.default_rng(0).permutation(leaves):
+        a, b = L.nodes[i]
+        nodes[i, 0] = at
+        ids.append(L.leaf_ids[a:a + b])
+        at += b
+    shuffled = L._replace(nodes=nodes, leaf_ids=np.concatenate(ids))
+    import copy
+
+    other = copy.copy(accel)
+    other.layout = shuffled
+    spans = _frustum.subtree_spans(nodes)
+    assert (spans[:, 0] < 0).sum() > 0
+    for k, c in cams.items():
+        got, s = other.frustum(c, stats=True)
+        assert np.array_equal(got, expect[k][0]) and s == expect[k][1], k
+        mark = np.zeros(soup.n_triangles, bool)
+        counters = np.zeros(N_COUNTERS, np.int64)
+        tol = 2.0 * float(np.finfo(np.float32).eps) * max(accel._frustum_scale, float(np.abs(c.eye).max()))
+        _frustum.cull(L.cube, L.nodes, L.leaf_ids, L.tris, L.prim_ids, spans[:0], c.frustum_planes(), tol, True,
+                      mark, counters)
+        assert np.array_equal(np.flatnonzero(mark), expect[k][0]) and tuple(counters) == tuple(expect[k][1]), k
