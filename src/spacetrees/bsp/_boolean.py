@@ -45,6 +45,10 @@ RULES = {
 #: Plane half thickness of the solids, relative to the diagonal of both meshes' box; vertices
 #: closer than ``WELD`` times it are welded.
 EPS, WELD = 1e-10, 4.0
+#: Build options of the solids: a cheap scored choice (on a 3,000-triangle armadillo: 0.18 s and
+#: 5,824 fragments, against 5.4 s and 4,953 with the painter's default sampling, 0.13 s and 9,932
+#: with random splitters).
+TREE_OPTIONS = dict(heuristic="mix", lookahead=0, candidates=8, area_candidates=0, eval_sample=256)
 
 
 @kernel
@@ -311,6 +315,30 @@ def assemble(verts, off, tol):
     return np.ascontiguousarray(vertices[used]), np.ascontiguousarray(remap[faces])
 
 
+def _classify(verts, off, normals, other, eps, same_back, opp_back):
+    """:func:`classify_polygons` of the polygons that meet the other solid's box; those that do not
+    lie outside it whole."""
+    n = len(off) - 1
+    if n == 0 or len(other.planes) == 0:
+        return off, verts, np.zeros(n, bool)
+    lo = np.minimum.reduceat(verts, off[:-1], axis=0)
+    hi = np.maximum.reduceat(verts, off[:-1], axis=0)
+    box = other.sub_box[0]
+    far = np.any(lo > box[3:] + eps, axis=1) | np.any(hi < box[:3] - eps, axis=1)
+    near = np.flatnonzero(~far)
+    cnt = np.diff(off)
+    sel = np.repeat(~far, cnt)
+    n_off = np.zeros(len(near) + 1, np.int64)
+    n_off[1:] = np.cumsum(cnt[near])
+    p_off, p_v, _, p_in = classify_polygons(np.ascontiguousarray(verts[sel]), n_off, np.ascontiguousarray(normals[near]),
+                                            other.planes, other.children, eps, same_back, opp_back)
+    fv = verts[~sel]
+    f_off = np.zeros(n - len(near) + 1, np.int64)
+    f_off[1:] = np.cumsum(cnt[far])
+    all_off = np.concatenate([p_off, p_off[-1] + f_off[1:]])
+    return all_off, np.concatenate([p_v, fv]), np.concatenate([p_in, np.zeros(n - len(near), bool)])
+
+
 def boolean_pieces(tree_a, tree_b, op, eps_abs):
     """The kept, outward-wound pieces of both boundaries for ``op`` (see the module's table):
     ``(verts (V, 3), off (q+1,), counts dict)``."""
@@ -318,8 +346,8 @@ def boolean_pieces(tree_a, tree_b, op, eps_abs):
     va, oa, na = boundary_fragments(tree_a)
     vb, ob, nb = boundary_fragments(tree_b)
     La, Lb = tree_a.layout, tree_b.layout
-    pa_off, pa_v, _, pa_in = classify_polygons(va, oa, na, Lb.planes, Lb.children, eps_abs, a_same, a_opp)
-    pb_off, pb_v, _, pb_in = classify_polygons(vb, ob, nb, La.planes, La.children, eps_abs, b_same, b_opp)
+    pa_off, pa_v, pa_in = _classify(va, oa, na, Lb, eps_abs, a_same, a_opp)
+    pb_off, pb_v, pb_in = _classify(vb, ob, nb, La, eps_abs, b_same, b_opp)
     polys = []
     for p_off, p_v, p_in, want, flip in ((pa_off, pa_v, pa_in, in_a, False), (pb_off, pb_v, pb_in, in_b, flip_b)):
         for j in np.flatnonzero(p_in == want):
@@ -378,7 +406,7 @@ def solid_tree(scene, name, eps_abs, tree_class):
     diag = max(float(np.linalg.norm(hi - lo)), 1e-300)
     eps = eps_abs
     for _ in range(3):
-        tree = tree_class(scene, heuristic="mix", lookahead=0, eps=eps / diag, dtype="float64")
+        tree = tree_class(scene, eps=eps / diag, dtype="float64", **TREE_OPTIONS)
         L = tree.layout
         if len(L.loose) == 0 and L.params[6] == 0:
             return tree, eps
