@@ -24,9 +24,9 @@ import numpy as np
 from .._kernels.triangles import valid_triangles
 from .._validate import as_float_array, check_choice, check_float, check_int
 from ..accel import Accelerator, Scene, _as_scene, _is_closed
-from . import _boolean, _build, _merge, _traverse
+from . import _boolean, _build, _frustum_merge, _merge, _traverse
 
-__all__ = ["BSP2D", "BSPLayout", "BSPTree", "boolean"]
+__all__ = ["BSP2D", "BSPLayout", "BSPTree", "boolean", "clip_to_frustum"]
 
 
 class BSPLayout(NamedTuple):
@@ -504,3 +504,41 @@ def boolean(a, b, op, *, info=False):
     V, F, stats = _boolean.boolean(a, b, op, BSPTree, Scene, _is_closed)
     out = Scene(V, F)
     return (out, stats) if info else out
+
+
+def clip_to_frustum(tree, camera, *, near=0.0, far=np.inf):
+    """Clip a BSP tree to a camera's view frustum by merging it with the frustum's own BSP tree.
+
+    The frustum (its four sides and near plane, half angles widened by 1e-3 like the painter's
+    culling planes) is a small BSP solid; merging the scene's tree with it (Naylor, Amanatides and
+    Thibault, SIGGRAPH 1990; the lecture's slide 24) cuts off every subtree whose cell misses the
+    frustum and clips every fragment to it (see :mod:`spacetrees.bsp._frustum_merge`). The result
+    paints the same image as ``tree`` from ``camera`` (:func:`spacetrees.paint`) with no culling
+    tests at all.
+
+    Parameters
+    ----------
+    tree : BSPTree
+    camera : Camera
+    near, far : float
+        Distances along the view axis bounding the frustum (``far = inf``: no far plane).
+
+    Returns
+    -------
+    clipped : BSPTree
+        A tree over the same scene whose fragments are the parts of ``tree``'s fragments in the
+        frustum (``frag_src`` and the triangle ids unchanged).
+    stats : dict
+        ``nodes_total``, ``nodes_visited`` (by the merge), ``nodes_kept``, ``subtrees_cut``,
+        ``fragments_total``, ``fragments_tested``, ``fragments_kept``, ``fragments_clipped`` (cut by a
+        frustum plane), ``frustum_nodes``, ``source_fragment`` ((F',) int64: the fragment of ``tree``
+        each fragment of ``clipped`` comes from), ``seconds``.
+    """
+    if not isinstance(tree, BSPTree):
+        raise TypeError(f"tree must be a spacetrees.BSPTree, got {type(tree).__name__}")
+    for attr in ("eye", "target", "up", "fov", "width", "height", "frustum_planes"):
+        if not hasattr(camera, attr):
+            raise TypeError(f"camera must be a spacetrees.Camera, got {type(camera).__name__}")
+    fields, stats = _frustum_merge.clip_to_frustum(tree, camera, near, far)
+    out = BSPTree._from_saved(tree.scene, dict(tree.options), fields, float("nan"))
+    return out, stats
