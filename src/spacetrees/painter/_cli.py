@@ -37,6 +37,9 @@ def add_commands(sub):
     common(p)
     p.add_argument("-o", "--output", default="paint.png")
     p.add_argument("--ids", default=None, help="also write the triangle-id image as a .npy file")
+    p.add_argument("--merge-frustum", action="store_true",
+                   help="clip the tree to the view frustum by merging it with the frustum's BSP tree first "
+                        "(Naylor et al. 1990), then paint the clipped tree without culling tests")
     p.set_defaults(func=_cmd_paint)
 
     p = sub.add_parser("flythrough", help="build a BSP tree once and render a camera path (GIF, or MP4 with imageio)")
@@ -81,6 +84,13 @@ def _cmd_paint(args):
     scene, tree = _build(args)
     cam = default_camera(scene, args.size, args.fov)
     kw = _paint_kwargs(args, tree)
+    if getattr(args, "merge_frustum", False):
+        from ..bsp import clip_to_frustum
+
+        tree, m = clip_to_frustum(tree, cam)
+        print(f"merged with the frustum's tree in {m['seconds'] * 1e3:.1f} ms: nodes visited {m['nodes_visited']}"
+              f"/{m['nodes_total']}, kept {m['nodes_kept']}; fragments kept {m['fragments_kept']}"
+              f"/{m['fragments_total']} ({m['fragments_clipped']} clipped)")
     first = paint(tree, cam, full=True, **kw)
     t0 = time.perf_counter()
     again = paint(tree, cam, full=True, **kw)
