@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._config import kernel
-from ._build import _grow1, _grow2, _split
+from ._build import _FRONT, _OPP, _SAME, _SPLIT, _classify, _grow1, _grow2, _split
 
 #: Leaf codes of the classification walk: a missing front child is outside, a missing back child inside.
 OUT, IN = -1, -2
@@ -91,6 +91,8 @@ def classify_polygons(verts, off, normals, planes, children, eps, same_back, opp
     nout = 0
     fbuf = np.empty((16, 3))
     bbuf = np.empty((16, 3))
+    normal = np.zeros((1, 4))
+    fsrc = np.zeros(16, np.int64)
     for p in range(n):
         cnt = off[p + 1] - off[p]
         fv = _ensure_rows(fv, cnt)
@@ -105,9 +107,10 @@ def classify_polygons(verts, off, normals, planes, children, eps, same_back, opp
         st_f[0] = 0
         st_n[0] = 0 if k > 0 else OUT
         sp = 1
-        nx = normals[p, 0]
-        ny = normals[p, 1]
-        nz = normals[p, 2]
+        # every piece has source 0: the polygon's plane (its outward normal) for the coplanar test
+        normal[0, 0] = normals[p, 0]
+        normal[0, 1] = normals[p, 1]
+        normal[0, 2] = normals[p, 2]
         while sp > 0:
             sp -= 1
             f = st_f[sp]
@@ -133,31 +136,12 @@ def classify_polygons(verts, off, normals, planes, children, eps, same_back, opp
             b = planes[node, 1]
             cc = planes[node, 2]
             d = planes[node, 3]
-            pos = 0
-            neg = 0
-            s0 = fstart[f]
-            for q in range(s0, s0 + fcount[f]):
-                s = a * fv[q, 0] + b * fv[q, 1] + cc * fv[q, 2] + d
-                if s > eps:
-                    pos += 1
-                elif s < -eps:
-                    neg += 1
+            if fsrc.shape[0] < nf:
+                fsrc = np.zeros(2 * nf, np.int64)
+            side = _classify(fv, fstart, fcount, f, a, b, cc, d, eps, normal, fsrc)
             st_f = _ensure(st_f, sp + 2)
             st_n = _ensure(st_n, sp + 2)
-            if pos == 0 and neg == 0:
-                back = same_back if a * nx + b * ny + cc * nz >= 0.0 else opp_back
-                st_f[sp] = f
-                st_n[sp] = _child(children, node, 1 if back else 0)
-                sp += 1
-            elif neg == 0:
-                st_f[sp] = f
-                st_n[sp] = _child(children, node, 0)
-                sp += 1
-            elif pos == 0:
-                st_f[sp] = f
-                st_n[sp] = _child(children, node, 1)
-                sp += 1
-            else:
+            if side == _SPLIT:
                 c = fcount[f]
                 if fbuf.shape[0] < c + 2:
                     fbuf = np.empty((2 * c + 2, 3))
@@ -166,30 +150,25 @@ def classify_polygons(verts, off, normals, planes, children, eps, same_back, opp
                 fv = _ensure_rows(fv, nv + n_front + n_back)
                 fstart = _ensure(fstart, nf + 2)
                 fcount = _ensure(fcount, nf + 2)
-                if n_front >= 3:
-                    for q in range(n_front):
-                        fv[nv + q, 0] = fbuf[q, 0]
-                        fv[nv + q, 1] = fbuf[q, 1]
-                        fv[nv + q, 2] = fbuf[q, 2]
-                    fstart[nf] = nv
-                    fcount[nf] = n_front
-                    nv += n_front
-                    st_f[sp] = nf
-                    st_n[sp] = _child(children, node, 0)
-                    sp += 1
-                    nf += 1
-                if n_back >= 3:
-                    for q in range(n_back):
-                        fv[nv + q, 0] = bbuf[q, 0]
-                        fv[nv + q, 1] = bbuf[q, 1]
-                        fv[nv + q, 2] = bbuf[q, 2]
-                    fstart[nf] = nv
-                    fcount[nf] = n_back
-                    nv += n_back
-                    st_f[sp] = nf
-                    st_n[sp] = _child(children, node, 1)
-                    sp += 1
-                    nf += 1
+                for buf, cnt, sd in ((fbuf, n_front, 0), (bbuf, n_back, 1)):
+                    if cnt >= 3:
+                        fv[nv:nv + cnt] = buf[:cnt]
+                        fstart[nf] = nv
+                        fcount[nf] = cnt
+                        nv += cnt
+                        st_f[sp] = nf
+                        st_n[sp] = _child(children, node, sd)
+                        sp += 1
+                        nf += 1
+                continue
+            if side == _SAME or side == _OPP:
+                back = same_back if side == _SAME else opp_back
+                sd = 1 if back else 0
+            else:
+                sd = 0 if side == _FRONT else 1
+            st_f[sp] = f
+            st_n[sp] = _child(children, node, sd)
+            sp += 1
     return ooff[:nout + 1].copy(), ov[:nov].copy(), osrc[:nout].copy(), oin[:nout].copy()
 
 
