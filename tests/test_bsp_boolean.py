@@ -145,6 +145,23 @@ def test_real_meshes(name, op):
     _check(m, trimesh.creation.icosphere(2, radius=0.3 * s).apply_translation(m.centroid), op)
 
 
+@pytest.mark.parametrize("op", OPS)
+def test_far_from_the_origin(op):
+    """Spheres moved 1e5 and 1e7 away: the same volume as at the origin (manifold3d's own result, measured
+    about its centroid; through trimesh its result far away is off by 1e-4 at 1e5 and 0.1 at 1e7)."""
+    from spacetrees.bsp._boolean import signed_volume
+
+    a = trimesh.creation.icosphere(2)
+    b = trimesh.creation.icosphere(2).apply_translation((0.7, 0.2, 0.1))
+    ref = _reference(a, b, op)
+    want = signed_volume(ref.vertices, ref.faces)
+    for off in (1e5, 1e7):
+        t = (off, -off, 0.5 * off)
+        out, info = boolean(_scene(a.copy().apply_translation(t)), _scene(b.copy().apply_translation(t)), op, info=True)
+        assert info["closed"]
+        assert signed_volume(out.vertices, out.faces) == pytest.approx(want, rel=RTOL)
+
+
 def test_errors():
     a = _scene(_box((0, 0, 0)))
     with pytest.raises(ValueError, match="op"):

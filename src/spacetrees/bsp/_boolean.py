@@ -45,6 +45,8 @@ RULES = {
 #: Plane half thickness of the solids, relative to the diagonal of both meshes' box; vertices
 #: closer than ``WELD`` times it are welded.
 EPS, WELD = 1e-10, 4.0
+#: Least plane thickness relative to the largest coordinate (a few hundred float64 roundings).
+ROUNDING = 256 * np.finfo(np.float64).eps
 #: Build options of the solids: a cheap scored choice (on a 3,000-triangle armadillo: 0.18 s and
 #: 5,824 fragments, against 5.4 s and 4,953 with the painter's default sampling, 0.13 s and 9,932
 #: with random splitters).
@@ -426,7 +428,10 @@ def boolean(a, b, op, tree_class, scene_class, is_closed):
     sb = closed_scene(b, "b", scene_class, is_closed)
     lo = np.minimum(sa.bounds[0], sb.bounds[0])
     hi = np.maximum(sa.bounds[1], sb.bounds[1])
-    eps_abs = EPS * max(float(np.linalg.norm(hi - lo)), 1e-300)
+    # the plane's thickness: relative to the meshes' size, and at least the rounding of a plane
+    # evaluated at coordinates as large as theirs (meshes far from the origin)
+    scale = float(max(np.abs(lo).max(), np.abs(hi).max()))
+    eps_abs = max(EPS * float(np.linalg.norm(hi - lo)), ROUNDING * scale, 1e-300)
     ta, eps_a = solid_tree(sa, "a", eps_abs, tree_class)
     tb, eps_b = solid_tree(sb, "b", eps_abs, tree_class)
     eps_abs = max(eps_a, eps_b)
