@@ -7,13 +7,12 @@ import functools
 
 import numpy as np
 import pytest
+from conftest import mesh_path
 from hypothesis import given, settings
 from hypothesis import strategies as hs
 
 import spacetrees as st
 from spacetrees.bsp import boolean
-
-from conftest import mesh_path
 
 trimesh = pytest.importorskip("trimesh")
 OPS = ("union", "intersection", "difference")
@@ -79,7 +78,10 @@ def test_against_manifold(case, op):
 
 def test_known_volumes():
     a, b = _scene(_box((0, 0, 0))), _scene(_box((1, 1, 1)))
-    vol = {op: trimesh.Trimesh(*(lambda s: (s.vertices, s.faces))(boolean(a, b, op))).volume for op in OPS}
+    vol = {}
+    for op in OPS:
+        out = boolean(a, b, op)
+        vol[op] = trimesh.Trimesh(out.vertices, out.faces).volume
     assert vol["union"] == pytest.approx(15.0, rel=1e-12)
     assert vol["intersection"] == pytest.approx(1.0, rel=1e-12)
     assert vol["difference"] == pytest.approx(7.0, rel=1e-12)
@@ -113,7 +115,7 @@ def test_random_grid_boxes(pos, size, op):
 TARGETS = {"armadillo.obj": 2000, "dragon.obj": 2500}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _decimated(name):
     o3d = pytest.importorskip("open3d", reason="open3d decimates the real meshes to a test size")
     om = o3d.io.read_triangle_mesh(str(mesh_path(name)))

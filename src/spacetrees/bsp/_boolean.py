@@ -50,7 +50,7 @@ ROUNDING = 256 * np.finfo(np.float64).eps
 #: Build options of the solids: a cheap scored choice (on a 3,000-triangle armadillo: 0.18 s and
 #: 5,824 fragments, against 5.4 s and 4,953 with the painter's default sampling, 0.13 s and 9,932
 #: with random splitters).
-TREE_OPTIONS = dict(heuristic="mix", lookahead=0, candidates=8, area_candidates=0, eval_sample=256)
+TREE_OPTIONS = {"heuristic": "mix", "lookahead": 0, "candidates": 8, "area_candidates": 0, "eval_sample": 256}
 
 
 @kernel
