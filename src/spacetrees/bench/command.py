@@ -9,6 +9,7 @@ from .._cliargs import size_arg
 from .peers import PEERS
 from .report import format_report, write
 from .runner import make_config, run
+from .scaling import add_scaling_arguments
 from .scenes import DEFAULT_SCENES, QUICK_SCENES, default_meshes_dir
 
 #: The command's one-line description (``spacetrees bench --help``).
@@ -59,6 +60,7 @@ def add_arguments(p):
                    help="benchmark the k-nearest-point query instead (spacetrees.neighbors against scipy, pykdtree, Open3D)")
     p.add_argument("--quick", action="store_true",
                    help="smoke configuration: 256x256 camera, 65536 random rays, small scenes, 1 repeat")
+    add_scaling_arguments(p)
 
 
 def config_from_args(args):
@@ -88,6 +90,10 @@ def _cmd_bench(args):
         from .neighbors import main_from_args
 
         return main_from_args(args)
+    if getattr(args, "scaling", False):
+        from .scaling import main_from_args as scaling_main
+
+        return scaling_main(args)
     for name in ("repeats", "random_rays", "stats_rays"):
         value = getattr(args, name)
         if value is not None and value < 1:
