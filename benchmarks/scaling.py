@@ -12,22 +12,50 @@ Usage::
     python benchmarks/scaling.py --out scaling-results                     # torus, 1k to 10M
     python benchmarks/scaling.py --families stadium --sizes 1e3,1e4,1e5,1e6 --out stadium-results
     python benchmarks/scaling.py --quick --out quick                        # up to 100k, a few minutes
+    python benchmarks/scaling.py --from-json a/scaling.json,b/scaling.json --out both   # merge, re-plot, tables
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 
 from spacetrees.bench.command import add_arguments
-from spacetrees.bench.scaling import main_from_args
+from spacetrees.bench.scaling import fits, format_markdown, format_scaling, main_from_args, write_scaling
+
+
+def from_json(paths, out):
+    """Merge the families of saved studies (partial ones too), refit, re-plot and print the tables."""
+    merged = None
+    for path in paths:
+        res = json.loads(open(path).read())
+        if merged is None:
+            merged = res
+        else:
+            merged["families"].update(res["families"])
+            merged["seconds"] = merged.get("seconds", 0) + res.get("seconds", 0)
+    for fam in merged["families"].values():
+        fam["fits"] = fits(fam["rows"], merged["config"]["thread_counts"])
+    merged.setdefault("seconds", float("nan"))
+    merged["load"].setdefault("end", merged["load"]["start"])
+    paths = write_scaling(merged, out)
+    print(format_scaling(merged))
+    print()
+    print(format_markdown(merged))
+    print("\nwrote " + ", ".join(map(str, paths)))
+    return 0
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="benchmarks/scaling.py", description=__doc__.splitlines()[0])
     add_arguments(parser)
+    parser.add_argument("--from-json", default=None,
+                        help="comma-separated scaling.json files: merge their families, re-plot, print the tables")
     parser.set_defaults(out="scaling-results")
     args = parser.parse_args(argv)
+    if args.from_json:
+        return from_json(args.from_json.split(","), args.out)
     args.scaling = True
     return main_from_args(args)
 

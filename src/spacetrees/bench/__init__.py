@@ -30,6 +30,9 @@ and :mod:`~spacetrees.bench.measure_peers`, :mod:`~spacetrees.bench.peers` (the 
 :mod:`~spacetrees.bench.model`, :mod:`~spacetrees.bench.machine`, :mod:`~spacetrees.bench.report`,
 :mod:`~spacetrees.bench.plotting`, :mod:`~spacetrees.bench.progress`, :mod:`~spacetrees.bench.runner`
 (configuration and run) and :mod:`~spacetrees.bench.command` (the command line).
+
+``spacetrees bench --scaling`` runs the scaling study of :mod:`~spacetrees.bench.scaling` instead: build
+time, memory and ns per ray of every structure against scene size, with fitted growth models.
 """
 
 from __future__ import annotations
@@ -43,11 +46,12 @@ from .plotting import plot
 from .rays import RAY_SETS, camera_rays, random_rays, shadow_rays, strided
 from .report import format_report, write
 from .runner import make_config, run
+from .scaling import fit_build, fit_per_ray, run_scaling
 from .scenes import DEFAULT_SCENES, QUICK_SCENES, default_meshes_dir, parse_scene_spec, resolve_scenes
 
 __all__ = [
     "DEFAULT_SCENES", "QUICK_SCENES", "RAY_SETS", "WARMUP_RAYS", "add_commands", "agreement", "camera_rays",
-    "config_from_args", "default_meshes_dir", "fit_cost_model", "format_report", "machine_info", "main",
-    "make_config", "occlusion_agreement", "parse_scene_spec", "plot", "random_rays", "resolve_scenes", "run",
-    "shadow_rays", "strided", "write",
+    "config_from_args", "default_meshes_dir", "fit_build", "fit_cost_model", "fit_per_ray", "format_report",
+    "machine_info", "main", "make_config", "occlusion_agreement", "parse_scene_spec", "plot", "random_rays",
+    "resolve_scenes", "run", "run_scaling", "shadow_rays", "strided", "write"
 ]

@@ -44,8 +44,12 @@ FAMILIES = ("torus", "stadium")
 #: Default sizes (triangles), about three per decade.
 DEFAULT_SIZES = (1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000, 3_000_000, 10_000_000)
 QUICK_SIZES = (1_000, 3_000, 10_000, 30_000, 100_000)
-#: Build time is extrapolated from the last size with this exponent (conservative: most builds are ~n log n).
+#: Build time is extrapolated from the last size with this exponent (conservative: most builds are ~n log n;
+#: the BSP tree's autopartition grows faster, :data:`GUARD_EXPONENTS`).
 BUILD_GUARD_EXPONENT = 1.3
+GUARD_EXPONENTS = {"bsp": 2.0}
+#: The untimed first builds run on a torus of this many triangles too (see :func:`run_scaling`).
+WARMUP_TRIANGLES = 20_000
 #: The per-ray models of :func:`fit_per_ray`.
 PER_RAY_MODELS = ("a*log(n)+b", "c*n^(1/3)+d", "k*n^e")
 _TORUS_R, _TORUS_r = 1.0, 0.35
@@ -242,6 +246,17 @@ def _status_kb(key):
     return None
 
 
+def release_free_memory():
+    """Hand freed heap memory back to the system (glibc's ``malloc_trim``), so that the resident size before
+    a build is not inflated by the previous build's freed arrays; False where it is not available."""
+    try:
+        import ctypes
+
+        return bool(ctypes.CDLL("libc.so.6").malloc_trim(0))
+    except (OSError, AttributeError):
+        return False
+
+
 def rss_bytes():
     """The process's resident set size now (bytes; None off Linux)."""
     kb = _status_kb("VmRSS")
@@ -341,7 +356,7 @@ def _guard(name, n, last, config, cls):
         return None
     ratio = n / last["triangles"]
     if last.get("build_seconds"):
-        predicted = last["build_seconds"] * ratio ** BUILD_GUARD_EXPONENT
+        predicted = last["build_seconds"] * ratio ** GUARD_EXPONENTS.get(name, BUILD_GUARD_EXPONENT)
         if predicted > config["max_build_seconds"]:
             return (f"build predicted at {predicted:.0f} s from {last['build_seconds']:.1f} s at "
                     f"{last['triangles']:,} triangles, over max_build_seconds {config['max_build_seconds']:g}")
@@ -385,6 +400,7 @@ def measure_one(name, scene, rays, config, say=lambda text: None):
     for k in range(reps):
         acc = None
         gc.collect()
+        release_free_memory()
         base = rss_bytes()
         ok = reset_peak_rss()
         with numba_threads(config["threads"]):
@@ -405,7 +421,15 @@ def measure_one(name, scene, rays, config, say=lambda text: None):
             sub = strided(len(O), config["brute_rays"])
             O, D = np.ascontiguousarray(O[sub]), np.ascontiguousarray(D[sub])
         e = {"rays": int(len(O))}
-        hits, st = acc.intersect(O, D, stats=True, threads=config["threads"])
+        # the counters on all the rays, or on an evenly strided subset where that would take too long
+        probe = strided(len(O), 1024)
+        t0 = time.perf_counter()
+        acc.intersect(O[probe], D[probe], threads=config["threads"])
+        per_ray = (time.perf_counter() - t0) / len(probe)
+        sub = strided(len(O), max(1024, int(config["max_query_seconds"] / per_ray))) \
+            if per_ray * len(O) > config["max_query_seconds"] else slice(None)
+        hits, st = acc.intersect(O[sub], D[sub], stats=True, threads=config["threads"])
+        e["stats_rays"] = int(len(st.nodes))
         e.update(nodes_per_ray=float(st.nodes.mean()), tests_per_ray=float(st.tests.mean()),
                  hit_fraction=float(np.mean(hits.prim >= 0)))
         del hits, st
@@ -442,8 +466,9 @@ def fits(rows, thread_counts):
     return out
 
 
-def run_scaling(config):
-    """Run the study of ``config`` (:func:`make_scaling_config`).
+def run_scaling(config, checkpoint=None):
+    """Run the study of ``config`` (:func:`make_scaling_config`); ``checkpoint(results)`` is called with
+    the partial results after every size.
 
     Returns
     -------
@@ -463,15 +488,21 @@ def run_scaling(config):
     results = {"created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "config": dict(config),
                "machine": machine_info(config["threads"]), "load": {"start": os.getloadavg()}, "families": {}}
     # the first (compiling or cache-loading) build and queries of every structure, untimed
-    tiny = demo_scene("cornell")
+    # (on a torus of WARMUP_TRIANGLES too: some builds switch to other, parallel, kernels above a few
+    # thousand triangles; the BSP tree only on the tiny scene, its build is slow)
+    say("first calls (compiling or loading the kernels), untimed")
     O, D = family_rays("torus", (8, 8), 64)["camera"]
+    warm = min(WARMUP_TRIANGLES, max(config["sizes"]))
     for name in config["structures"]:
-        with numba_threads(config["threads"]):
-            acc = build(tiny, name)
-        for th in config["thread_counts"]:
-            acc.intersect(O, D, threads=th)
-        acc.intersect(O, D, stats=True, threads=config["threads"])
-    del acc
+        for tiny in (demo_scene("cornell"), None if name in ("bsp", "brute") else torus(warm)):
+            if tiny is None:
+                continue
+            with numba_threads(config["threads"]):
+                acc = build(tiny, name)
+            for th in config["thread_counts"]:
+                acc.intersect(O, D, threads=th)
+            acc.intersect(O, D, stats=True, threads=config["threads"])
+            acc = None
     for family in config["families"]:
         rays = family_rays(family, config["camera"], config["random_rays"], config["seed"])
         fam = {"sizes": {}, "rows": [], "stopped": {}, "load": []}
@@ -503,12 +534,17 @@ def run_scaling(config):
                     last[name] = r
             del scene
             gc.collect()
+            if checkpoint is not None:  # partial results after every size (a long run may be cut short)
+                fam["fits"] = fits(fam["rows"], config["thread_counts"])
+                results["families"][family] = fam
+                checkpoint(results)
         for name in config["structures"]:
             if name not in fam["stopped"]:
                 fam["stopped"][name] = "reached the largest size asked for"
         fam["fits"] = fits(fam["rows"], config["thread_counts"])
         results["families"][family] = fam
     results["load"]["end"] = os.getloadavg()
+    results["partial"] = False
     results["seconds"] = time.perf_counter() - t_start
     return results
 
@@ -676,8 +712,59 @@ def main_from_args(args):
     config = scaling_config_from_args(args)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*TBB.*")
-        results = run_scaling(config)
+        results = run_scaling(config, checkpoint=lambda r: write_scaling(dict(r, partial=True), config["out"], False))
     paths = write_scaling(results, config["out"], config["plot"])
     print(format_scaling(results))
     print("\nwrote " + ", ".join(map(str, paths)))
     return 0
+
+
+def format_markdown(results):
+    """The study as Markdown tables for the README: per family, one row per structure (sizes reached,
+    build and memory growth, and per ray set the ns per ray with 1 thread, its best model and exponent,
+    and the nodes and tests per ray)."""
+    cfg = results["config"]
+    lines = []
+    for family, fam in results["families"].items():
+        lines.append(f"**{family}** ({', '.join(f'{v:,}' for v in fam['sizes'].values())} triangles)")
+        lines.append("")
+        lines.append("| structure | sizes measured | build: n^a (better model, residual) | bytes/triangle "
+                     "(nbytes n^a) | peak RSS growth / triangle | camera ns/ray 1 thr / "
+                     f"{cfg['thread_counts'][-1]} thr, best model (residual) | camera nodes / tests per ray "
+                     "| random ns/ray 1 thr, best model (residual) | random nodes / tests per ray |")
+        lines.append("|---|---|---|---|---|---|---|---|---|")
+        for name, f in fam["fits"].items():
+            ok = [r for r in fam["rows"] if r["structure"] == name and r["status"] == "ok"]
+            if not ok:
+                lines.append(f"| `{name}` | none: {fam['stopped'].get(name, '')} |||||||")
+                continue
+            b, nb = f["build"], f["nbytes"]
+            first, last = ok[0], ok[-1]
+            build = f"n^{b['a']:.2f} ({b['better']}, {min(b['residual_power'], b['residual_nlogn']):.0%})" if b else "-"
+            mem = (f"{first['bytes_per_triangle']:.0f} -> {last['bytes_per_triangle']:.0f}"
+                   + (f" (n^{nb['a']:.2f})" if nb else ""))
+            peak = last.get("peak_rss_growth")
+            peak = f"{peak / last['triangles']:.0f}" if peak else "-"
+            cells = []
+            for set_name in ("camera", "random"):
+                g = f[set_name]
+                def ns(th, r=None):
+                    return [x["rays"][set_name][f"threads_{th}"]["ns_per_ray"] for x in ok]
+                v1 = ns(1)
+                fit1 = g["ns_threads_1"]
+                txt = f"{v1[0]:,.0f} -> {v1[-1]:,.0f}"
+                if set_name == "camera" and cfg["thread_counts"][-1] != 1:
+                    vt = ns(cfg["thread_counts"][-1])
+                    txt += f" / {vt[0]:,.0f} -> {vt[-1]:,.0f}"
+                txt += f", {_fmt_fit(fit1)}" if fit1 else ""
+                work = (f"{first['rays'][set_name]['nodes_per_ray']:.1f} -> {last['rays'][set_name]['nodes_per_ray']:.1f}"
+                        f" ({_fmt_fit(g['nodes'])}) / {first['rays'][set_name]['tests_per_ray']:.1f} -> "
+                        f"{last['rays'][set_name]['tests_per_ray']:.1f} ({_fmt_fit(g['tests'])})")
+                cells += [txt, work]
+            sizes = f"{first['triangles']:,} - {last['triangles']:,}"
+            lines.append(f"| `{name}` | {sizes} | {build} | {mem} | {peak} | " + " | ".join(cells) + " |")
+        lines.append("")
+        for name, why in fam["stopped"].items():
+            lines.append(f"* `{name}`: {why}")
+        lines.append("")
+    return "\n".join(lines)
