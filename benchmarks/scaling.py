@@ -32,10 +32,22 @@ def from_json(paths, out):
         res = json.loads(open(path).read())
         if merged is None:
             merged = res
-        else:
-            merged["families"].update(res["families"])
-            merged["seconds"] = merged.get("seconds", 0) + res.get("seconds", 0)
+            continue
+        for family, fam in res["families"].items():
+            have = merged["families"].setdefault(family, {"sizes": {}, "rows": [], "stopped": {}, "load": []})
+            have["sizes"].update(fam["sizes"])
+            have["rows"] += fam["rows"]
+            have["load"] += fam.get("load", [])
+            have["stopped"].update(fam["stopped"])  # the later run's word on a structure wins
+        merged["seconds"] = merged.get("seconds", 0) + res.get("seconds", 0)
+        merged["load"]["end"] = res["load"].get("end", res["load"]["start"])
     for fam in merged["families"].values():
+        fam["sizes"] = dict(sorted(fam["sizes"].items(), key=lambda kv: kv[1]))
+        fam["rows"].sort(key=lambda r: r["triangles"])
+        for name in dict.fromkeys(r["structure"] for r in fam["rows"]):
+            if name not in fam["stopped"]:
+                last = max(r["triangles"] for r in fam["rows"] if r["structure"] == name)
+                fam["stopped"][name] = f"measured up to {last:,} triangles (the next size was not run)"
         fam["fits"] = fits(fam["rows"], merged["config"]["thread_counts"])
     merged.setdefault("seconds", float("nan"))
     merged["load"].setdefault("end", merged["load"]["start"])

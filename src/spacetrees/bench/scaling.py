@@ -50,6 +50,9 @@ BUILD_GUARD_EXPONENT = 1.3
 GUARD_EXPONENTS = {"bsp": 2.0}
 #: The untimed first builds run on a torus of this many triangles too (see :func:`run_scaling`).
 WARMUP_TRIANGLES = 20_000
+#: Builds are also fitted over the sizes from this many triangles (about 100k) up only (``build_large``), where the
+#: fixed costs of a build (allocation, the first parallel region) no longer count.
+LARGE = 90_000
 #: The per-ray models of :func:`fit_per_ray`.
 PER_RAY_MODELS = ("a*log(n)+b", "c*n^(1/3)+d", "k*n^e")
 _TORUS_R, _TORUS_r = 1.0, 0.35
@@ -450,7 +453,9 @@ def fits(rows, thread_counts):
     for name in dict.fromkeys(r["structure"] for r in rows):
         ok = [r for r in rows if r["structure"] == name and r["status"] == "ok"]
         n = [r["triangles"] for r in ok]
+        big = [r for r in ok if r["triangles"] >= LARGE]
         f = {"max_triangles": max(n) if n else None, "build": fit_build(n, [r["build_seconds"] for r in ok]),
+             "build_large": fit_build([r["triangles"] for r in big], [r["build_seconds"] for r in big]),
              "nbytes": fit_build(n, [r["nbytes"] for r in ok]),
              "peak_rss_growth": fit_build(n, [r.get("peak_rss_growth") or np.nan for r in ok])}
         for set_name in ("camera", "random"):
@@ -580,7 +585,7 @@ def format_scaling(results):
         lines.append(f"== {family}: sizes {', '.join(f'{v:,}' for v in fam['sizes'].values())} triangles; "
                      f"{cfg['camera'][0]}x{cfg['camera'][1]} camera rays, {cfg['random_rays']:,} random rays")
         lines.append(f"{'structure':12s} {'max n':>10s} {'build n^a':>9s} {'better':>8s} {'resid':>6s} "
-                     f"{'B/tri':>7s} {'peak B/tri':>10s}  stopped")
+                     f"{'a>=100k':>7s} {'B/tri':>7s} {'peak B/tri':>10s}  stopped")
         for name, f in fam["fits"].items():
             ok = [r for r in fam["rows"] if r["structure"] == name and r["status"] == "ok"]
             b = f["build"]
@@ -589,6 +594,7 @@ def format_scaling(results):
             lines.append(f"{name:12s} {f['max_triangles'] or 0:>10,} "
                          f"{(b['a'] if b else float('nan')):9.2f} {(b['better'] if b else '-'):>8s} "
                          f"{(min(b['residual_power'], b['residual_nlogn']) if b else float('nan')):6.0%} "
+                         f"{(f['build_large']['a'] if f.get('build_large') else float('nan')):7.2f} "
                          f"{last.get('bytes_per_triangle', float('nan')):7.1f} "
                          f"{(peak / last['triangles'] if peak else float('nan')):10.1f}  {fam['stopped'].get(name, '')}")
         for set_name in ("camera", "random"):
@@ -702,6 +708,7 @@ def scaling_config_from_args(args):
         camera=args.camera or ((128, 128) if quick else (256, 256)),
         random_rays=args.random_rays if args.random_rays is not None else (16384 if quick else 65536),
         seed=args.seed, max_build_seconds=args.max_build_seconds, max_memory_gb=args.max_memory_gb,
+        max_query_seconds=args.max_query_seconds if args.max_query_seconds is not None else 30.0,
         out=args.out, plot=not args.no_plot, progress=not args.no_progress, quick=quick)
 
 
@@ -728,7 +735,7 @@ def format_markdown(results):
     for family, fam in results["families"].items():
         lines.append(f"**{family}** ({', '.join(f'{v:,}' for v in fam['sizes'].values())} triangles)")
         lines.append("")
-        lines.append("| structure | sizes measured | build: n^a (better model, residual) | bytes/triangle "
+        lines.append("| structure | sizes measured | build n^a (better model, residual): all sizes; from 100k | bytes/triangle "
                      "(nbytes n^a) | peak RSS growth / triangle | camera ns/ray 1 thr / "
                      f"{cfg['thread_counts'][-1]} thr, best model (residual) | camera nodes / tests per ray "
                      "| random ns/ray 1 thr, best model (residual) | random nodes / tests per ray |")
@@ -740,7 +747,10 @@ def format_markdown(results):
                 continue
             b, nb = f["build"], f["nbytes"]
             first, last = ok[0], ok[-1]
-            build = f"n^{b['a']:.2f} ({b['better']}, {min(b['residual_power'], b['residual_nlogn']):.0%})" if b else "-"
+            def bfit(b):
+                return f"n^{b['a']:.2f} ({b['better']}, {min(b['residual_power'], b['residual_nlogn']):.0%})" \
+                    if b else "-"
+            build = f"{bfit(b)}; from 100k: {bfit(f.get('build_large'))}"
             mem = (f"{first['bytes_per_triangle']:.0f} -> {last['bytes_per_triangle']:.0f}"
                    + (f" (n^{nb['a']:.2f})" if nb else ""))
             peak = last.get("peak_rss_growth")
