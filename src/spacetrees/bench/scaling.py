@@ -688,7 +688,8 @@ def add_scaling_arguments(p):
                    help="the scaling study instead: build time, memory and ns per ray against scene size, "
                         "with fitted exponents, for every structure (writes scaling.json, scaling.png)")
     p.add_argument("--sizes", default=None,
-                   help="--scaling: comma-separated triangle counts (default 1e3,3e3,...,1e7; --quick up to 1e5)")
+                   help="--scaling: comma-separated triangle counts (default 1e3,3e3,...,1e7; --quick up to 1e5, "
+                        "builds over 30 s and brute force over 12k triangles skipped)")
     p.add_argument("--families", default=None,
                    help=f"--scaling: scene families among {','.join(FAMILIES)} (default torus)")
     p.add_argument("--max-memory-gb", type=float, default=6.0,
@@ -707,7 +708,8 @@ def scaling_config_from_args(args):
         repeats=args.repeats if args.repeats is not None else 3,
         camera=args.camera or ((128, 128) if quick else (256, 256)),
         random_rays=args.random_rays if args.random_rays is not None else (16384 if quick else 65536),
-        seed=args.seed, max_build_seconds=args.max_build_seconds, max_memory_gb=args.max_memory_gb,
+        seed=args.seed, max_build_seconds=min(args.max_build_seconds, 30.0) if quick else args.max_build_seconds,
+        brute_max_work=5e7 if quick else 5e8, max_memory_gb=args.max_memory_gb,
         max_query_seconds=args.max_query_seconds if args.max_query_seconds is not None else 30.0,
         out=args.out, plot=not args.no_plot, progress=not args.no_progress, quick=quick)
 
