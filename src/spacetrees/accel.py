@@ -22,7 +22,7 @@ from ._validate import as_float_array, check_dtype, check_float, check_options
 from ._kernels.hits import package_hits
 from ._kernels.queries import ANY, CLOSEST, COUNT, FILL, no_outputs
 from ._kernels.rays import prepare_rays
-from ._kernels.triangles import pair_crosses, prim_blocks, triangle_arrays
+from ._kernels.triangles import pair_crosses, prim_blocks, sphere_normals, triangle_arrays
 from .scene import Scene
 
 FORMAT_VERSION = 1
@@ -38,13 +38,16 @@ class Hits(NamedTuple):
     t : (...) float64
         Hit distance along the (unnormalised) direction, ``inf`` on a miss.
     prim : (...) int64
-        Triangle index in the scene, ``-1`` on a miss.
+        Triangle index in the scene, ``-1`` on a miss; ``n_triangles + k`` for sphere ``k``.
     u, v : (...) float64
-        Barycentrics of the hit: ``p = (1-u-v)*v0 + u*v1 + v*v2`` (0 on a miss).
+        Barycentrics of the hit: ``p = (1-u-v)*v0 + u*v1 + v*v2`` (0 on a miss). On a sphere, the
+        spherical coordinates of the outward normal ``n``: ``u = atan2(n_y, n_x) / (2 pi)`` in
+        ``[0, 1)``, ``v = theta / pi`` with ``theta`` its angle from ``+z``.
     geom : (...) int32
-        Geometry id of the triangle hit, ``-1`` on a miss.
+        Geometry id of the triangle (or sphere) hit, ``-1`` on a miss.
     normal : (..., 3) float64
-        Unit geometric normal ``(v1-v0) x (v2-v0)`` of the triangle hit (0 on a miss).
+        Unit geometric normal ``(v1-v0) x (v2-v0)`` of the triangle hit, the outward normal of a
+        sphere (0 on a miss).
     """
 
     t: np.ndarray
@@ -517,7 +520,7 @@ class Accelerator:
         (True, False)
         """
         O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
-        p = check_prims(prims, shape, self.scene.n_triangles)
+        p = check_prims(prims, shape, self.scene.n_prims)
         if self._stored_tris is None:
             self._stored_tris = triangle_arrays(self.scene, self.dtype)[0]
         out = np.zeros(len(O), bool)
@@ -682,19 +685,19 @@ class Accelerator:
         planes = camera.frustum_planes(near, far)
         scale = getattr(self, "_frustum_scale", None)
         if scale is None:  # the scene's bounds cost a pass over the vertices: once per structure
-            lo, hi = self.scene.bounds if self.scene.n_triangles else (np.zeros(3), np.zeros(3))
+            lo, hi = self.scene.bounds if self.scene.n_prims else (np.zeros(3), np.zeros(3))
             scale = self._frustum_scale = max(float(np.abs(lo).max()), float(np.abs(hi).max()))
         scale = max(scale, float(np.abs(camera.eye).max()), 1e-300)
         unit = np.finfo(self.dtype).eps  # storage rounding of a vertex, relative
         tol = 2.0 * float(unit) * scale  # > sqrt(3)/2 ulp: a rounded vertex moves a plane value by less
-        mark = np.zeros(self.scene.n_triangles, bool)
+        mark = np.zeros(self.scene.n_prims, bool)
         counters = np.zeros(N_COUNTERS, np.int64)
-        if self.scene.n_triangles:
+        if self.scene.n_prims:
             self._frustum_cull(planes, tol, bool(exact), mark, counters)
         out = np.flatnonzero(mark).astype(np.int64)
         result = [out]
         if geoms:
-            result.append(np.unique(self.scene.geom[out]).astype(np.int64))
+            result.append(np.unique(self.scene.prim_geom[out]).astype(np.int64))
         if stats:
             result.append(FrustumStats(*(int(c) for c in counters)))
         return result[0] if len(result) == 1 else tuple(result)
@@ -712,6 +715,9 @@ class Accelerator:
         if not self.supports(capability):
             able = ", ".join(structures(capability))
             raise TypeError(f"structure {self.NAME!r} does not answer {capability}(); structures that do: {able}")
+        if self.scene.n_spheres:
+            raise ValueError(f"{capability}() does not handle spheres yet: the scene holds {self.scene.n_spheres} "
+                             "spheres (point queries answer triangle meshes only)")
         P = as_float_array(points, "points", last_dim=3)
         return np.ascontiguousarray(P.reshape(-1, 3)), P.shape[:-1]
 
@@ -871,12 +877,20 @@ class Accelerator:
                 _config.set_threads(previous)
 
     def _package(self, t, prim, u, v, shape):
+        scene = self.scene
         if self._normals is None:
-            self._normals = np.ascontiguousarray(self.scene.normals())
+            normals = scene.normals()
+            if scene.n_spheres:  # sphere normals come from u, v (below)
+                normals = np.concatenate([normals, np.zeros((scene.n_spheres, 3))])
+            self._normals = np.ascontiguousarray(normals)
         geom = np.empty(len(prim), np.int32)
         normal = np.empty((len(prim), 3))
         if len(prim):
-            package_hits(prim, self._normals, self.scene.geom, u, v, geom, normal)
+            package_hits(prim, self._normals, scene.prim_geom, u, v, geom, normal)
+            if scene.n_spheres:
+                on = np.flatnonzero(prim >= scene.n_triangles)
+                if len(on):
+                    normal[on] = sphere_normals(u[on], v[on])
         return Hits(
             t.reshape(shape), prim.reshape(shape), u.reshape(shape), v.reshape(shape),
             geom.reshape(shape), normal.reshape(shape + (3,)),
@@ -901,6 +915,7 @@ class Accelerator:
         out = {
             "structure": self.NAME,
             "triangles": int(self.scene.n_triangles),
+            **({"spheres": int(self.scene.n_spheres)} if self.scene.n_spheres else {}),
             "build_seconds": self.build_seconds,
             "nbytes": self.nbytes,
             "bytes_per_triangle": self.nbytes / max(1, self.scene.n_triangles),
@@ -925,6 +940,8 @@ class Accelerator:
         np.savez_compressed(
             path, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8),
             scene_vertices=self.scene.vertices, scene_faces=self.scene.faces, scene_geom=self.scene.geom,
+            **({"scene_spheres": self.scene.spheres, "scene_sphere_geom": self.scene.sphere_geom}
+               if self.scene.n_spheres else {}),
             **arrays,
         )
 
@@ -1012,7 +1029,14 @@ def load_structure(path):
     if list(cls.Layout._fields) != fields:
         raise ValueError(f"{path!r}: layout fields {fields} do not match structure {name!r}")
     try:
-        scene = Scene(files["scene_vertices"], files["scene_faces"], files["scene_geom"], meta.get("names"))
+        spheres = None
+        if "scene_spheres" in files:
+            sph = files["scene_spheres"]
+            if sph.ndim != 2 or sph.shape[1] != 4:
+                raise ValueError(f"{path!r} is corrupt: scene_spheres must be (k, 4), got {sph.shape}")
+            spheres = (sph[:, :3], sph[:, 3], files["scene_sphere_geom"])
+        scene = Scene(files["scene_vertices"], files["scene_faces"], files["scene_geom"], meta.get("names"),
+                      spheres=spheres)
         layout = {k: files[f"layout_{k}"] for k in fields}
     except KeyError as exc:
         raise ValueError(f"{path!r} is corrupt: missing array {exc}") from None

@@ -1,4 +1,4 @@
-"""Triangle scenes: construction, validation and mesh loading (through trimesh)."""
+"""Scenes of triangles and analytic spheres: construction, validation and mesh loading (through trimesh)."""
 
 from __future__ import annotations
 
@@ -32,12 +32,22 @@ class Scene:
         Cells and portals of an indoor scene, for portal culling when painting.
     camera_path : (k, 3) float, optional
         Points a fly-through walks along.
+    spheres : tuple, optional
+        Analytic spheres beside the triangles: ``(centers, radii)`` or ``(centers, radii, geom)``, with
+        ``(k, 3)`` finite centres, ``(k,)`` finite radii ``>= 0`` and optional ``(k,)`` geometry ids
+        (default 0). Every structure intersects them exactly (a robust ray/sphere test); a hit on
+        sphere ``k`` is reported as prim ``n_triangles + k``. A sphere of radius 0 (or one that
+        rounds to 0 in a structure's precision) is kept but never hit. A scene may hold spheres only
+        (``vertices`` and ``faces`` empty or left out).
 
     Attributes
     ----------
     vertices : (n, 3) float64
     faces : (m, 3) int64
     geom : (m,) int32
+    spheres : (k, 4) float64
+        ``cx, cy, cz, r`` per sphere (``(0, 4)`` without spheres).
+    sphere_geom : (k,) int32
     names : list of str
     up, default_view, cells, camera_path
         As given (``None`` when not), settable.
@@ -45,7 +55,7 @@ class Scene:
     Raises
     ------
     ValueError, TypeError
-        Naming ``vertices``, ``faces`` or ``geom`` and what was expected.
+        Naming ``vertices``, ``faces``, ``geom`` or ``spheres`` and what was expected.
 
     Examples
     --------
@@ -56,8 +66,12 @@ class Scene:
     (1, [[0.0, 0.0, 0.0], [1.0, 1.0, 0.0]])
     """
 
-    def __init__(self, vertices, faces, geom=None, names=None, *, up=None, default_view=None, cells=None,
-                 camera_path=None):
+    def __init__(self, vertices=None, faces=None, geom=None, names=None, *, up=None, default_view=None, cells=None,
+                 camera_path=None, spheres=None):
+        if vertices is None:
+            vertices = np.zeros((0, 3))
+        if faces is None:
+            faces = np.zeros((0, 3), np.int64)
         v = as_float_array(vertices, "vertices")
         if v.ndim != 2 or v.shape[1] != 3:
             raise ValueError(f"vertices must have shape (n, 3), got {v.shape}")
@@ -88,7 +102,8 @@ class Scene:
         self.vertices = v
         self.faces = np.ascontiguousarray(f)
         self.geom = g
-        n_geom = int(g.max()) + 1 if g.size else 1
+        self.spheres, self.sphere_geom = _check_spheres(spheres)
+        n_geom = max(int(g.max()) + 1 if g.size else 1, int(self.sphere_geom.max()) + 1 if self.sphere_geom.size else 1)
         self.names = list(names) if names is not None else [f"geometry_{i}" for i in range(n_geom)]
         self.up = None if up is None else tuple(float(x) for x in as_float_array(up, "up").reshape(3))
         self.default_view = default_view
@@ -131,17 +146,39 @@ class Scene:
         return len(self.faces)
 
     @property
+    def n_spheres(self):
+        return len(self.spheres)
+
+    @property
+    def n_prims(self):
+        """Triangles plus spheres: prim ids of hits lie in ``[0, n_prims)``."""
+        return len(self.faces) + len(self.spheres)
+
+    @property
+    def prim_geom(self):
+        """(n_prims,) int32 geometry id of every prim: the triangles', then the spheres'."""
+        if not len(self.spheres):
+            return self.geom
+        return np.concatenate([self.geom, self.sphere_geom])
+
+    @property
     def triangles(self):
         """(m, 3, 3) float64 vertex positions of each triangle."""
         return self.vertices[self.faces]
 
     @property
     def bounds(self):
-        """(2, 3) float64 lower and upper corner of the used vertices (zeros when empty)."""
-        if len(self.faces) == 0:
+        """(2, 3) float64 lower and upper corner of the used vertices and the spheres (zeros when empty)."""
+        boxes = []
+        if len(self.faces):
+            used = self.vertices[self.faces.reshape(-1)]
+            boxes.append(np.stack([used.min(axis=0), used.max(axis=0)]))
+        if len(self.spheres):
+            c, r = self.spheres[:, :3], self.spheres[:, 3:]
+            boxes.append(np.stack([(c - r).min(axis=0), (c + r).max(axis=0)]))
+        if not boxes:
             return np.zeros((2, 3))
-        used = self.vertices[self.faces.reshape(-1)]
-        return np.stack([used.min(axis=0), used.max(axis=0)])
+        return np.stack([np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)])
 
     def normals(self):
         """(m, 3) float64 unit geometric normals (zeros for degenerate triangles)."""
@@ -154,7 +191,51 @@ class Scene:
         return out
 
     def __repr__(self):
-        return f"Scene({len(self.vertices)} vertices, {len(self.faces)} triangles, {len(self.names)} geometries)"
+        extra = f", {len(self.spheres)} spheres" if len(self.spheres) else ""
+        return f"Scene({len(self.vertices)} vertices, {len(self.faces)} triangles{extra}, {len(self.names)} geometries)"
+
+
+def _check_spheres(spheres):
+    """``spheres`` as ``(k, 4)`` float64 ``cx, cy, cz, r`` and ``(k,)`` int32 geometry ids."""
+    if spheres is None:
+        return np.zeros((0, 4)), np.zeros(0, np.int32)
+    if not isinstance(spheres, (tuple, list)) or len(spheres) not in (2, 3):
+        raise ValueError("spheres must be a tuple (centers, radii) or (centers, radii, geom)")
+    try:
+        c = np.asarray(spheres[0])
+        r = np.asarray(spheres[1])
+    except Exception as exc:  # pragma: no cover
+        raise TypeError(f"spheres must hold float arrays: {exc}") from exc
+    for a, what in ((c, "centers"), (r, "radii")):
+        if a.dtype == object or a.dtype.kind not in "fiu":
+            raise TypeError(f"spheres {what} must be a float array, got dtype {a.dtype}")
+    if c.size == 0 and r.size == 0:
+        c = c.reshape(0, 3)
+        r = r.reshape(0)
+    if c.ndim != 2 or c.shape[1] != 3:
+        raise ValueError(f"spheres centers must have shape (k, 3), got {c.shape}")
+    if r.ndim == 0:
+        r = np.full(len(c), float(r))
+    if r.shape != (len(c),):
+        raise ValueError(f"spheres radii must have shape ({len(c)},), got {r.shape}")
+    c = c.astype(np.float64)
+    r = r.astype(np.float64)
+    if not np.all(np.isfinite(c)):
+        raise ValueError("spheres centers must be finite (NaN or inf found)")
+    if not np.all(np.isfinite(r)):
+        raise ValueError("spheres radii must be finite (NaN or inf found)")
+    if np.any(r < 0):
+        raise ValueError(f"spheres radii must be >= 0, got min {r.min()}")
+    if len(spheres) == 3 and spheres[2] is not None:
+        g = np.asarray(spheres[2])
+        if g.dtype.kind not in "iu" or g.shape != (len(c),):
+            raise ValueError(f"spheres geom must be an integer array of shape ({len(c)},), got {g.shape} {g.dtype}")
+        if g.size and g.min() < 0:
+            raise ValueError("spheres geom must be >= 0")
+        g = g.astype(np.int32)
+    else:
+        g = np.zeros(len(c), np.int32)
+    return np.ascontiguousarray(np.concatenate([c, r[:, None]], axis=1)), g
 
 
 def load(path):

@@ -68,10 +68,27 @@ def classify_box(planes, mask, lox, loy, loz, hix, hiy, hiz, tol):
 @inline_kernel
 def keep_triangle(planes, mask, tris, j, tol, exact, buf):
     """The leaf test of the culling walks: :func:`triangle_in_frustum` when ``exact``, else not
-    :func:`triangle_outside`."""
+    :func:`triangle_outside`. A sphere row (NaN tag in column 6) is kept unless its centre lies behind
+    one plane by more than its radius (plus ``tol``)."""
+    if tris[j, 6] != tris[j, 6]:
+        return not sphere_outside(planes, mask, tris, j, tol)
     if exact:
         return triangle_in_frustum(planes, mask, tris, j, tol, buf)
     return not triangle_outside(planes, mask, tris, j, tol)
+
+
+@inline_kernel
+def sphere_outside(planes, mask, tris, j, tol):
+    """True when the sphere in row ``j`` (centre in columns 0-2, radius in 3) lies wholly behind one of
+    the planes in ``mask`` (by ``tol``)."""
+    r = np.float64(tris[j, 3])
+    for i in range(planes.shape[0]):
+        if mask & (np.int64(1) << i):
+            s = (planes[i, 0] * np.float64(tris[j, 0]) + planes[i, 1] * np.float64(tris[j, 1])
+                 + planes[i, 2] * np.float64(tris[j, 2]) + planes[i, 3])
+            if s < -(r + tol):
+                return True
+    return False
 
 
 @inline_kernel

@@ -84,6 +84,36 @@ class BSPLayout(NamedTuple):
     params: np.ndarray
 
 
+def _with_spheres(L, srows, sids):
+    """The layout ``L`` (over triangles) with the sphere rows ``srows`` (scene prims ``sids``) added.
+
+    A sphere has no plane to partition by, so it is kept out of the autopartition: each sphere is
+    a polygon of its own that no fragment references, listed in ``loose`` (tested by every ray that
+    meets the tree's box, which grows to hold the spheres). The painter does not draw spheres.
+    """
+    from .._kernels.triangles import triangle_boxes
+
+    m, k = len(L.tris), len(srows)
+    lo, hi = triangle_boxes(srows)
+    box = np.concatenate([lo.min(axis=0), hi.max(axis=0)])
+    if len(L.bounds):
+        old = L.bounds[0].astype(np.float64)
+        box = np.concatenate([np.minimum(box[:3], old[:3]), np.maximum(box[3:], old[3:])])
+    stored = box.astype(srows.dtype)  # rounded outwards: the box holds every sphere
+    stored[:3] = np.where(stored[:3] > box[:3], np.nextafter(stored[:3], -np.inf), stored[:3])
+    stored[3:] = np.where(stored[3:] < box[3:], np.nextafter(stored[3:], np.inf), stored[3:])
+    params = L.params.copy()
+    params[1] = max(float(params[1]), float(np.abs(box).max()))
+    new_rows = np.arange(m, m + k, dtype=np.int64)
+    return L._replace(
+        tris=np.ascontiguousarray(np.concatenate([L.tris, srows])),
+        prim_ids=np.ascontiguousarray(np.concatenate([L.prim_ids, sids])),
+        poly_toff=np.concatenate([L.poly_toff, L.poly_toff[-1] + 1 + np.arange(k, dtype=np.int64)]),
+        poly_tris=np.concatenate([L.poly_tris, new_rows]),
+        loose=np.sort(np.concatenate([L.loose, new_rows])),
+        bounds=np.ascontiguousarray(stored[None, :]), params=params)
+
+
 class BSPTree(Accelerator):
     """Binary space partitioning tree of a static scene (Fuchs, Kedem and Naylor, SIGGRAPH 1980).
 
@@ -180,7 +210,9 @@ class BSPTree(Accelerator):
         merge = o["merge_coplanar"]
         if not isinstance(merge, (bool, np.bool_)):
             raise ValueError(f"option 'merge_coplanar' must be a bool, got {merge!r}")
-        tris, ids = valid_triangles(scene, self.dtype)
+        rows, row_ids = valid_triangles(scene, self.dtype)
+        sphere = row_ids >= scene.n_triangles  # spheres are kept out of the partition (see _with_spheres)
+        tris, ids = np.ascontiguousarray(rows[~sphere]), row_ids[~sphere]
         m = len(tris)
         if budget == 0:
             budget = max(200_000, 64 * m)
@@ -202,6 +234,8 @@ class BSPTree(Accelerator):
         self.layout = BSPLayout(*_build.build_layout(verts, offsets, poly_toff, poly_tris, tris, ids, bounds, heuristic,
                                                      cand, n_eval, ws, wb, eps, diag, scale, seed, budget, k_area,
                                                      lookahead, la_k))
+        if sphere.any():
+            self.layout = _with_spheres(self.layout, np.ascontiguousarray(rows[sphere]), row_ids[sphere])
 
     def _kernel_args(self):
         L = self.layout
@@ -230,7 +264,7 @@ class BSPTree(Accelerator):
             ok = ok and pt[0] == 0 and pt[-1] == len(L.tris) and bool(np.all(np.diff(pt) >= 1))
             ok = ok and bool(np.all((L.poly_tris >= 0) & (L.poly_tris < len(L.tris))))
             ok = ok and bool(np.all((L.frag_src >= 0) & (L.frag_src < n_poly)))
-            ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_triangles)))
+            ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_prims)))
             ok = ok and L.loose.ndim == 1 and L.loose.dtype == np.int64
             ok = ok and bool(np.all((L.loose >= 0) & (L.loose < len(L.tris))))
             if ok and k:

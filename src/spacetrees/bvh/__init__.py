@@ -7,7 +7,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..accel import Accelerator, INSIDE_QUERIES, POINT_QUERIES, RAY_QUERIES
-from .._kernels.triangles import triangle_arrays, triangle_boxes, valid_triangles
+from .._kernels.triangles import has_spheres, triangle_arrays, triangle_boxes, valid_triangles
 from .._validate import check_choice, check_cost_split, check_int
 from . import _build, _frustum, _points, _refit, _traverse, _traverse_volumes, _volumes
 
@@ -112,6 +112,8 @@ class BVH(Accelerator):
         """Check the ``volume`` option; fit sphere or OBB volumes over the tree (boxes: on first use)."""
         volume = check_choice("volume", self.options["volume"], tuple(_volumes.KINDS))
         self._volumes = None
+        if volume != "aabb" and has_spheres(self.layout.tris):
+            raise ValueError(f"volume={volume!r} is not fitted to spheres: use volume='aabb' for a scene with spheres")
         if volume != "aabb":
             self.kernels = _traverse_volumes
             self.volumes  # fit now: part of the build
@@ -156,7 +158,7 @@ class BVH(Accelerator):
             idx, cnt = refs[..., 0], refs[..., 1]
             ok = bool(np.all(cnt >= 0) and np.all(idx >= 0) and np.all(idx[leaf] + cnt[leaf] <= max(len(L.tris), 1)))
             ok = ok and bool(np.all(idx[~leaf] < len(L.nodes)) and np.all(idx[~leaf] > rows[~leaf]))
-            ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_triangles)))
+            ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_prims)))
         if not ok:
             raise ValueError("corrupt bvh structure: node arrays are inconsistent")
         self.depth = _row_depth(L.nodes)
@@ -199,6 +201,8 @@ class BVH(Accelerator):
         tree as degenerate that is no longer degenerate."""
         if self.options.get("volume", "aabb") != "aabb":
             return False, f"a bvh of {self.options['volume']} volumes is not refitted"
+        if scene.n_spheres:
+            return False, "a bvh over spheres is not refitted"
         tris, valid = triangle_arrays(scene, self.dtype)
         L = self.layout
         if len(L.prim_ids) < len(valid):  # some triangles were left out as degenerate
@@ -215,6 +219,8 @@ class BVH(Accelerator):
         return True, "refitted"
 
     def _fit_or_none(self):
+        if has_spheres(self.layout.tris):  # the fitted volumes (and their fit measure) are for triangles
+            return None
         try:
             return self.fit()
         except ImportError:  # the hull volumes need scipy (an optional dependency)

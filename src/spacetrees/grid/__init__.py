@@ -165,7 +165,7 @@ class _GridBase(Accelerator):
             fail("cell items out of range")
         if c and child.max() >= g:
             fail("cell children out of range")
-        if len(L.prim_ids) and (L.prim_ids.min() < 0 or L.prim_ids.max() >= self.scene.n_triangles):
+        if len(L.prim_ids) and (L.prim_ids.min() < 0 or L.prim_ids.max() >= self.scene.n_prims):
             fail("prim_ids out of range")
         if (g == 0) != (c == 0):
             fail("cells without grids")

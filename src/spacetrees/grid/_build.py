@@ -23,7 +23,7 @@ import numpy as np
 from numba import prange
 
 from .._config import inline_kernel, kernel, parallel_kernel
-from .._kernels.triangles import tri_box_overlap
+from .._kernels.triangles import prim_extent, tri_box_overlap, triangle_boxes
 from ._traverse import CHILD0, EMPTY
 
 #: Cell boxes are enlarged by this fraction of the cell size...
@@ -61,11 +61,8 @@ def cell_pad(cs, scale):
 
 @inline_kernel
 def _extent(tris, j, a):
-    """Bounds ``lo, hi`` of triangle row ``j`` along axis ``a`` (float64)."""
-    p = np.float64(tris[j, a])
-    q = np.float64(tris[j, a + 3])
-    r = np.float64(tris[j, a + 6])
-    return min(p, min(q, r)), max(p, max(q, r))
+    """Bounds ``lo, hi`` of triangle (or sphere) row ``j`` along axis ``a`` (float64)."""
+    return prim_extent(tris, j, a)
 
 
 @inline_kernel
@@ -352,7 +349,7 @@ def spread_triangles(tris, lo, hi):
     """
     m = len(tris)
     res = auto_resolution((hi - lo)[None], [max(1.0, m / PROBE_TRIANGLES_PER_CELL)])[0]
-    c = tris.astype(np.float64).reshape(m, 3, 3).mean(axis=1)
+    c = triangle_boxes(tris, centroids=True)[2]
     idx = np.clip(((c - lo) / (hi - lo) * res).astype(np.int64), 0, res - 1)
     flat = (idx[:, 2] * res[1] + idx[:, 1]) * res[0] + idx[:, 0]
     counts = np.bincount(flat, minlength=int(np.prod(res)))
@@ -363,8 +360,8 @@ def spread_triangles(tris, lo, hi):
 
 def root_box(tris):
     """Bounds of the triangles, with a minimum thickness on flat axes and a tiny margin."""
-    t = tris.astype(np.float64).reshape(-1, 3)
-    lo, hi = t.min(axis=0), t.max(axis=0)
+    tlo, thi = triangle_boxes(tris)
+    lo, hi = tlo.min(axis=0), thi.max(axis=0)
     ext = hi - lo
     big = max(float(ext.max()), 1e-300)
     thin = np.maximum(MIN_THICKNESS * big - ext, 0.0) * 0.5
@@ -447,11 +444,7 @@ def build_grids(tris, resolution, sub_density, threshold, max_depth, max_cells, 
     res = np.asarray(resolution, np.int64)
     total = int(np.prod(res))
     check_cells(total, max_cells, f"a {res[0]}x{res[1]}x{res[2]} grid")
-    t64 = tris.astype(np.float64).reshape(m, 3, 3)
-    tlo = t64.min(axis=1)
-    thi = t64.max(axis=1)
-    cent = np.ascontiguousarray(t64.mean(axis=1))
-    del t64
+    tlo, thi, cent = triangle_boxes(tris, centroids=True)
     boxes = [np.concatenate([lo, hi])[None, :]]
     dims = [np.array([[res[0], res[1], res[2], 0]], np.int64)]
     parent_count = [np.array([m + 1], np.int64)]  # triangles of the cell each grid refines

@@ -149,7 +149,7 @@ class KDTree(Accelerator):
                 ok = ok and bool(np.all(b[leaf] >= 0) and np.all(b[leaf] + cnt <= len(L.tris)))
                 if ok:
                     ok = bool(np.array_equal((code[inner].astype(np.int64) >> 2) & 3, _empty_flags(code, inner)))
-                ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_triangles)))
+                ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_prims)))
             if ok:
                 depth = int(_build.node_depths(meta).max())
                 ok = depth <= MAX_DEPTH

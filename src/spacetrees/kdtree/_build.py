@@ -35,6 +35,7 @@ from numba import types
 from numba.typed import List
 
 from .._config import kernel
+from .._kernels.triangles import prim_extent
 
 END = 0
 PLANAR = 1
@@ -124,7 +125,16 @@ def clip_extent(tris, j, box, poly, pad, out):
     pad : float
     out : (6,) float64
         Written: ``lo, hi`` of the clipped extent.
+
+    A sphere row is clipped conservatively: its padded box (:func:`prim_extent`) intersected with
+    the box.
     """
+    if tris[j, 6] != tris[j, 6]:
+        for q in range(3):
+            lo, hi = prim_extent(tris, j, q)
+            out[q] = max(down32(lo), box[q])
+            out[3 + q] = min(up32(hi), box[3 + q])
+        return
     n = 3
     for v in range(3):
         for q in range(3):

@@ -152,7 +152,7 @@ class Octree(Accelerator):
             ok = ok and bool(np.all(a[inner] + 7 < k) and L.cube[3] > 0)
             ok = ok and bool(np.all(a[leaf] >= 0) and np.all(a[leaf] + b[leaf] <= len(L.leaf_ids)))
             ok = ok and bool(np.all((L.leaf_ids >= 0) & (L.leaf_ids < len(L.tris))))
-            ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_triangles)))
+            ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_prims)))
             if ok:
                 depth = int(_build.node_depths(L.nodes).max())
                 ok = depth <= MAX_DEPTH

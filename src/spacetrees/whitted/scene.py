@@ -32,7 +32,7 @@ def _floor(tiles, size):
     return [(np.array(v, float).reshape(-1, 3), np.array(f, np.int64).reshape(-1, 3)) for v, f in out]
 
 
-def whitted_scene(teapot_subdivisions=8, sphere_subdivisions=4):
+def whitted_scene(teapot_subdivisions=8, sphere_subdivisions=4, analytic_spheres=False):
     """The Whitted scene: a glass sphere, a mirror sphere, a glass block and a glossy Utah teapot on a
     chequered floor, lit by a point light and a directional light.
 
@@ -42,6 +42,9 @@ def whitted_scene(teapot_subdivisions=8, sphere_subdivisions=4):
         Quads per Bezier patch side of the teapot (:func:`spacetrees.teapot.teapot`).
     sphere_subdivisions : int
         Icosphere level of the spheres (``20 * 4**k`` triangles each).
+    analytic_spheres : bool
+        Make the glass and mirror spheres analytic spheres (``Scene(spheres=...)``, exact normals)
+        instead of icospheres; their geometry ids and names stay the same.
 
     Returns
     -------
@@ -72,7 +75,16 @@ def whitted_scene(teapot_subdivisions=8, sphere_subdivisions=4):
     tv = tv * 0.42 + np.array([1.4, -1.3, 0.001])
     parts = [("floor_light", lv, lf), ("floor_dark", dv, df), ("glass_sphere", gv, gf), ("mirror_sphere", mv, mf),
              ("glass_block", np.asarray(block.vertices), np.asarray(block.faces)), ("teapot", tv, tf)]
+    spheres = None
+    if analytic_spheres:  # same ids and names: the icospheres' places keep no triangles
+        spheres = (np.array([(-0.9, -0.6, 0.8), (1.3, 1.5, 0.9)]), np.array([0.8, 0.9]), np.array([2, 3]))
+        parts[2] = ("glass_sphere", np.zeros((0, 3)), np.zeros((0, 3), np.int64))
+        parts[3] = ("mirror_sphere", np.zeros((0, 3)), np.zeros((0, 3), np.int64))
     scene = _merge(parts)
+    if spheres is not None:
+        from ..scene import Scene
+
+        scene = Scene(scene.vertices, scene.faces, scene.geom, scene.names, spheres=spheres)
     scene.up = (0.0, 0.0, 1.0)
     scene.default_view = {"eye": (0.6, -7.2, 3.4), "target": (0.0, 0.2, 0.6), "fov": 42.0}
     materials = Materials(scene.names, {

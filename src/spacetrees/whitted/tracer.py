@@ -154,7 +154,7 @@ class _Tracer:
         self.background = background
         lo, hi = scene.bounds
         self.eps = 1e-5 * max(float(np.linalg.norm(hi - lo)), 1e-9)
-        self.geom = scene.geom
+        self.geom = scene.prim_geom  # triangles, then spheres
         # the triangles as the structure stores them (its dtype), for the last-hit cache's distance
         self.V = scene.vertices.astype(accel.dtype).astype(np.float64)
         self.vn = None
@@ -245,11 +245,12 @@ class _Tracer:
         qi, qc = ri[met], cand[met]
         # distance to the cached triangle's plane (in the structure's precision), widened a little:
         # any bound >= the true closest distance gives the same closest hit
-        tri = self.V[self.scene.faces[qc]]
+        on_tri = qc < self.scene.n_triangles  # a cached sphere does not shorten the ray
+        tri = self.V[self.scene.faces[np.where(on_tri, qc, 0)]] if self.scene.n_triangles else np.zeros((len(qc), 3, 3))
         nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         with np.errstate(divide="ignore", invalid="ignore"):
             tc = _dot(tri[:, 0] - O[qi], nrm) / _dot(D[qi], nrm)
-        tc = np.where(np.isfinite(tc), tc * (1 + 1e-6) + 1e-12, np.inf)
+        tc = np.where(np.isfinite(tc) & on_tri, tc * (1 + 1e-6) + 1e-12, np.inf)
         hq = self._closest(a, O[qi], D[qi], tc, "primary")
         ok = hq.prim >= 0
         put(qi[ok], type(hq)(*(f[ok] for f in hq)))
@@ -319,8 +320,11 @@ class _Tracer:
             from ..scene import Scene
 
             t0 = time.perf_counter()
-            faces = self.scene.faces[self.geom == g]
-            sub = build(Scene(self.scene.vertices, faces), self.accel.NAME, dtype=self.accel.options["dtype"])
+            m = self.scene.n_triangles
+            faces = self.scene.faces[self.geom[:m] == g]
+            sph = self.scene.spheres[self.geom[m:] == g]
+            sub = build(Scene(self.scene.vertices, faces, spheres=(sph[:, :3], sph[:, 3]) if len(sph) else None),
+                        self.accel.NAME, dtype=self.accel.options["dtype"])
             self.sub[g] = sub
             self.stats["sub_accelerators"] += 1
             self.stats["seconds"]["sub_build"] += time.perf_counter() - t0
@@ -357,7 +361,7 @@ class _Tracer:
             side = np.where(entering, 1.0, -1.0)
             ng = ng * side[:, None]  # faces the incoming ray
             ns = ng
-            smooth = M.smooth[g]
+            smooth = M.smooth[g] & (prim < self.scene.n_triangles)  # a sphere's normal is already smooth
             if smooth.any() and self.vn is not None:
                 f = self.scene.faces[prim[smooth]]
                 w0 = (1 - u[smooth] - v[smooth])[:, None]
