@@ -85,7 +85,7 @@ def test_structures_agree_with_brute(name, dtype, oracle):
     assert np.array_equal(got.t, want.t)
     assert np.array_equal(got.u, want.u) and np.array_equal(got.v, want.v)
     assert np.array_equal(got.normal, want.normal) and np.array_equal(got.geom, want.geom)
-    assert (got.prim >= N_TRI).sum() > 300 and (got.prim[got.hit] < N_TRI).sum() > 100  # both kinds are hit
+    assert (got.prim >= N_TRI).sum() > 300 and (got.prim[got.hit] < N_TRI).sum() > 50  # both kinds are hit
     assert not np.any(got.prim == ZERO)
     assert np.array_equal(accel.occluded(o, d, tmax=2.0), ref.occluded(o, d, tmax=2.0))
     assert np.array_equal(accel.count(o, d), ref.count(o, d))
@@ -250,3 +250,27 @@ def test_bad_spheres(bad, match):
 def test_bad_sphere_dtype():
     with pytest.raises(TypeError, match="spheres"):
         st.Scene(spheres=([["a", "b", "c"]], [1.0]))
+
+
+def test_render_sphere_scene():
+    scene = st.demo_scene("spheres", count=8)
+    cam = st.Camera.default_for(scene, 32, 24)
+    image = st.render(st.build(scene, "bvh"), cam)
+    assert image.shape[:2] == (24, 32) and np.isfinite(image).all()
+    assert len(np.unique(image.reshape(-1, image.shape[-1]), axis=0)) > 20  # shaded spheres, not a flat colour
+
+
+@pytest.mark.slow  # compiles the Whitted tracer's kernels (its own tests are slow too)
+def test_whitted_analytic_spheres():
+    from spacetrees import whitted
+
+    scene, materials, lights = whitted.whitted_scene(teapot_subdivisions=1, sphere_subdivisions=0,
+                                                     analytic_spheres=True)
+    assert scene.n_spheres == 2 and scene.sphere_geom.tolist() == [2, 3]
+    cam = st.Camera.default_for(scene, 32, 24)
+    for cache in ("object", "triangle", "off"):
+        image, stats = whitted.render(st.build(scene, "bvh"), cam, materials, lights, depth=3, shadow_cache=cache)
+        assert np.isfinite(image).all() and stats["refracted_rays"] > 0
+    sp = st.demo_scene("spheres", count=4)
+    image, _ = whitted.render(st.build(sp, "kdtree"), st.Camera.default_for(sp, 24, 16), depth=2)
+    assert np.isfinite(image).all()

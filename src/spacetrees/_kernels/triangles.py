@@ -507,7 +507,8 @@ def _scene_spheres(scene):
 
 def triangle_boxes(tris, centroids=False):
     """(m, 3) lower and upper corners of each row as float64: a triangle's exact box (in the storage
-    precision), a sphere's ``c -+ r`` padded by :data:`SPHERE_PAD`; with ``centroids`` also the (m, 3)
+    precision), a sphere's ``c -+ r`` padded by :data:`SPHERE_PAD` (and rounded outwards to float32 for
+    float32 rows); with ``centroids`` also the (m, 3)
     centroids (a triangle's vertex mean, a sphere's centre)."""
     m = tris.shape[0]
     lo = np.empty((m, 3))
@@ -515,6 +516,13 @@ def triangle_boxes(tris, centroids=False):
     cent = np.empty((m, 3))
     if m:
         _boxes(np.ascontiguousarray(tris), lo, hi, cent)
+        if tris.dtype == np.float32 and has_spheres(tris):
+            # rounded outwards to float32: a structure that stores the boxes in float32 keeps every sphere
+            # inside its box (a triangle's box is made of float32 values already)
+            lo32, hi32 = lo.astype(np.float32), hi.astype(np.float32)
+            lo32 = np.where(lo32 > lo, np.nextafter(lo32, np.float32(-np.inf)), lo32)
+            hi32 = np.where(hi32 < hi, np.nextafter(hi32, np.float32(np.inf)), hi32)
+            lo, hi = lo32.astype(np.float64), hi32.astype(np.float64)
     return (lo, hi, cent) if centroids else (lo, hi)
 
 
