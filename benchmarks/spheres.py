@@ -57,6 +57,7 @@ def _one(structures, n_rays, inner, threads):
                 fn(o, d, threads=threads)
                 times.append(time.perf_counter() - t0)
             row[q] = statistics.median(times)
+            row[q + "_min"] = min(times)
         out[name] = row
     print("RESULT " + json.dumps(out))
 
@@ -81,8 +82,13 @@ def dispatch(args):
         for q in ("intersect", "occluded"):
             b = statistics.median(x[name][q] for x in runs["before"])
             a = statistics.median(x[name][q] for x in runs["after"])
-            summary[f"{name}.{q}"] = {"before_s": b, "after_s": a, "after/before": a / b}
-            print(f"{name:12s} {q:10s} before {b * 1e3:8.1f} ms  after {a * 1e3:8.1f} ms  after/before {a / b:.3f}")
+            bm = min(x[name][q + "_min"] for x in runs["before"])
+            am = min(x[name][q + "_min"] for x in runs["after"])
+            paired = statistics.median(x[name][q] / y[name][q] for x, y in zip(runs["after"], runs["before"]))
+            summary[f"{name}.{q}"] = {"before_s": b, "after_s": a, "after/before": a / b, "min_before_s": bm,
+                                      "min_after_s": am, "min after/before": am / bm, "paired median": paired}
+            print(f"{name:12s} {q:10s} median before {b * 1e3:8.1f} ms after {a * 1e3:8.1f} ms ({a / b:.3f}); "
+                  f"fastest {bm * 1e3:8.1f} / {am * 1e3:8.1f} ms ({am / bm:.3f}); paired rounds {paired:.3f}")
     if args.out:
         Path(args.out).write_text(json.dumps({"runs": runs, "summary": summary}, indent=1))
 

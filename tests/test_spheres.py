@@ -105,11 +105,11 @@ def test_sphere_only_scene(name, tmp_path):
     assert scene.n_triangles == 0 and scene.n_spheres == 16
     cam = st.Camera.default_for(scene, 24, 16)
     o, d = cam.rays()
-    hits = st.build(scene, name).intersect(o, d)
+    hits = st.build(scene, name, dtype="float32").intersect(o, d)
     ref = st.build(scene, "brute", dtype="float32").intersect(o, d)
     assert np.array_equal(hits.prim, ref.prim) and np.array_equal(hits.t, ref.t)
     assert hits.hit.mean() > 0.5 and set(np.unique(hits.geom[hits.hit])) >= {0, 1}
-    accel = st.build(scene, name)
+    accel = st.build(scene, name, dtype="float32")
     path = tmp_path / f"{name}.npz"
     accel.save(path)
     again = st.load_structure(path)
@@ -274,3 +274,17 @@ def test_whitted_analytic_spheres():
     sp = st.demo_scene("spheres", count=4)
     image, _ = whitted.render(st.build(sp, "kdtree"), st.Camera.default_for(sp, 24, 16), depth=2)
     assert np.isfinite(image).all()
+
+
+@pytest.mark.slow  # compiles the culling walks (the frustum tests are slow too)
+def test_frustum_keeps_visible_spheres():
+    cam = st.Camera((0.0, -4.0, 0.0), (0.0, 0.0, 0.0), fov=30, width=64, height=48)
+    o, d = cam.rays()
+    seen = st.build(SCENE, "brute").intersect(o, d)
+    visible = set(np.unique(seen.prim[seen.hit]).tolist())
+    exact = set(st.build(SCENE, "brute").frustum(cam).tolist())
+    assert visible <= exact and any(p >= N_TRI for p in visible)
+    assert ZERO not in exact  # never hit: left out like a degenerate triangle
+    for name in st.structures("frustum"):
+        got = set(st.build(SCENE, name).frustum(cam).tolist())
+        assert exact <= got, name
