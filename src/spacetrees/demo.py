@@ -311,7 +311,7 @@ def carrier(objects=2000, subdivisions=2, world=2000.0, seed=0):
 
 
 def spheres(count=24, seed=0):
-    """A scene of analytic spheres only (no triangles): a ground sphere of radius 1000 and, on it, a
+    """A scene of analytic spheres only (no triangles): a ground sphere of radius 100 and, on it, a
     large glass-like sphere, a mirror-like one, a matte one and ``count`` small spheres in a ring.
     Geometry ids: 0 ground, 1-3 the large spheres, 4 the small ones. z up, with a ``default_view``."""
     count = check_int("count", count, 0, 1_000_000)
@@ -319,8 +319,8 @@ def spheres(count=24, seed=0):
     ang = np.linspace(0.0, 2.0 * np.pi, count, endpoint=False) + rng.uniform(0, 0.2, count)
     small = rng.uniform(0.12, 0.25, count)
     ring = np.column_stack([2.6 * np.cos(ang), 2.6 * np.sin(ang), small])
-    centers = np.concatenate([[(0.0, 0.0, -1000.0), (-1.1, 0.0, 0.8), (1.1, 0.4, 0.9), (0.0, 1.6, 0.5)], ring])
-    radii = np.concatenate([[1000.0, 0.8, 0.9, 0.5], small])
+    centers = np.concatenate([[(0.0, 0.0, -100.0), (-1.1, 0.0, 0.8), (1.1, 0.4, 0.9), (0.0, 1.6, 0.5)], ring])
+    radii = np.concatenate([[100.0, 0.8, 0.9, 0.5], small])
     geom = np.concatenate([[0, 1, 2, 3], np.full(count, 4)]).astype(np.int32)
     s = Scene(spheres=(centers, radii, geom), names=["ground", "glass_ball", "mirror_ball", "matte_ball", "marbles"])
     s.up = (0.0, 0.0, 1.0)
