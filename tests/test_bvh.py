@@ -68,7 +68,7 @@ def test_sah_is_cheaper_than_median_and_width_four_cheaper_to_traverse():
     binary = st.build(scene, "bvh", width=2)
     assert sah.info()["nodes"] < binary.info()["nodes"]
     o, d = random_rays(scene, 2000, seed=3)
-    (h4, s4), (h2, s2) = sah.intersect(o, d, stats=True), binary.intersect(o, d, stats=True)
+    (h4, _), (h2, _) = sah.intersect(o, d, stats=True), binary.intersect(o, d, stats=True)
     np.testing.assert_array_equal(h4.prim, h2.prim)
     np.testing.assert_array_equal(h4.t, h2.t)
 

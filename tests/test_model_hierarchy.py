@@ -72,7 +72,6 @@ def test_top_levels_follow_the_node_graph(figure, model_bvh):
     R = len(L.nodes)
     W = L.nodes.shape[1] // 8
     boxes = L.nodes[:, : 6 * W].reshape(R, 6, W).transpose(0, 2, 1)
-    refs = L.nodes.view(np.int32)[:, 6 * W:].reshape(R, W, 2)
     tri_geom = figure.geom[L.prim_ids]
     for i, name in enumerate(m.names):
         # the node's subtree: its own part and every part below it in the file, contiguous in the layout

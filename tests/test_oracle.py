@@ -7,7 +7,7 @@ import pytest
 
 import spacetrees as st
 from conftest import (
-    RTOL, built, STRUCTURES, aimed_rays, assert_agree, axis_rays, mesh_path, random_rays, scene_by_name,
+    RTOL, built, aimed_rays, assert_agree, axis_rays, mesh_path, random_rays, scene_by_name,
 )
 
 

@@ -566,7 +566,7 @@ def _ends(rows, get):
     vals = [(n, v) for n, v in vals if v is not None]
     if not vals:
         return "-"
-    (n0, v0), (n1, v1) = vals[0], vals[-1]
+    (_, v0), (_, v1) = vals[0], vals[-1]
     return f"{v0:.3g} -> {v1:.3g}"
 
 
