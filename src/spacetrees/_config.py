@@ -11,12 +11,18 @@ Set ``SPACETREES_NUMBA_CACHE=0`` to compile without the on-disk cache (for debug
 from __future__ import annotations
 
 import os
+import warnings
 
 import numba
+from numba.core.errors import NumbaPerformanceWarning
 
 CACHE = os.environ.get("SPACETREES_NUMBA_CACHE", "1") != "0"
 
 _COMMON = dict(cache=CACHE, nogil=True, error_model="numpy", boundscheck=False, fastmath=False)
+
+# (chunk kernels hold no parallel loop on purpose: the warning that says so is noise)
+warnings.filterwarnings("ignore", message=r"\s*The keyword argument 'parallel=True' was specified but no transformation",
+                        category=NumbaPerformanceWarning)
 
 #: Rays are processed in chunks of this many per parallel task, so that per-task scratch memory
 #: (traversal stacks) is allocated once per chunk instead of once per ray.
@@ -40,6 +46,20 @@ def inline_kernel(fn):
 
 def parallel_kernel(fn):
     """Compile ``fn`` as a kernel whose outer ``prange`` loop runs in parallel."""
+    return numba.njit(parallel=True, **_COMMON)(fn)
+
+
+def chunk_kernel(fn):
+    """Compile ``fn`` as a serial kernel over a range of rays, with Numba's parallel pipeline but no
+    parallel loop of its own (nothing for Numba to split; :func:`run_in_threads` runs the ranges).
+
+    Used for walks with inlined helpers: the parallel pipeline's copy propagation removes the copies of
+    array arguments that IR-level inlining makes, whose reference counting (an atomic increment and
+    decrement per inlined call, per ray and per node, left in place by a plain :func:`kernel`) made the
+    k-d tree's walks 1.6-5x slower. The body must fill scratch arrays with loops, not array
+    expressions, which that pipeline would turn into parallel loops of their own. Compiling it costs
+    about what the serial body costs, not the ~3x of a ``prange`` kernel (no outlined gufunc).
+    """
     return numba.njit(parallel=True, **_COMMON)(fn)
 
 

@@ -12,7 +12,7 @@ in the safe direction, so the traversal is conservative.
 Fragments are tested as the *original* triangles of the polygon they were cut from (one triangle,
 or the coplanar triangles merged into it) with the shared watertight test over the ray's whole
 interval, so ``t, u, v`` equal brute's exactly; a polygon split into several fragments is tested once
-per ray (a per-chunk mailbox of one stamp per polygon, stamped with the ray index). Testing all of a
+per ray (a mailbox per thread's range of rays, one stamp per polygon, stamped with the ray index). Testing all of a
 polygon's triangles at any of its fragments only finds real hits earlier, so the front-to-back stop
 rule stays exact.
 
@@ -25,20 +25,15 @@ node the eye's side of the plane picks the farther child first (back to front) o
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
 
 from .._kernels import queries
-from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
+from .._config import RAY_CHUNK, inline_kernel, kernel, run_in_threads
 from .._kernels.floats import EPS as _EPS, GAMMA3, INF, widen
 from .._kernels.hits import closer, no_hit, sort_hits
 from .._kernels.queries import ANY, CLOSEST, COUNT, FILL, count_work, record
 from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
 from .._kernels.volumes import ray_interval_box
-
-#: At most this many parallel chunks per query (each allocates a mailbox of one stamp per polygon).
-MAX_CHUNKS = 32
-
 
 @kernel
 def _lower(t, slack):
@@ -52,15 +47,6 @@ def _upper(t, slack):
     if t > -INF and t < INF:
         return t + abs(t) * (2.0 * GAMMA3) + slack
     return t
-
-
-@kernel
-def _chunks(n):
-    """``(chunks, rays per chunk)`` for ``n`` rays: few, large chunks, since each allocates a mailbox
-    of one stamp per polygon."""
-    by_size = (n + RAY_CHUNK - 1) // RAY_CHUNK
-    nc = max(1, min(by_size, MAX_CHUNKS))
-    return nc, (n + nc - 1) // nc
 
 
 @inline_kernel
@@ -219,12 +205,11 @@ def _walk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, pr
 
 @kernel
 def _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
-           TMIN, TMAX, c, per, mode, out_t, out_prim, out_u, out_v, out_count, counters, offsets):
-    """Rays ``c*per .. (c+1)*per - 1`` of one parallel chunk, with the chunk's traversal stack and
-    polygon mailbox, writing what ``mode`` asks for: ``out_t, out_prim, out_u, out_v`` (``CLOSEST``),
-    ``out_prim`` (``ANY``), ``out_count`` (``COUNT``), or every hit of ray ``i`` into
+           TMIN, TMAX, start, end, mode, out_t, out_prim, out_u, out_v, out_count, counters, offsets):
+    """Rays ``start:end`` (one thread's range), with the range's traversal stack and polygon mailbox,
+    writing what ``mode`` asks for: ``out_t, out_prim, out_u, out_v`` (``CLOSEST``), ``out_prim``
+    (``ANY``), ``out_count`` (``COUNT``), or every hit of ray ``i`` into
     ``out_prim, out_t[offsets[i]:offsets[i+1]]``, sorted (``FILL``); ``counters`` when non-empty."""
-    n = O.shape[0]
     size = int(params[2]) + 2
     stack_n = np.empty(size, np.int64)
     stack_a = np.empty(size)
@@ -232,7 +217,7 @@ def _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, p
     mail = np.full(poly_toff.shape[0] - 1, -1, np.int64)
     fill_p = out_prim if mode == FILL else np.empty(0, np.int64)
     fill_t = out_t if mode == FILL else np.empty(0)
-    for i in range(c * per, min(n, (c + 1) * per)):
+    for i in range(start, end):
         off = 0
         if mode == FILL:
             off = offsets[i]
@@ -248,51 +233,72 @@ def _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, p
         count_work(counters, i, vis, tst, skp)
 
 
-@inline_kernel
-def _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
-           TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, out_count, counters, offsets):
-    """The loop of every query: in parallel over chunks of rays (few, large chunks: each allocates a
-    mailbox of one stamp per polygon), each chunk run by :func:`_chunk` for ``mode``. Inlined into
-    each entry point below, so that ``mode`` is a constant there (the query's own compiled kernel)."""
-    nc, per = _chunks(O.shape[0])
-    for c in prange(nc):
-        _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-               O, D, TMIN, TMAX, c, per, mode, out_t, out_prim, out_u, out_v, out_count, counters, offsets)
+# The four kernels of the Accelerator interface, each :func:`_chunk` for one mode (a constant there, so
+# the query has its own compiled walk) over a range of rays, with empty arrays for the outputs the mode
+# does not write. They are serial: :func:`_run` gives each thread one contiguous range of rays (the
+# static split a ``prange`` makes; one mailbox of one stamp per polygon per thread), so the BSP tree
+# compiles no ``prange`` kernel.
 
 
-# The four kernels of the Accelerator interface: :func:`_query` for one mode, with empty arrays for the
-# outputs the mode does not write.
+@kernel
+def _closest(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+             O, D, TMIN, TMAX, start, end, out_t, out_prim, out_u, out_v, counters):
+    _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, start, end, CLOSEST, out_t, out_prim, out_u, out_v, np.empty(0, np.int64), counters,
+           np.empty(0, np.int64))
 
 
-@parallel_kernel
-def closest(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-            O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
-    _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
-           TMIN, TMAX, CLOSEST, out_t, out_prim, out_u, out_v, np.empty(0, np.int64), counters, np.empty(0, np.int64))
-
-
-@parallel_kernel
-def any_hit(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-            O, D, TMIN, TMAX, out_prim, counters):
+@kernel
+def _any_hit(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+             O, D, TMIN, TMAX, start, end, out_prim, counters):
     none = np.empty(0)
-    _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
-           TMIN, TMAX, ANY, none, out_prim, none, none, np.empty(0, np.int64), counters, np.empty(0, np.int64))
+    _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, start, end, ANY, none, out_prim, none, none, np.empty(0, np.int64), counters,
+           np.empty(0, np.int64))
 
 
-@parallel_kernel
-def count(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-          O, D, TMIN, TMAX, out_count, counters):
+@kernel
+def _count(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+           O, D, TMIN, TMAX, start, end, out_count, counters):
     none = np.empty(0)
-    _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
-           TMIN, TMAX, COUNT, none, np.empty(0, np.int64), none, none, out_count, counters, np.empty(0, np.int64))
+    _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, start, end, COUNT, none, np.empty(0, np.int64), none, none, out_count, counters,
+           np.empty(0, np.int64))
 
 
-@parallel_kernel
-def fill(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
-         O, D, TMIN, TMAX, offsets, out_prim, out_t):
+@kernel
+def _fill(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params,
+          O, D, TMIN, TMAX, start, end, offsets, out_prim, out_t):
     none = np.empty(0)
-    _query(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
-           TMIN, TMAX, FILL, out_t, out_prim, none, none, np.empty(0, np.int64), np.empty((0, 3), np.int64), offsets)
+    _chunk(planes, children, node_polys, frag_src, poly_toff, poly_tris, tris, prim_ids, bounds, loose, params, O, D,
+           TMIN, TMAX, start, end, FILL, out_t, out_prim, none, none, np.empty(0, np.int64), np.empty((0, 3), np.int64),
+           offsets)
+
+
+def _run(kernel_fn, *args):
+    """``kernel_fn(*layout, O, D, TMIN, TMAX, start, end, *outputs)`` over the rays, one range per thread."""
+    layout_rays, outputs = args[:15], args[15:]
+    run_in_threads(lambda a, b: kernel_fn(*layout_rays, a, b, *outputs), args[11].shape[0], min_rows=RAY_CHUNK)
+
+
+def closest(*args):
+    """Closest hits: ``(*layout, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters)``."""
+    _run(_closest, *args)
+
+
+def any_hit(*args):
+    """Any hit: ``(*layout, O, D, TMIN, TMAX, out_prim, counters)``."""
+    _run(_any_hit, *args)
+
+
+def count(*args):
+    """Hit counts: ``(*layout, O, D, TMIN, TMAX, out_count, counters)``."""
+    _run(_count, *args)
+
+
+def fill(*args):
+    """Every hit: ``(*layout, O, D, TMIN, TMAX, offsets, out_prim, out_t)``."""
+    _run(_fill, *args)
 
 
 #: (For the BSP walk a run-time mode made any-hit ~10% and count/fill ~5% slower on the teapot.)

@@ -34,15 +34,11 @@ load) means it can never overflow.
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
-from numba import prange
-from numba.core.errors import NumbaPerformanceWarning
 
 from .._kernels import queries
 from .._kernels.queries import count_work
-from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
+from .._config import RAY_CHUNK, chunk_kernel, inline_kernel, kernel, run_in_threads
 from .._kernels.floats import EPS as _EPS, INF, t_err, widen
 from .._kernels.hits import MAILBOX, closer, mailbox_seen, unique_hits
 from .._kernels.rays import ray_begin, ray_watertight
@@ -300,27 +296,16 @@ def _scratch():
             np.empty(12))
 
 
-@inline_kernel
-def _chunk(c, n):
-    """Rays ``start:end`` of chunk ``c`` (``c`` made signed: a ``prange`` index is unsigned in the compiled
-    loop body, which would compile the chunk kernels a second time for it)."""
-    start = np.int64(c) * RAY_CHUNK
-    return start, min(n, start + RAY_CHUNK)
-
-
 # The kernels that walk a chunk of rays (``_*_rays``, ``_lanes_chunk``) are compiled on their own and
-# called from thin ``prange`` loops, instead of being inlined into them: Numba's parallel passes and its
+# called from thin loops over ranges, instead of being inlined into them: Numba's parallel passes and its
 # IR-level inlining grow far faster than the loop body (every inlined call site re-runs the front end on
 # the callee and deep-copies its IR), and the inlined two-lane walk took ~55 s to compile. They are
-# compiled with ``parallel=True`` although they hold no parallel loop (nothing for Numba to split; the
-# warning saying so is silenced below): the parallel pipeline's copy propagation removes the copies of
+# compiled with ``parallel=True`` although they hold no parallel loop (:func:`spacetrees._config.chunk_kernel`;
+# the threads run ranges of rays, see :func:`closest`): the parallel pipeline's copy propagation removes the copies of
 # array arguments that inlining makes, whose reference counting (an atomic increment and decrement per
 # inlined call, per ray and per leaf, left in place by a plain ``@kernel``) made the walks 1.6-5x slower.
 # All scratch is filled by loops, not array expressions, which that pipeline would turn into parallel
 # loops of their own.
-chunk_kernel = parallel_kernel
-warnings.filterwarnings("ignore", message=r"\s*The keyword argument 'parallel=True' was specified but no transformation",
-                        category=NumbaPerformanceWarning)
 
 
 @chunk_kernel
@@ -579,6 +564,22 @@ def _lanes_chunk(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMA
                       out_prim, out_u, out_v, counters)
 
 
+@chunk_kernel
+def _closest_range(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t, out_prim, out_u,
+                   out_v, counters):
+    """Closest hits of rays ``start:end``, chunk by chunk: a chunk of rays sharing one origin walks one ray
+    at a time (:func:`_closest_rays`), others two at a time (:func:`_lanes_chunk`)."""
+    every = np.empty(0, np.bool_)
+    for c in range(start, end, RAY_CHUNK):
+        stop = min(end, c + RAY_CHUNK)
+        if _shared_origin(O, c, stop):  # coherent: the one-ray walk, no lane scratch allocated
+            _closest_rays(c, stop, every, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t,
+                          out_prim, out_u, out_v, counters)
+        else:
+            _lanes_chunk(c, stop, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t, out_prim,
+                         out_u, out_v, counters)
+
+
 def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
     """Closest hits: incoherent rays two at a time per thread, coherent ones one at a time.
 
@@ -594,71 +595,53 @@ def closest(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_pri
     The two-lane walk is compiled for float32 triangles only (the default storage, the one
     benchmarked); a tree storing float64 triangles walks every ray alone.
     """
+    scale = _scale(box)
     if tris.dtype == np.float32:
-        _closest_lanes(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters)
+        def part(a, b):
+            _closest_range(a, b, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t, out_prim, out_u,
+                           out_v, counters)
     else:
-        _closest_single(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters)
+        every = np.empty(0, np.bool_)
+
+        def part(a, b):
+            _closest_rays(a, b, every, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t, out_prim,
+                          out_u, out_v, counters)
+    run_in_threads(part, O.shape[0], min_rows=RAY_CHUNK)
 
 
-@parallel_kernel
-def _closest_lanes(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
-    n = O.shape[0]
-    scale = _scale(box)
-    every = np.empty(0, np.bool_)
-    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
-        start, end = _chunk(c, n)
-        if _shared_origin(O, start, end):  # coherent: the one-ray walk, no lane scratch allocated
-            _closest_rays(start, end, every, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t,
-                          out_prim, out_u, out_v, counters)
-        else:
-            _lanes_chunk(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t, out_prim,
-                         out_u, out_v, counters)
-
-
-@parallel_kernel
-def _closest_single(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
-    n = O.shape[0]
-    scale = _scale(box)
-    every = np.empty(0, np.bool_)
-    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
-        start, end = _chunk(c, n)
-        _closest_rays(start, end, every, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_t,
-                      out_prim, out_u, out_v, counters)
-
-
-@parallel_kernel
 def any_hit(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_prim, counters):
-    n = O.shape[0]
     scale = _scale(box)
-    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
-        start, end = _chunk(c, n)
-        _any_rays(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_prim, counters)
+
+    def part(a, b):
+        _any_rays(a, b, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, out_prim, counters)
+    run_in_threads(part, O.shape[0], min_rows=RAY_CHUNK)
 
 
-@parallel_kernel
 def count(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, out_count, counters):
-    n = O.shape[0]
     scale = _scale(box)
     offsets = np.empty(0, np.int64)
     no_p = np.empty(0, np.int64)
     no_t = np.empty(0)
-    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
-        start, end = _chunk(c, n)
-        _all_rays(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, offsets, out_count, no_p,
-                  no_t, counters)
+
+    def part(a, b):
+        _all_rays(a, b, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, offsets, out_count, no_p, no_t,
+                  counters)
+    run_in_threads(part, O.shape[0], min_rows=RAY_CHUNK)
 
 
-@parallel_kernel
 def fill(box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, offsets, out_prim, out_t):
-    n = O.shape[0]
     scale = _scale(box)
     no_count = np.empty(0, np.int64)
     no_counters = np.empty((0, 3), np.int64)
-    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
-        start, end = _chunk(c, n)
-        _all_rays(start, end, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, offsets, no_count, out_prim,
+
+    def part(a, b):
+        _all_rays(a, b, box, nodes, splits, tris, prim_ids, O, D, TMIN, TMAX, scale, offsets, no_count, out_prim,
                   out_t, no_counters)
+    run_in_threads(part, O.shape[0], min_rows=RAY_CHUNK)
 
 
-#: (closest takes the two-lane walk for incoherent rays; count and fill share the ``ALL`` walk.)
+#: The entry points are Python: each runs one serial chunk kernel over one contiguous range of rays per
+#: thread (:func:`spacetrees._config.run_in_threads`, the static split a ``prange`` makes), so the k-d
+#: tree compiles no ``prange`` kernel. (closest takes the two-lane walk for incoherent rays; count and
+#: fill share the ``ALL`` walk.)
 query = queries.by_mode(closest, any_hit, count, fill)

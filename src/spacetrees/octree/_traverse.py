@@ -15,8 +15,9 @@ re-testing triangles that lie in several leaves (skips counted in ``counters[:, 
 
 The walk is written once (:func:`_walk`, a chunk of rays at a time) and parametrised by a mode constant
 (``CLOSEST``, ``ANY``, ``ALL``) that decides what a leaf does and how the walk is pruned. It is inlined
-into the ``closest`` and ``any_hit`` kernels, so that the other modes' branches are pruned and the walk
-runs inside the parallel loop's body; ``count`` and ``fill`` share one compiled ``ALL`` walk
+into the ``closest`` and ``any_hit`` kernels (serial, over a range of chunks: each thread runs one range,
+:func:`spacetrees._config.run_in_threads`), so that the other modes' branches are pruned; ``count`` and
+``fill`` share one compiled ``ALL`` walk
 (:func:`_walk_all`), as their ray/triangle work is the same and only what is written differs. The per-cell
 walk (:func:`_descend`) and the root clip are inlined into the walk (a call per leaf had cost 3-28% of
 the time: 0.72-0.97x the ns per ray on stadium and bunny rays, same hits). Measured and not taken: the
@@ -37,11 +38,10 @@ than :data:`MAX_DEPTH` (cells stop at 256 ulps of the scale first), so ``STACK_S
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
 
 from .._kernels import queries
 from .._kernels.queries import record
-from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
+from .._config import RAY_CHUNK, chunk_kernel, inline_kernel, kernel, run_in_threads
 from .._kernels.floats import INF, t_err, widen
 from .._kernels.hits import MAILBOX, closer, mailbox_seen, push_hit, unique_hits
 from .._kernels.rays import ray_begin, ray_watertight
@@ -181,7 +181,8 @@ def _walk(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, 
             ok, tn, tf = _root_interval(cube, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
         if ok:
             kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
-            mbox[:] = -1
+            for q in range(MAILBOX):  # (a loop, not an array expression: see chunk_kernel)
+                mbox[q] = -1
             node = 0
             level = 0
             bits = 0
@@ -260,52 +261,77 @@ def _walk(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, 
 
 
 @kernel
-def _walk_all(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c, out_count, offsets, out_prim, out_t,
-              counters):
-    """:func:`_walk` of chunk ``c`` in mode ``ALL``, compiled once for ``count`` and ``fill``."""
-    _walk(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c, ALL, out_t, out_prim, out_t, out_t, out_count,
-          offsets, counters)
+def _walk_all(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c0, c1, out_count, offsets, out_prim,
+              out_t, counters):
+    """:func:`_walk` of chunks ``c0:c1`` in mode ``ALL``, compiled once for ``count`` and ``fill``."""
+    for c in range(c0, c1):
+        _walk(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c, ALL, out_t, out_prim, out_t, out_t,
+              out_count, offsets, counters)
 
 
-@inline_kernel
-def _chunks(O):
-    return (O.shape[0] + RAY_CHUNK - 1) // RAY_CHUNK
-
-
-# The entry points: a parallel loop over chunks of RAY_CHUNK rays; the outputs a mode does not write are
-# empty arrays.
-
-@parallel_kernel
-def closest(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
+@chunk_kernel
+def _closest_chunks(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c0, c1, out_t, out_prim, out_u,
+                    out_v, counters):
+    """:func:`_walk` of chunks ``c0:c1`` in mode ``CLOSEST`` (inlined: the mode's branches pruned)."""
     none = np.empty(0, np.int64)
-    for c in prange(_chunks(O)):
+    for c in range(c0, c1):
         _walk(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c, CLOSEST, out_t, out_prim, out_u, out_v,
               none, none, counters)
 
 
-@parallel_kernel
-def any_hit(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, out_prim, counters):
+@chunk_kernel
+def _any_chunks(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c0, c1, out_prim, counters):
+    """:func:`_walk` of chunks ``c0:c1`` in mode ``ANY``."""
     none = np.empty(0, np.int64)
     no_t = np.empty(0)
-    for c in prange(_chunks(O)):
+    for c in range(c0, c1):
         _walk(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c, ANY, no_t, out_prim, no_t, no_t, none,
               none, counters)
 
 
-@parallel_kernel
+def _over_chunks(O, part):
+    """Run ``part(c0, c1)`` over the chunks of ``RAY_CHUNK`` rays, one contiguous range of chunks per thread
+    (:func:`spacetrees._config.run_in_threads`: the static split a ``prange`` makes)."""
+    run_in_threads(part, (O.shape[0] + RAY_CHUNK - 1) // RAY_CHUNK)
+
+
+# The entry points: serial kernels over ranges of chunks of RAY_CHUNK rays, one range per thread (no
+# ``prange`` kernel to compile); the outputs a mode does not write are empty arrays. ``closest`` and
+# ``any_hit`` inline the walk into kernels compiled with the parallel pipeline (its copy propagation
+# drops the reference counting of the inlined walk's array arguments; see
+# :func:`spacetrees._config.chunk_kernel`), ``count`` and ``fill`` share the plain ``ALL`` walk.
+
+def closest(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, out_t, out_prim, out_u, out_v, counters):
+    def part(c0, c1):
+        _closest_chunks(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c0, c1, out_t, out_prim,
+                        out_u, out_v, counters)
+    _over_chunks(O, part)
+
+
+def any_hit(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, out_prim, counters):
+    def part(c0, c1):
+        _any_chunks(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c0, c1, out_prim, counters)
+    _over_chunks(O, part)
+
+
 def count(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, out_count, counters):
     none = np.empty(0, np.int64)
-    for c in prange(_chunks(O)):
-        _walk_all(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, np.int64(c), out_count, none, none,
-                  np.empty(0), counters)
+    no_t = np.empty(0)
+
+    def part(c0, c1):
+        _walk_all(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c0, c1, out_count, none, none,
+                  no_t, counters)
+    _over_chunks(O, part)
 
 
-@parallel_kernel
 def fill(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, offsets, out_prim, out_t):
     none = np.empty(0, np.int64)
-    for c in prange(_chunks(O)):
-        _walk_all(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, np.int64(c), none, offsets, out_prim,
-                  out_t, np.empty((0, 3), np.int64))
+    no_counters = np.empty((0, 3), np.int64)
+
+    def part(c0, c1):
+        _walk_all(cube, nodes, leaf_ids, tris, prim_ids, jump, jumps, O, D, TMIN, TMAX, c0, c1, none, offsets, out_prim,
+                  out_t, no_counters)
+    _over_chunks(O, part)
 
 
 #: (For the octree's walk a run-time mode measured 1.35-2.2x slower on closest and any-hit, one thread.)
