@@ -179,6 +179,24 @@ def dtype(request):
     return request.param
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _kernels_compiled_once():
+    """Under pytest-xdist, each worker first compiles the ray kernels of every structure and storage
+    dtype (:func:`spacetrees._warmup.precompile_jobs`), worker ``k`` of ``n`` starting at its own ``k/n``
+    of the list (:func:`spacetrees._warmup.share`): each kernel is compiled once, on whichever core
+    reaches it first, the other worker loading it from Numba's disk cache, instead of both workers
+    compiling the shared kernels (the oracle, the BVH, the ray set-up) at the same time at the start.
+    ``SPACETREES_TEST_WARMUP=0`` turns it off."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if workers > 1 and worker.startswith("gw") and os.environ.get("SPACETREES_TEST_WARMUP", "1") != "0":
+        from spacetrees import _warmup
+
+        jobs = [(name, dtype) for name in st.structures() for dtype in DTYPES]
+        _warmup.precompile_jobs(_warmup.share(jobs, int(worker[2:]), workers))
+    yield
+
+
 def pytest_collection_modifyitems(config, items):
     """With pytest-xdist (``--dist loadgroup``), run all tests of one structure in one worker, so that
     each worker compiles the kernels of its own structures once (compilation dominates a cold run)."""

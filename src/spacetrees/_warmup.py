@@ -14,12 +14,13 @@ same array types), so it compiles exactly the specialisations the job will call.
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 
 import numpy as np
 
 
-def precompile(names, dtype="float32"):
+def precompile(names, dtype="float32", every_query=False):
     """Compile (or load from the disk cache) every kernel that building structures ``names`` and
     rendering with them calls: the builder's, the ray set-up, the query kernel in every mode, hit
     packaging and the shadow cache's test.
@@ -30,8 +31,29 @@ def precompile(names, dtype="float32"):
         Structure names (see :func:`spacetrees.structures`).
     dtype : {"float32", "float64"}
         Storage precision the job will build with.
+    every_query : bool
+        Also ``count`` and ``intersect_all`` (the test suite's oracle check asks every query).
     """
     from .accel import build
+
+    scene, ray_sets = _inputs()
+    for name in names:
+        accel = build(scene, name, dtype=dtype)
+        for origins, directions in ray_sets:
+            hits = accel.intersect(origins, directions)
+            accel.intersect(origins, directions, stats=True)
+            accel.occluded(origins, directions, np.zeros(len(directions)), np.ones(len(directions)))
+            accel.occluder(origins, directions, np.zeros(len(directions)), np.ones(len(directions)))
+            accel.blocks(np.ascontiguousarray(np.broadcast_to(origins, directions.shape)), directions, hits.prim,
+                         np.zeros(len(directions)), np.ones(len(directions)))
+            if every_query:
+                accel.count(origins, directions)
+                accel.intersect_all(origins, directions)
+
+
+@functools.lru_cache(maxsize=1)
+def _inputs():
+    """The helper's small scene and its two ray sets (camera rays, random rays)."""
     from .camera import Camera
     from .demo import demo_scene
 
@@ -41,15 +63,35 @@ def precompile(names, dtype="float32"):
     lo, hi = scene.bounds
     o = rng.uniform(lo, hi, (64, 3))
     d = rng.normal(size=(64, 3))
-    for name in names:
-        accel = build(scene, name, dtype=dtype)
-        for origins, directions in ((O, D), (o, d)):
-            hits = accel.intersect(origins, directions)
-            accel.intersect(origins, directions, stats=True)
-            accel.occluded(origins, directions, np.zeros(len(directions)), np.ones(len(directions)))
-            accel.occluder(origins, directions, np.zeros(len(directions)), np.ones(len(directions)))
-            accel.blocks(np.ascontiguousarray(np.broadcast_to(origins, directions.shape)), directions, hits.prim,
-                         np.zeros(len(directions)), np.ones(len(directions)))
+    return scene, ((O, D), (o, d))
+
+
+def share(jobs, worker, workers):
+    """``jobs`` in the order worker ``worker`` (of ``workers`` processes compiling the same list) takes
+    them: the list rotated to start at the worker's own share, so that each job is compiled about once,
+    by whichever process reaches it first, and the others load it from the disk cache.
+
+    Parameters
+    ----------
+    jobs : list
+        Work items, e.g. ``(structure, dtype)`` pairs for :func:`precompile_jobs`.
+    worker, workers : int
+        This process's index and the number of processes.
+
+    Returns
+    -------
+    list
+    """
+    if workers <= 1:
+        return list(jobs)
+    k = len(jobs) * (worker % workers) // workers
+    return list(jobs[k:]) + list(jobs[:k])
+
+
+def precompile_jobs(jobs, every_query=True):
+    """:func:`precompile` each ``(structure, dtype)`` of ``jobs`` in turn."""
+    for name, dtype in jobs:
+        precompile([name], dtype, every_query)
 
 
 def _child(names, dtype):  # pragma: no cover - runs in the helper process
