@@ -13,9 +13,6 @@ from spacetrees.instances import Instances
 
 from conftest import assert_agree, random_rays
 
-#: Long to compile on 2 cores: left out of the default run (and CI); `python -m pytest -q -m slow` runs it.
-pytestmark = pytest.mark.slow
-
 
 def _pose(rng, scale=(0.5, 2.0), mirror=False):
     """A random affine pose: rotation, uniform scale (a mirror when asked), small shear, translation."""

@@ -17,9 +17,6 @@ import spacetrees as st
 from spacetrees.cli import main
 from spacetrees.report import write_report
 
-#: Long to compile on 2 cores: left out of the default run (and CI); `python -m pytest -q -m slow` runs it.
-pytestmark = pytest.mark.slow
-
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser") or (
     "/usr/bin/chromium" if shutil.os.path.exists("/usr/bin/chromium") else None)
 

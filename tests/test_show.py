@@ -15,9 +15,6 @@ from spacetrees.show import heatmap_picture, outline, shade, structure_picture
 
 from conftest import mesh_path
 
-#: Long to compile on 2 cores: left out of the default run (and CI); `python -m pytest -q -m slow` runs it.
-pytestmark = pytest.mark.slow
-
 W, H = 64, 48
 RAY_STRUCTURES = [s for s in st.structures() if s != "brute"]
 

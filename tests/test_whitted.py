@@ -16,9 +16,6 @@ from spacetrees.whitted import (
     parse_material, refract, refraction_cosine, render, schlick, whitted_scene,
 )
 
-#: Long to compile on 2 cores: left out of the default run (and CI); `python -m pytest -q -m slow` runs it.
-pytestmark = pytest.mark.slow
-
 
 def _quad(x0, x1, y0, y1, z, up=True):
     v = np.array([(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)], float)
