@@ -12,6 +12,8 @@ import spacetrees as st
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = Path(os.environ.get("SPACETREES_MESHES", ROOT.parent / "shared" / "meshes"))
+if "SPACETREES_MESHES" not in os.environ and not MESHES.exists() and Path("/work/shared/meshes").exists():
+    MESHES = Path("/work/shared/meshes")  # (a git worktree elsewhere: the project's shared meshes)
 
 #: Every ray structure except the oracle itself.
 STRUCTURES = [s for s in st.structures() if s != "brute"]
