@@ -12,6 +12,8 @@ import spacetrees as st
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = Path(os.environ.get("SPACETREES_MESHES", ROOT.parent / "shared" / "meshes"))
+if "SPACETREES_MESHES" not in os.environ and not MESHES.exists() and Path("/work/shared/meshes").exists():
+    MESHES = Path("/work/shared/meshes")  # (a git worktree elsewhere: the project's shared meshes)
 
 #: Every ray structure except the oracle itself.
 STRUCTURES = [s for s in st.structures() if s != "brute"]
@@ -177,6 +179,24 @@ def structure(request):
 @pytest.fixture(params=DTYPES)
 def dtype(request):
     return request.param
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _kernels_compiled_once():
+    """Under pytest-xdist, each worker first compiles the ray kernels of every structure and storage
+    dtype (:func:`spacetrees._warmup.precompile_jobs`), worker ``k`` of ``n`` starting at its own ``k/n``
+    of the list (:func:`spacetrees._warmup.share`): each kernel is compiled once, on whichever core
+    reaches it first, the other worker loading it from Numba's disk cache, instead of both workers
+    compiling the shared kernels (the oracle, the BVH, the ray set-up) at the same time at the start.
+    ``SPACETREES_TEST_WARMUP=0`` turns it off."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if workers > 1 and worker.startswith("gw") and os.environ.get("SPACETREES_TEST_WARMUP", "1") != "0":
+        from spacetrees import _warmup
+
+        jobs = [(name, dtype) for name in st.structures() for dtype in DTYPES]
+        _warmup.precompile_jobs(_warmup.share(jobs, int(worker[2:]), workers))
+    yield
 
 
 def pytest_collection_modifyitems(config, items):
