@@ -261,7 +261,6 @@ def test_render_sphere_scene():
     assert len(np.unique(image.reshape(-1, image.shape[-1]), axis=0)) > 20  # shaded spheres, not a flat colour
 
 
-@pytest.mark.slow  # compiles the Whitted tracer's kernels (its own tests are slow too)
 def test_whitted_analytic_spheres():
     from spacetrees import whitted
 
@@ -277,7 +276,6 @@ def test_whitted_analytic_spheres():
     assert np.isfinite(image).all()
 
 
-@pytest.mark.slow  # compiles the culling walks (the frustum tests are slow too)
 def test_frustum_keeps_visible_spheres():
     cam = st.Camera((0.0, -4.0, 0.0), (0.0, 0.0, 0.0), fov=30, width=64, height=48)
     o, d = cam.rays()
