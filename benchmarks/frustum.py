@@ -8,13 +8,15 @@
    exact triangle/frustum clip finds (``brute.frustum``); the exact set is checked to be
    contained in the returned one.
 2. **The aircraft carrier** (``demo_scene("carrier")``: 2,000 objects, most off screen): milliseconds
-   of ``bvh.frustum`` and ``octree.frustum`` against testing every triangle (the same plane test,
+   of ``bvh.frustum`` and ``octree.frustum`` (exact leaves and the plane test) against testing every
+   triangle (the same plane test,
    ``brute.frustum(exact=False)``), the exact clip of every triangle (``brute.frustum``), and a NumPy
-   test of every object's box; median of ``--repeats`` alternating rounds, one thread.
+   test of every object's box; median of ``--repeats`` alternating rounds, one thread, in wall time and
+   in the thread's CPU time (which a loaded machine's preemptions do not inflate).
 
 Usage::
 
-    python benchmarks/frustum.py [--quick] [--out frustum.json]
+    python benchmarks/frustum.py [--quick] [--only carrier|superset] [--repeats 9] [--out frustum.json]
 """
 
 from __future__ import annotations
@@ -125,15 +127,21 @@ def carrier(repeats, objects):
         "bvh (exact leaves)": lambda: bvh.frustum(cam),
         "bvh (plane test)": lambda: bvh.frustum(cam, exact=False),
         "octree (exact leaves)": lambda: octree.frustum(cam),
+        "octree (plane test)": lambda: octree.frustum(cam, exact=False),
     }
     for f in runs.values():
         f()
+    # wall time and this thread's CPU time per call: on a loaded machine a call that is preempted
+    # loses a whole time slice (~10 ms) of wall time, which its CPU time does not count
     times = {k: [] for k in runs}
+    cpu = {k: [] for k in runs}
     for _ in range(repeats):
         for k, f in runs.items():
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             f()
             times[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.thread_time() - c0)
     exact, objs = brute.frustum(cam, geoms=True)
     out = {"triangles": scene.n_triangles, "objects": len(scene.names), "exact_triangles": len(exact),
            "exact_objects": len(objs), "load": os.getloadavg(), "threads": 1, "repeats": repeats, "ms": {}}
@@ -143,12 +151,16 @@ def carrier(repeats, objects):
     out["objects_by_box_test"] = int(len(boxes_in_frustum(planes, blo, bhi)))
     base = statistics.median(times["every triangle (plane test)"])
     base_exact = statistics.median(times["every triangle (exact clip)"])
+    base_cpu = statistics.median(cpu["every triangle (plane test)"])
     for k, v in times.items():
         med = statistics.median(v)
+        med_cpu = statistics.median(cpu[k])
         out["ms"][k] = {"median": med * 1e3, "min": min(v) * 1e3, "max": max(v) * 1e3, "speedup": base / med,
-                        "speedup_exact": base_exact / med}
-        print(f"{k:30s} {med * 1e3:8.2f} ms  (x{base / med:.1f} against every triangle's plane test, "
-              f"x{base_exact / med:.1f} against its exact clip)", flush=True)
+                        "speedup_exact": base_exact / med, "cpu_median": med_cpu * 1e3,
+                        "speedup_cpu": base_cpu / med_cpu if med_cpu > 0 else None}
+        print(f"{k:30s} {med * 1e3:8.2f} ms (min {min(v) * 1e3:7.2f}, CPU {med_cpu * 1e3:7.2f})  x{base / med:.1f} "
+              f"against every triangle's plane test (CPU x{base_cpu / max(med_cpu, 1e-9):.1f}), x{base_exact / med:.1f} "
+              f"against its exact clip", flush=True)
     return out
 
 
@@ -156,20 +168,23 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=None)
-    ap.add_argument("--repeats", type=int, default=9)
+    ap.add_argument("--repeats", type=int, default=25)
+    ap.add_argument("--only", choices=["carrier", "superset"], default=None, help="run one of the two parts")
     args = ap.parse_args()
     import numba
 
     numba.set_num_threads(1)
-    scenes = [("stadium", st.demo_scene("stadium", triangles=20_000 if args.quick else 200_000)),
-              ("carrier", st.demo_scene("carrier", objects=200 if args.quick else 2000))]
-    if (MESHES / "bunny.obj").exists():
-        scenes.append(("bunny", st.load(MESHES / "bunny.obj")))
-    if (MESHES / "kitchen.ply").exists() and not args.quick:
-        scenes.append(("kitchen", st.load(MESHES / "kitchen.ply")))
     result = {"uptime_load": os.getloadavg()}
-    result["carrier"] = carrier(3 if args.quick else args.repeats, 200 if args.quick else 2000)
-    result["superset"] = superset(scenes, 5 if args.quick else 20)
+    if args.only != "superset":
+        result["carrier"] = carrier(3 if args.quick else args.repeats, 200 if args.quick else 2000)
+    if args.only != "carrier":
+        scenes = [("stadium", st.demo_scene("stadium", triangles=20_000 if args.quick else 200_000)),
+                  ("carrier", st.demo_scene("carrier", objects=200 if args.quick else 2000))]
+        if (MESHES / "bunny.obj").exists():
+            scenes.append(("bunny", st.load(MESHES / "bunny.obj")))
+        if (MESHES / "kitchen.ply").exists() and not args.quick:
+            scenes.append(("kitchen", st.load(MESHES / "kitchen.ply")))
+        result["superset"] = superset(scenes, 5 if args.quick else 20)
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=1, default=str))
 

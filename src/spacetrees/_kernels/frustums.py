@@ -34,9 +34,11 @@ MAX_PLANES = 32
 N_COUNTERS = 5
 
 
-@inline_kernel
+@kernel
 def classify_box(planes, mask, lox, loy, loz, hix, hiy, hiz, tol):
     """The three answers for the box ``lo..hi`` against the planes whose bits are set in ``mask``.
+
+    Not inlined: compiled once for every walk (it does not depend on the storage dtype).
 
     Returns
     -------
@@ -65,13 +67,38 @@ def classify_box(planes, mask, lox, loy, loz, hix, hiy, hiz, tol):
     return PARTIAL, out
 
 
-@inline_kernel
+@kernel
 def keep_triangle(planes, mask, tris, j, tol, exact, buf):
-    """The leaf test of the culling walks: :func:`triangle_in_frustum` when ``exact``, else not
-    :func:`triangle_outside`."""
+    """The leaf test of the culling walks (:func:`triangle_kept`, not inlined: compiled once per
+    dtype and shared by the BVH and octree walks, which test ~1,000 triangles per view)."""
+    return triangle_kept(planes, mask, tris, j, tol, exact, buf)
+
+
+@inline_kernel
+def triangle_kept(planes, mask, tris, j, tol, exact, buf):
+    """:func:`triangle_in_frustum` when ``exact``, else not :func:`triangle_outside` (inlined into
+    :func:`cull_triangles`, whose loop over every triangle a call per triangle would slow 3x). A sphere
+    row (NaN tag in column 6) is kept unless its centre lies behind one plane by more than its radius
+    (plus ``tol``)."""
+    if tris[j, 6] != tris[j, 6]:
+        return not sphere_outside(planes, mask, tris, j, tol)
     if exact:
         return triangle_in_frustum(planes, mask, tris, j, tol, buf)
     return not triangle_outside(planes, mask, tris, j, tol)
+
+
+@inline_kernel
+def sphere_outside(planes, mask, tris, j, tol):
+    """True when the sphere in row ``j`` (centre in columns 0-2, radius in 3) lies wholly behind one of
+    the planes in ``mask`` (by ``tol``)."""
+    r = np.float64(tris[j, 3])
+    for i in range(planes.shape[0]):
+        if mask & (np.int64(1) << i):
+            s = (planes[i, 0] * np.float64(tris[j, 0]) + planes[i, 1] * np.float64(tris[j, 1])
+                 + planes[i, 2] * np.float64(tris[j, 2]) + planes[i, 3])
+            if s < -(r + tol):
+                return True
+    return False
 
 
 @inline_kernel
@@ -181,6 +208,6 @@ def cull_triangles(planes, tris, prim_ids, tol, exact, mark, counters):
     full = (np.int64(1) << planes.shape[0]) - 1
     buf = clip_scratch(planes)
     for j in range(tris.shape[0]):
-        if keep_triangle(planes, full, tris, j, tol, exact, buf):
+        if triangle_kept(planes, full, tris, j, tol, exact, buf):
             mark[prim_ids[j]] = True
     counters[4] += tris.shape[0]

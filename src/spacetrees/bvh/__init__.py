@@ -7,11 +7,11 @@ from typing import NamedTuple
 import numpy as np
 
 from ..accel import Accelerator, INSIDE_QUERIES, POINT_QUERIES, RAY_QUERIES
-from .._kernels.triangles import triangle_arrays, triangle_boxes, valid_triangles
 from .._config import set_threads
 from .._kernels.queries import ANY, CLOSEST
+from .._kernels.triangles import has_spheres, triangle_arrays, triangle_boxes, valid_triangles
 from .._validate import check_choice, check_cost_split, check_int
-from . import _build, _frustum, _points, _refit, _traverse, _traverse_simd, _traverse_volumes, _volumes
+from . import _build, _frustum, _mixed, _model, _points, _refit, _traverse, _traverse_simd, _traverse_volumes, _volumes
 
 
 class BVHLayout(NamedTuple):
@@ -59,10 +59,20 @@ class BVH(Accelerator):
         ``C_t`` and ``C_i`` of the SAH.
     dtype : {"float32", "float64"}
         Storage precision of boxes and triangles (arithmetic is float64 either way).
-    volume : {"aabb", "sphere", "obb"}
+    volume : {"aabb", "sphere", "obb"} or sequence of them
         Bounding volume the ray queries test per node: the boxes of the rows, or a sphere (Ritter
         1990) or oriented box (Gottschalk, Lin and Manocha 1996) fitted to every slot of the same tree
-        (:mod:`spacetrees.bvh._volumes`). Collision and distance queries use the same volumes.
+        (:mod:`spacetrees.bvh._volumes`). Collision and distance queries use the same volumes. A
+        sequence gives one kind per level (root first; the last holds below), e.g.
+        ``("sphere", "sphere", "aabb")`` (:mod:`spacetrees.bvh._mixed`).
+    hierarchy : {"flat", "model"}
+        ``"flat"``: the tree is built over the triangles alone. ``"model"``: the model's own node
+        graph (``scene.hierarchy``: glTF nodes, OBJ objects; else one node per geometry id) makes the
+        top levels, each node's own triangles an SAH subtree (:mod:`spacetrees.bvh._model`);
+        ``accel.model`` says where each node is.
+    model_volume : {None, "aabb", "sphere", "obb"}
+        With ``hierarchy="model"``: the volume of the model's levels (``volume`` is then that of the
+        SAH subtrees below them); ``None``: ``volume`` everywhere.
     kernel : {"scalar", "simd"}
         Ray traversal of closest- and any-hit queries (``volume="aabb"`` only): the scalar float64
         walk, or the float32 explicit-SIMD node test with Embree-style child ordering
@@ -79,8 +89,13 @@ class BVH(Accelerator):
     OPTIONS = {
         "method": "sah", "max_leaf_size": 8, "max_depth": 64, "bins": 16, "width": 4,
         "traversal_cost": 1.0, "intersection_cost": 1.0, "dtype": "float32", "volume": "aabb",
+        "hierarchy": "flat", "model_volume": None,
         "kernel": "scalar",
     }
+    #: Where the model's nodes are (:class:`spacetrees.bvh._model.ModelTree`) for ``hierarchy="model"``.
+    model = None
+    #: ``(levels, model_kind)`` of a tree mixing volume kinds (:mod:`._mixed`), else ``None``.
+    _mix = None
     Layout = BVHLayout
     kernels = _traverse
 
@@ -89,12 +104,24 @@ class BVH(Accelerator):
         depth = check_int("max_depth", o["max_depth"], 1, _traverse.MAX_DEPTH)
         width = check_choice("width", o["width"], (2, 4))
         bins = check_int("bins", o["bins"], 2, 256)
+        hierarchy = check_choice("hierarchy", o["hierarchy"], ("flat", "model"))
         tris, ids = valid_triangles(scene, self.dtype)
         lo, hi = triangle_boxes(tris)
-        bounds, meta, order, deepest = _build.build_tree(lo, hi, leaf, depth, bins, use_sah, ct, ci)
-        self.binary_depth = int(deepest)
-        self._sah = float(_build.sah_cost(bounds, meta, ct, ci))
-        boxes, refs = _build.collapse(bounds, meta, width)
+        self.model = None
+        if hierarchy == "model" and scene.n_spheres:
+            raise ValueError("hierarchy='model' does not take spheres: use hierarchy='flat' for a scene with spheres")
+        if hierarchy == "model" and len(tris):
+            boxes, refs, order, self.model = _model.build(
+                scene, ids, lo, hi, width,
+                lambda a, b, left: _build.build_tree(a, b, leaf, min(depth, left), bins, use_sah, ct, ci)[:3])
+            self.binary_depth = None  # no binary tree above the model's levels
+            self._sah = None
+            bounds = np.concatenate([lo.min(axis=0), hi.max(axis=0)])[None]
+        else:
+            bounds, meta, order, deepest = _build.build_tree(lo, hi, leaf, depth, bins, use_sah, ct, ci)
+            self.binary_depth = int(deepest)
+            self._sah = float(_build.sah_cost(bounds, meta, ct, ci))
+            boxes, refs = _build.collapse(bounds, meta, width)
         W = _traverse.WIDTH  # rows always have WIDTH slots; a binary tree leaves two of them empty
         full_boxes = np.empty((len(boxes), W, 6))
         full_boxes[..., :3] = np.inf
@@ -117,16 +144,40 @@ class BVH(Accelerator):
 
     def _set_volume(self):
         """Check the ``volume`` option; fit sphere or OBB volumes over the tree (boxes: on first use)."""
-        volume = check_choice("volume", self.options["volume"], tuple(_volumes.KINDS))
         self.options.setdefault("kernel", "scalar")
         check_choice("kernel", self.options["kernel"], ("scalar", "simd"))
         self._simd = None
         self._volumes = None
+        self._mix = _mixed.parse(self.options["volume"], self.options.get("model_volume"),
+                                 self.options.get("hierarchy", "flat"))
+        if self._mix is not None:  # volume kinds per level (and on the model's levels)
+            if has_spheres(self.layout.tris):
+                raise ValueError("mixed volumes are not fitted to spheres: use volume='aabb' for a scene with spheres")
+            self._set_mixed()
+            return
+        volume = check_choice("volume", self.options["volume"], tuple(_volumes.KINDS))
+        if volume != "aabb" and has_spheres(self.layout.tris):
+            raise ValueError(f"volume={volume!r} is not fitted to spheres: use volume='aabb' for a scene with spheres")
         if volume != "aabb":
             self.kernels = _traverse_volumes
             self.volumes  # fit now: part of the build
         else:
             self.kernels = _traverse
+
+    def _set_mixed(self):
+        levels, model_kind = self._mix
+        if model_kind is not None and self.model is None:
+            raise ValueError("model_volume needs the model's node graph, which saved files do not keep: rebuild "
+                             "with hierarchy='model'")
+        L = self.layout
+        W = L.nodes.shape[1] // 8
+        refs = L.nodes.view(_int_type(L.nodes.dtype))[:, 6 * W:].reshape(-1, W, 2).astype(np.int64)
+        used = np.all(np.isfinite(_slot_boxes(L.nodes)), axis=-1)
+        rows = () if self.model is None else self.model.model_rows
+        self._vkinds = _mixed.kinds(refs, used, levels, model_kind, rows)
+        self.kernels = _traverse_volumes
+        self._volumes = _mixed.fit(L.root, L.nodes, L.nodes.view(_int_type(L.nodes.dtype)), L.tris, self._vkinds)
+        self._ray_refs = _mixed.ray_refs(self._volumes, self._vkinds)
 
     @property
     def volumes(self):
@@ -141,10 +192,16 @@ class BVH(Accelerator):
     def fit(self, per_level=64):
         """The lecture's fit measure of the tree's volumes: object volume (convex hull of the vertices
         under a node) over bounding-volume volume, per level (see :func:`._volumes.fit_report`)."""
+        if self._mix is not None:
+            return _volumes.fit_report(self.layout.tris, self.volumes, self.options["volume"], per_level,
+                                       kinds=self._vkinds)
         return _volumes.fit_report(self.layout.tris, self.volumes, self.options["volume"], per_level)
 
     def _kernel_args(self):
         L = self.layout
+        if self._mix is not None:
+            V = self.volumes
+            return (L.root, L.tris, L.prim_ids, _volumes.MIXED, self._ray_refs, V.spheres, V.obbs)
         if self.options["volume"] != "aabb":
             V = self.volumes
             return (L.root, L.tris, L.prim_ids, _volumes.KINDS[self.options["volume"]], V.vrefs, V.spheres, V.obbs)
@@ -153,7 +210,7 @@ class BVH(Accelerator):
     def _run(self, mode, threads, *args):
         """As :meth:`Accelerator._run`; with ``kernel="simd"`` (and boxes), closest and any hit go to
         :func:`._traverse_simd.query` with the float32 rows (made on first use, again after a refit)."""
-        if self.options.get("kernel") != "simd" or self.options["volume"] != "aabb" or mode not in (CLOSEST, ANY):
+        if self.options.get("kernel") != "simd" or self.kernels is not _traverse or mode not in (CLOSEST, ANY):
             return super()._run(mode, threads, *args)
         L = self.layout
         if self._simd is None or self._simd[0] is not L.nodes:
@@ -182,13 +239,16 @@ class BVH(Accelerator):
             idx, cnt = refs[..., 0], refs[..., 1]
             ok = bool(np.all(cnt >= 0) and np.all(idx >= 0) and np.all(idx[leaf] + cnt[leaf] <= max(len(L.tris), 1)))
             ok = ok and bool(np.all(idx[~leaf] < len(L.nodes)) and np.all(idx[~leaf] > rows[~leaf]))
-            ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_triangles)))
+            ok = ok and bool(np.all((L.prim_ids >= 0) & (L.prim_ids < self.scene.n_prims)))
         if not ok:
             raise ValueError("corrupt bvh structure: node arrays are inconsistent")
         self.depth = _row_depth(L.nodes)
         self.binary_depth = None
         self._sah = None
         self.options.setdefault("volume", "aabb")
+        self.options.setdefault("hierarchy", "flat")
+        self.options.setdefault("model_volume", None)
+        self.model = None
         self._set_volume()
 
     def _info(self):
@@ -209,6 +269,8 @@ class BVH(Accelerator):
                                        float(self.options["intersection_cost"])),
             "volume": self.options["volume"],
             "fit": self._fit_or_none(),
+            "hierarchy": self.options["hierarchy"],
+            **({"model": _model.summary(self.model, self.options["width"])} if self.model is not None else {}),
         }
 
     # ------------------------------------------------------------------ refit (dynamic scenes)
@@ -225,6 +287,8 @@ class BVH(Accelerator):
         tree as degenerate that is no longer degenerate."""
         if self.options.get("volume", "aabb") != "aabb":
             return False, f"a bvh of {self.options['volume']} volumes is not refitted"
+        if scene.n_spheres:
+            return False, "a bvh over spheres is not refitted"
         tris, valid = triangle_arrays(scene, self.dtype)
         L = self.layout
         if len(L.prim_ids) < len(valid):  # some triangles were left out as degenerate
@@ -238,9 +302,12 @@ class BVH(Accelerator):
         _refit.refit(root, nodes, nodes.view(_int_type(nodes.dtype)), moved)
         self.layout = BVHLayout(root, nodes, moved, L.prim_ids)
         self._sah = None  # the binary tree's cost is not kept up to date; the wide cost is
+        self._volumes = None  # volumes fitted to the old vertices (collision, fit()) are refitted on demand
         return True, "refitted"
 
     def _fit_or_none(self):
+        if has_spheres(self.layout.tris):  # the fitted volumes (and their fit measure) are for triangles
+            return None
         try:
             return self.fit()
         except ImportError:  # the hull volumes need scipy (an optional dependency)

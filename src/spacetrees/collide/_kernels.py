@@ -1,8 +1,13 @@
 """Primitive tests of the collision and distance queries, on 3-tuples (no allocation in the loops).
 
-Everything here is inlined into the walks (as ordinary calls the collision walks ran 1.5-2x slower);
-the brute-force oracles and the one-off calls use the compiled-once wrappers ``tri_tri_call`` and
-``tri_tri_distance_call`` so that the big bodies are not compiled into every kernel.
+Compile time and speed decide the decorators. A call from one kernel to another that Numba loaded
+from its on-disk cache is an indirect call into machine code (LLVM cannot inline it), so everything
+on a hot path is inlined at the IR level (``inline_kernel``): the vector helpers, the volume tests and
+the triangle tests in the walks (``tri_tri_inline``, ``tri_tri_distance_inline``). IR inlining
+re-types the body at every call site, so each big body is inlined in as few places as possible: the
+walks have one specialisation each, and the oracles and one-off calls use the plain kernels
+:func:`tri_tri` and :func:`tri_tri_distance`. Rare branches (the coplanar case, the crossing point of
+intersecting triangles) stay plain calls.
 
 * Triangle/triangle intersection: T. Moller, "A fast triangle-triangle intersection test", Journal
   of Graphics Tools 2(2), 1997 (interval overlap on the line of the two planes; coplanar triangles by
@@ -66,12 +71,12 @@ def transform(R, t, p):
 
 
 # ---------------------------------------------------------------- triangle / triangle intersection
-@inline_kernel
+@kernel
 def _orient2(ax, ay, bx, by, cx, cy):
     return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
 
 
-@inline_kernel
+@kernel
 def _seg2(p1x, p1y, p2x, p2y, q1x, q1y, q2x, q2y):
     """Do two closed 2-D segments meet?"""
     o1 = _orient2(p1x, p1y, p2x, p2y, q1x, q1y)
@@ -84,7 +89,7 @@ def _seg2(p1x, p1y, p2x, p2y, q1x, q1y, q2x, q2y):
     return ((o1 <= 0.0 <= o2) or (o2 <= 0.0 <= o1)) and ((o3 <= 0.0 <= o4) or (o4 <= 0.0 <= o3))
 
 
-@inline_kernel
+@kernel
 def _in_tri2(px, py, ax, ay, bx, by, cx, cy):
     d1 = _orient2(ax, ay, bx, by, px, py)
     d2 = _orient2(bx, by, cx, cy, px, py)
@@ -94,7 +99,7 @@ def _in_tri2(px, py, ax, ay, bx, by, cx, cy):
     return not (neg and pos)
 
 
-@inline_kernel
+@kernel
 def _coplanar(n, v0, v1, v2, u0, u1, u2):
     """Moller's coplanar case: project on the plane where ``n`` is largest, then edge/edge and
     vertex-in-triangle tests."""
@@ -171,8 +176,7 @@ def _plane_dists(n, p, a, b, c):
     return da, db, dc
 
 
-@inline_kernel
-def tri_tri(v0, v1, v2, u0, u1, u2):
+def _tri_tri(v0, v1, v2, u0, u1, u2):
     """Do two triangles (closed sets) meet? Moller (1997)."""
     n1 = cross(sub(v1, v0), sub(v2, v0))
     du0, du1, du2 = _plane_dists(n1, v0, u0, u1, u2)
@@ -197,6 +201,10 @@ def tri_tri(v0, v1, v2, u0, u1, u2):
     if not (ok1 and ok2):
         return _coplanar(n1, v0, v1, v2, u0, u1, u2)
     return not (b1 < a2 or b2 < a1)
+
+
+tri_tri = kernel(_tri_tri)
+tri_tri_inline = inline_kernel(_tri_tri)
 
 
 # ---------------------------------------------------------------- distances
@@ -257,7 +265,7 @@ def point_face(p, a, b, c):
     return np.inf, p
 
 
-@inline_kernel
+@kernel
 def _edge_cross(p, q, a, b, c):
     """Where segment ``pq`` crosses triangle ``abc`` (``found``, point)."""
     n = cross(sub(b, a), sub(c, a))
@@ -273,11 +281,11 @@ def _edge_cross(p, q, a, b, c):
     return ok, x
 
 
-@inline_kernel
+@kernel
 def tri_tri_distance(v0, v1, v2, u0, u1, u2):
     """Distance of two triangles and a closest pair of points ``(d, pa, pb)``; 0 (and a point of
     the intersection) when they meet."""
-    if tri_tri(v0, v1, v2, u0, u1, u2):
+    if tri_tri_inline(v0, v1, v2, u0, u1, u2):
         V = (v0, v1, v2)
         U = (u0, u1, u2)
         for k in range(3):
@@ -419,13 +427,7 @@ def sphere_gap(spheres_a, va, spheres_b, vb, R, t):
     return np.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-12) - spheres_a[va, 3] - spheres_b[vb, 3]
 
 
-@kernel
-def tri_tri_call(v0, v1, v2, u0, u1, u2):
-    """:func:`tri_tri`, compiled once (for the oracles)."""
-    return tri_tri(v0, v1, v2, u0, u1, u2)
-
-
-@kernel
-def tri_tri_distance_call(v0, v1, v2, u0, u1, u2):
-    """:func:`tri_tri_distance`, compiled once (for the oracles and one-off calls)."""
-    return tri_tri_distance(v0, v1, v2, u0, u1, u2)
+#: The two triangle tests inlined (at the IR level) into the collision and distance walks, where they
+#: run per pair of leaf triangles (as calls the walks ran 1.3-1.5x slower); the walks have one
+#: specialisation each, so this is one more copy of each body, and the oracles call the plain kernels.
+tri_tri_distance_inline = inline_kernel(tri_tri_distance.py_func)

@@ -6,15 +6,20 @@ spheres and oriented boxes. ``b`` is placed in ``a``'s frame by ``R, t``. A pair
 pruned by its bounding spheres, then (``use_obb``) by the 15-axis separating axis test; the larger
 volume (by sphere radius) of a surviving pair is opened, the other kept; two leaves test their
 triangles exactly. Stacks are NumPy arrays that grow by doubling, so no tree depth overflows them.
+
+Flags are passed as run-time booleans (``np.bool_(True)``, never a bare ``True``): Numba compiles a
+separate specialisation of a callee for every literal argument, and the walk is the costliest thing
+here to compile, so every caller shares one.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .._config import kernel
-from ._kernels import (obb_disjoint, obb_gap, sphere_gap, transform, tri_tri, tri_tri_call, tri_tri_distance,
-                       tri_tri_distance_call, vertex)
+from .._config import inline_kernel, kernel
+from ._kernels import (obb_disjoint, obb_gap, sphere_gap, transform, tri_tri, tri_tri_distance,
+                       tri_tri_distance_inline, tri_tri_inline, vertex)
+from ._pack import unpack
 
 #: Initial stack entries (grown on demand) and pair-buffer rows.
 STACK0 = 256
@@ -44,7 +49,7 @@ def _push_pair(pairs, n, p, q):
     return pairs
 
 
-@kernel
+@inline_kernel
 def _overlap(sph_a, obb_a, va, sph_b, obb_b, vb, R, t, use_obb):
     if sphere_gap(sph_a, va, sph_b, vb, R, t) > 0.0:
         return False
@@ -62,7 +67,7 @@ def _adjacent(faces, i, j):
     return False
 
 
-@kernel
+@inline_kernel
 def _leaf_pairs(tris_a, ids_a, ia, ca, tris_b, ids_b, ib, cb, R, t, first, pairs, n, faces, self_mode, same):
     """Exact triangle tests of two leaves; returns ``(pairs, n, stop)``."""
     for j in range(ib, ib + cb):
@@ -75,7 +80,7 @@ def _leaf_pairs(tris_a, ids_a, ia, ca, tris_b, ids_b, ib, cb, R, t, first, pairs
         for i in range(start, ia + ca):
             if self_mode and _adjacent(faces, i, j):
                 continue
-            if tri_tri(vertex(tris_a, i, 0), vertex(tris_a, i, 1), vertex(tris_a, i, 2), u0, u1, u2):
+            if tri_tri_inline(vertex(tris_a, i, 0), vertex(tris_a, i, 1), vertex(tris_a, i, 2), u0, u1, u2):
                 pairs = _push_pair(pairs, n, i, j)
                 n += 1
                 if first:
@@ -171,18 +176,23 @@ def collide_one(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tri
 
 
 @kernel
-def collide_poses(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, Rs, ts, use_obb, faces,
-                  out, lo, hi):
+def collide_poses(buf_a, buf_b, Rs, ts, out, lo, hi):
     """``out[k]`` for ``lo <= k < hi``: does ``b`` at pose ``(Rs[k], ts[k])`` (in ``a``'s frame) meet
-    ``a``? Serial and ``nogil``: callers run ranges of poses on several threads
-    (:func:`spacetrees._config.run_in_threads`), one set of stacks per range."""
+    ``a``? (Trees as :mod:`._pack` buffers.) Serial and ``nogil``: callers run ranges of poses on
+    several threads (:func:`spacetrees._config.run_in_threads`), one set of stacks per range."""
+    vrefs_a, sph_a, obb_a, tris_a, ids_a = unpack(buf_a)
+    vrefs_b, sph_b, obb_b, tris_b, ids_b = unpack(buf_b)
+    use_obb = buf_a[2] != 0 and buf_b[2] != 0
+    faces = np.zeros((0, 3), np.int64)
     sa = np.empty(STACK0, np.int64)
     sb = np.empty(STACK0, np.int64)
     sl = np.empty(STACK0)
     pairs = np.empty((1, 2), np.int64)
+    first = np.bool_(True)
+    self_mode = np.bool_(False)
     for k in range(lo, hi):
         m, pairs, sa, sb, sl = collide_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b,
-                                             ids_b, Rs[k], ts[k], use_obb, True, faces, False, sa, sb, sl, pairs)
+                                             ids_b, Rs[k], ts[k], use_obb, first, faces, self_mode, sa, sb, sl, pairs)
         out[k] = m > 0
 
 
@@ -191,14 +201,14 @@ def touching(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b
     """First intersecting pair, as :func:`distance_trees` returns it (distance 0 and a point of the
     intersection), or prim ``-1`` when the meshes are apart."""
     pairs = collide_one(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t, use_obb,
-                        True, np.zeros((0, 3), np.int64), False, False)
+                        np.bool_(True), np.zeros((0, 3), np.int64), np.bool_(False), np.bool_(False))
     pa = np.zeros(3)
     pb = np.zeros(3)
     if len(pairs) == 0:
         return np.inf, pa, pb, -1, -1
     ia = pairs[0, 0]
     ib = pairs[0, 1]
-    d, x, y = tri_tri_distance_call(vertex(tris_a, ia, 0), vertex(tris_a, ia, 1), vertex(tris_a, ia, 2),
+    d, x, y = tri_tri_distance(vertex(tris_a, ia, 0), vertex(tris_a, ia, 1), vertex(tris_a, ia, 2),
                                     transform(R, t, vertex(tris_b, ib, 0)), transform(R, t, vertex(tris_b, ib, 1)),
                                     transform(R, t, vertex(tris_b, ib, 2)))
     for q in range(3):
@@ -207,7 +217,7 @@ def touching(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b
     return 0.0, pa, pb, ids_a[ia], ids_b[ib]
 
 
-@kernel
+@inline_kernel
 def _lower_bound(sph_a, obb_a, va, sph_b, obb_b, vb, R, t, use_obb):
     g = sphere_gap(sph_a, va, sph_b, vb, R, t)
     if use_obb:  # the face axes of flat boxes bound far tighter than spheres on curved surfaces
@@ -252,7 +262,7 @@ def distance_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, 
                 u1 = transform(R, t, vertex(tris_b, j, 1))
                 u2 = transform(R, t, vertex(tris_b, j, 2))
                 for i in range(ia, ia + ca):
-                    d, x, y = tri_tri_distance(vertex(tris_a, i, 0), vertex(tris_a, i, 1), vertex(tris_a, i, 2),
+                    d, x, y = tri_tri_distance_inline(vertex(tris_a, i, 0), vertex(tris_a, i, 1), vertex(tris_a, i, 2),
                                                u0, u1, u2)
                     if d < best:
                         best = d
@@ -301,36 +311,31 @@ def distance_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, 
 
 
 @kernel
-def _sweep_boxes(tris_b, R, t):
-    """Boxes of ``b``'s triangles placed by ``R, t``, their order by low x, the sorted low x and the
-    widest box in x (the window of a sweep over x)."""
-    m = tris_b.shape[0]
-    lo = np.empty((m, 3))
-    hi = np.empty((m, 3))
-    for j in range(m):
-        for k in range(3):
-            p = transform(R, t, vertex(tris_b, j, k))
-            for q in range(3):
-                if k == 0 or p[q] < lo[j, q]:
-                    lo[j, q] = p[q]
-                if k == 0 or p[q] > hi[j, q]:
-                    hi[j, q] = p[q]
-    order = np.argsort(lo[:, 0])
-    sorted_lo = lo[order, 0].copy()
+def _window(sweep, order):
+    """``(lo, hi, sorted_lo, width)`` of a sweep over x: the boxes, their low x in sweep order and the
+    widest box in x (so a box that starts before ``x - width`` ends before ``x``)."""
+    lo = sweep[:, 0:3]
+    hi = sweep[:, 3:6]
+    sorted_lo = sweep[order, 0]
     width = 0.0
-    for j in range(m):
+    for j in range(sweep.shape[0]):
         width = max(width, hi[j, 0] - lo[j, 0])
-    return lo, hi, order, sorted_lo, width
+    return lo, hi, sorted_lo, width
 
 
 @kernel
-def brute_pairs(tris_a, ids_a, tris_b, ids_b, R, t, counts, out, fill):
+def brute_pairs(buf_a, buf_b, R, t, sweep, order, counts, out, fill):
     """The oracle: every triangle of ``a`` against the triangles of ``b`` whose boxes meet its box
     (``b`` sorted by the low x of its boxes, so each triangle of ``a`` scans a window), exact tests.
+    ``sweep`` ``(m, 6)``: the boxes of ``b``'s triangles placed by ``R, t`` (padded, conservative),
+    ``order`` their order by low x (both from :func:`spacetrees.collide._sweep`: NumPy's sort, so
+    no sort is compiled here).
     ``fill=False`` counts pairs per triangle of ``a`` into ``counts``; ``fill=True`` writes them to
-    ``out`` from ``offsets = cumsum(counts)``."""
+    ``out`` from ``offsets = cumsum(counts)``. (Trees as :mod:`._pack` buffers.)"""
+    _va, _sa, _oa, tris_a, ids_a = unpack(buf_a)
+    _vb, _sb, _ob, tris_b, ids_b = unpack(buf_b)
     m = tris_b.shape[0]
-    lo, hi, order, sorted_lo, width = _sweep_boxes(tris_b, R, t)
+    lo, hi, sorted_lo, width = _window(sweep, order)
     starts = np.zeros(tris_a.shape[0] + 1, np.int64)
     if fill:
         for i in range(tris_a.shape[0]):
@@ -356,7 +361,7 @@ def brute_pairs(tris_a, ids_a, tris_b, ids_b, R, t, counts, out, fill):
             u0 = transform(R, t, vertex(tris_b, j, 0))
             u1 = transform(R, t, vertex(tris_b, j, 1))
             u2 = transform(R, t, vertex(tris_b, j, 2))
-            if tri_tri_call(v0, v1, v2, u0, u1, u2):
+            if tri_tri(v0, v1, v2, u0, u1, u2):
                 if fill:
                     out[starts[i] + n, 0] = ids_a[i]
                     out[starts[i] + n, 1] = ids_b[j]
@@ -366,11 +371,13 @@ def brute_pairs(tris_a, ids_a, tris_b, ids_b, R, t, counts, out, fill):
 
 
 @kernel
-def brute_distance(tris_a, tris_b, R, t, cutoff, out):
+def brute_distance(buf_a, buf_b, R, t, sweep, order, cutoff, out):
     """The oracle of ``distance``: ``out[i]`` the smallest distance from triangle ``i`` of ``a`` to any
     triangle of ``b`` whose box is within ``cutoff`` of its box (``inf`` when none is)."""
+    tris_a = unpack(buf_a)[3]
+    tris_b = unpack(buf_b)[3]
     m = tris_b.shape[0]
-    lo, hi, order, sorted_lo, width = _sweep_boxes(tris_b, R, t)
+    lo, hi, sorted_lo, width = _window(sweep, order)
     for i in range(tris_a.shape[0]):
         v0 = vertex(tris_a, i, 0)
         v1 = vertex(tris_a, i, 1)
@@ -392,7 +399,7 @@ def brute_distance(tris_a, tris_b, R, t, cutoff, out):
             u0 = transform(R, t, vertex(tris_b, j, 0))
             u1 = transform(R, t, vertex(tris_b, j, 1))
             u2 = transform(R, t, vertex(tris_b, j, 2))
-            d, x, y = tri_tri_distance_call(v0, v1, v2, u0, u1, u2)
+            d, x, y = tri_tri_distance(v0, v1, v2, u0, u1, u2)
             if d < best:
                 best = d
         out[i] = best
