@@ -9,7 +9,7 @@ import pytest
 import spacetrees as st
 from spacetrees.bvh import _traverse_simd
 
-from conftest import DTYPES, RTOL, aimed_rays, assert_agree, axis_rays, built, random_rays, scene_by_name
+from conftest import RTOL, aimed_rays, assert_agree, axis_rays, built, random_rays, scene_by_name
 
 SCENES = ["stadium", "uniform", "soup", "sphere", "cornell"]
 
@@ -22,7 +22,7 @@ def _rays(scene, kind):
     return aimed_rays(scene, 150, seed=6, kind=kind)
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("dtype", ["float32", pytest.param("float64", marks=pytest.mark.slow)])
 @pytest.mark.parametrize("name", SCENES)
 def test_simd_agrees_with_brute(name, dtype):
     scene = scene_by_name(name)
@@ -37,7 +37,7 @@ def test_simd_agrees_with_brute(name, dtype):
             assert h.hit.all() and np.all(h.t <= 1.0 + 1e-5), f"false miss on {kind}-aimed rays"
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("dtype", ["float32", pytest.param("float64", marks=pytest.mark.slow)])
 def test_simd_same_hits_and_work_as_scalar(dtype):
     scene = scene_by_name("sphere")
     o, d = random_rays(scene, 400, seed=7)
