@@ -11,6 +11,7 @@ Set ``SPACETREES_NUMBA_CACHE=0`` to compile without the on-disk cache (for debug
 from __future__ import annotations
 
 import os
+import re
 import warnings
 
 import numba
@@ -23,6 +24,97 @@ _COMMON = dict(cache=CACHE, nogil=True, error_model="numpy", boundscheck=False, 
 # (chunk kernels hold no parallel loop on purpose: the warning that says so is noise)
 warnings.filterwarnings("ignore", message=r"\s*The keyword argument 'parallel=True' was specified but no transformation",
                         category=NumbaPerformanceWarning)
+
+
+def _sources_digest(folder, recursive):
+    """sha256 of the ``.py`` files below ``folder`` (names and contents)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for root, dirs, files in os.walk(folder):
+        dirs[:] = sorted(d for d in dirs if d != "__pycache__") if recursive else []
+        for name in sorted(files):
+            if name.endswith(".py"):
+                path = os.path.join(root, name)
+                h.update(os.path.relpath(path, folder).encode())
+                with open(path, "rb") as f:
+                    h.update(f.read())
+    return h.digest()
+
+
+def _install_cache_stamps():
+    """Make a cached kernel stale when a kernel it may inline from another file changes.
+
+    Numba keys a kernel's disk cache on the contents of the file that defines it, but a kernel also holds
+    the machine code of every function inlined into it (``inline="always"``, e.g. the ray/triangle test of
+    ``_kernels/triangles.py`` in every traversal). So after an edit of ``_kernels/`` alone, an unchanged
+    traversal file would load the old inlined test from its cache. For spacetrees' own files the cache
+    stamp is extended here by a digest of ``_kernels/``, ``_config.py``, the defining file's own folder
+    and the sibling folders it imports from (``from ..bvh._traverse import ...``): the modules a kernel
+    can inline from. Uses Numba's cache-locator classes; when their names or
+    shape differ (another Numba version), nothing is changed.
+    """
+    try:
+        from numba.core import caching
+    except ImportError:  # pragma: no cover
+        return
+    impl = getattr(caching, "CacheImpl", None) or getattr(caching, "_CacheImpl", None)
+    classes = getattr(impl, "_locator_classes", None)
+    if not isinstance(classes, list) or getattr(impl, "_spacetrees_stamps", False):
+        return
+    package = os.path.dirname(os.path.abspath(__file__))
+    import hashlib
+
+    with open(os.path.abspath(__file__), "rb") as f:
+        common = _sources_digest(os.path.join(package, "_kernels"), True) + hashlib.sha256(f.read()).digest()
+    digests = {}
+
+    def folder_digest(folder):
+        if folder not in digests:
+            digests[folder] = _sources_digest(folder, False)
+        return digests[folder]
+
+    def stamp_of(py_file):
+        py_file = os.path.abspath(py_file)
+        folder = os.path.dirname(py_file)
+        parts = [common, folder_digest(folder)]
+        with open(py_file, encoding="utf-8", errors="replace") as f:
+            others = set(re.findall(r"^from \.\.(\w+)", f.read(), re.M))  # sibling folders it imports from
+        for name in sorted(others):
+            other = os.path.join(package, name)
+            if os.path.isdir(other) and name != "_kernels":
+                parts.append(folder_digest(other))
+        return b"".join(parts)
+
+    def inside(py_file):
+        try:
+            return os.path.commonpath([package, os.path.abspath(py_file)]) == package
+        except ValueError:
+            return False
+
+    def stamped(base):
+        class Stamped(base):
+            def get_source_stamp(self):
+                return (super().get_source_stamp(), stamp_of(self._py_file))
+
+            @classmethod
+            def from_function(cls, py_func, py_file):
+                if not inside(py_file):
+                    return None
+                return super().from_function(py_func, py_file)
+
+        Stamped.__name__ = Stamped.__qualname__ = "Spacetrees" + base.__name__.lstrip("_")
+        return Stamped
+
+    bases = [c for c in classes if "_py_file" in getattr(getattr(c, "__init__", None), "__code__", compile("", "", "exec")).co_names]
+    if not bases:
+        return
+    impl._locator_classes = [stamped(c) for c in bases] + classes
+    impl._spacetrees_stamps = True
+
+
+if CACHE:
+    _install_cache_stamps()
 
 #: Rays are processed in chunks of this many per parallel task, so that per-task scratch memory
 #: (traversal stacks) is allocated once per chunk instead of once per ray.
