@@ -55,11 +55,12 @@ def test_simd_same_hits_and_work_as_scalar(dtype):
     assert so.nodes.sum() > 0
 
 
-def test_rays_outside_float32_use_the_scalar_walk():
+@pytest.mark.parametrize("dtype", ["float32", pytest.param("float64", marks=pytest.mark.slow)])
+def test_rays_outside_float32_use_the_scalar_walk(dtype):
     """Huge origins and nearly axis-parallel directions (|1/d| beyond float32 comfort) go to the scalar walk."""
     scene = scene_by_name("cornell")
-    a = built(scene, "bvh", kernel="simd", dtype="float64")
-    g = built(scene, "brute", dtype="float64")
+    a = built(scene, "bvh", kernel="simd", dtype=dtype)
+    g = built(scene, "brute", dtype=dtype)
     lo, hi = scene.bounds
     c = (lo + hi) / 2
     o = np.array([c + [0, 0, 1e20], c, c, c])
