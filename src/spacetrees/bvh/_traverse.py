@@ -173,6 +173,16 @@ def _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, 
 
 
 @inline_kernel
+def pop_entry(stack_i, stack_c, stack_t, sp, mode, lim, idx, cnt):
+    """Pop the nearest pending entry (for ``CLOSEST``, one that starts within ``lim``): ``(found, idx, cnt, sp)``."""
+    while sp > 0:
+        sp -= 1
+        if mode != CLOSEST or stack_t[sp] <= lim:
+            return True, stack_i[sp], stack_c[sp], sp
+    return False, idx, cnt, sp
+
+
+@inline_kernel
 def next_node(nodes, refs, at_row, idx, cnt, mode, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax, slack,
               stack_i, stack_c, stack_t, hit_t, hit_i, hit_c, sp):
     """The next step of an ordered walk. At a row (``at_row``), test its child boxes (:func:`_visit_row`),
@@ -191,12 +201,7 @@ def next_node(nodes, refs, at_row, idx, cnt, mode, nx, ny, nz, ox, oy, oz, ix, i
                 stack_t[sp] = hit_t[q]
                 sp += 1
             return True, hit_i[0], hit_c[0], sp
-    limit = widen(tmax, slack)
-    while sp > 0:
-        sp -= 1
-        if mode != CLOSEST or stack_t[sp] <= limit:
-            return True, stack_i[sp], stack_c[sp], sp
-    return False, idx, cnt, sp
+    return pop_entry(stack_i, stack_c, stack_t, sp, mode, widen(tmax, slack), idx, cnt)
 
 
 @inline_kernel

@@ -124,16 +124,6 @@ def _ray_start(root, O, D, TMIN, TMAX, i, scale, empty):
 
 
 @inline_kernel
-def _pop(stack_i, stack_c, stack_t, sp, mode, lim, idx, cnt):
-    """Pop the nearest pending entry (for ``CLOSEST``, one that starts within ``lim``): ``(found, idx, cnt, sp)``."""
-    while sp > 0:
-        sp -= 1
-        if mode != CLOSEST or stack_t[sp] <= lim:
-            return True, stack_i[sp], stack_c[sp], sp
-    return False, idx, cnt, sp
-
-
-@inline_kernel
 def _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, mode,
           stack_i, stack_c, stack_t, tn, lanes):
     """Ordered walk of ray ``i`` for ``CLOSEST`` or ``ANY``. Returns ``(t, prim, u, v, visits, tests, ok)``;
@@ -219,7 +209,7 @@ def _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty,
                 idx = np.int64(refs32[r, np.uint64(ref0 + 2 * s)])
                 cnt = np.int64(refs32[r, np.uint64(ref0 + 2 * s + 1)])
                 continue
-        found, idx, cnt, sp = _pop(stack_i, stack_c, stack_t, sp, mode, _limit(tl32, pad), idx, cnt)
+        found, idx, cnt, sp = _traverse.pop_entry(stack_i, stack_c, stack_t, sp, mode, _limit(tl32, pad), idx, cnt)
         if not found:
             break
     return best_t, best_p, bu, bv, visits, tests, True
