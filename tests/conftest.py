@@ -106,8 +106,13 @@ def axis_rays(scene, n_side=6):
     return o, d
 
 
-def assert_agree(accel, oracle, o, d, tmin=0.0, tmax=np.inf, rtol=1e-5, what="rays"):
-    """Every query of ``accel`` agrees with the brute-force ``oracle`` on these rays."""
+def assert_agree(accel, oracle, o, d, tmin=0.0, tmax=np.inf, rtol=1e-5, what="rays", tie_rtol=0.0):
+    """Every query of ``accel`` agrees with the brute-force ``oracle`` on these rays.
+
+    A different closest triangle is accepted only at exactly the oracle's distance, or, with
+    ``tie_rtol > 0`` (a structure that transforms the rays, such as instances, rounds differently),
+    where the distances agree within ``tie_rtol`` and the oracle hits that triangle too at that
+    distance (a ray through a shared edge or vertex)."""
     h = accel.intersect(o, d, tmin, tmax)
     g = oracle.intersect(o, d, tmin, tmax)
     miss = np.flatnonzero(h.hit != g.hit)
@@ -115,8 +120,18 @@ def assert_agree(accel, oracle, o, d, tmin=0.0, tmax=np.inf, rtol=1e-5, what="ra
     both = g.hit
     np.testing.assert_allclose(h.t[both], g.t[both], rtol=rtol, atol=0, err_msg=f"{accel.NAME} t on {what}")
     diff = both & (h.prim != g.prim)
-    if diff.any():  # a different triangle is only acceptable at exactly the same distance
+    if diff.any() and tie_rtol == 0.0:  # a different triangle is only acceptable at exactly the same distance
         np.testing.assert_array_equal(h.t[diff], g.t[diff])
+    elif diff.any():
+        rows = np.flatnonzero(diff)
+        np.testing.assert_allclose(h.t[rows], g.t[rows], rtol=tie_rtol, atol=0)
+        lo = np.broadcast_to(np.asarray(tmin, float), (len(o),))[rows]
+        hi = np.broadcast_to(np.asarray(tmax, float), (len(o),))[rows]
+        ties = oracle.intersect_all(o[rows], d[rows], lo, hi)
+        for k, r in enumerate(rows):
+            on = (ties.ray == k) & (ties.prim == h.prim[r])
+            assert on.any() and np.allclose(ties.t[on], g.t[r], rtol=tie_rtol, atol=0), \
+                f"{accel.NAME}: ray {r} hits triangle {h.prim[r]}, which the oracle does not hit at t = {g.t[r]}"
     occ = accel.occluded(o, d, tmin, tmax)
     np.testing.assert_array_equal(occ, oracle.occluded(o, d, tmin, tmax), err_msg=f"{accel.NAME} occluded on {what}")
     cnt = accel.count(o, d, tmin, tmax)

@@ -52,7 +52,7 @@ def _check(inst, n=500, seed=0):
     flat = inst.flatten()
     oracle = st.build(flat, "brute", dtype="float64")
     o, d = random_rays(flat, n, seed=seed)
-    h = assert_agree(inst, oracle, o, d, rtol=1e-9, what="random rays")
+    h = assert_agree(inst, oracle, o, d, rtol=1e-9, what="random rays", tie_rtol=1e-12)
     g = oracle.intersect(o, d)
     same = h.prim == g.prim
     assert same.mean() > 0.99
@@ -74,7 +74,7 @@ def test_instances_agree_with_brute_on_the_flattened_scene(scene):
     # intervals, statistics, threads, one origin for many rays
     flat = scene.flatten()
     oracle = st.build(flat, "brute", dtype="float64")
-    assert_agree(scene, oracle, o, d, tmin=0.5, tmax=2.0, rtol=1e-9, what="rays with an interval")
+    assert_agree(scene, oracle, o, d, tmin=0.5, tmax=2.0, rtol=1e-9, what="rays with an interval", tie_rtol=1e-12)
     hs, stats = scene.intersect(o, d, stats=True, threads=1)
     np.testing.assert_array_equal(hs.prim, h.prim)
     assert stats.nodes.shape == (len(o),) and (stats.tests[h.hit] > 0).all()
