@@ -169,8 +169,6 @@ def main(argv=None):
             ob.setTransform(fcl.Transform(pose[:3, :3], pose[:3, 3]))
             return fcl.collide(oa, ob, fcl.CollisionRequest(), fcl.CollisionResult())
 
-        res_all = fcl.CollisionResult()
-
         def f_all():
             res = fcl.CollisionResult()
             fcl.collide(oa, ob, fcl.CollisionRequest(num_max_contacts=10 ** 8, enable_contact=True), res)

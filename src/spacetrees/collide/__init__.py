@@ -75,18 +75,25 @@ _MISS = Collision(False, _NO_PAIRS)
 _BUF = types.Array(types.int64, 1, "C")
 _POSE = types.Array(types.float64, 2, "A")
 _FACES = types.Array(types.int64, 2, "C")
-_SIGS = {"first_b": (_BUF, _BUF, _POSE), "query": (_BUF, _BUF, _POSE, _POSE, _FACES, types.int64),
+_SIGS = {"first_b": (_BUF, _BUF, _POSE), "all_b": (_BUF, _BUF, _POSE), "query": (_BUF, _BUF, _POSE, _POSE, _FACES, types.int64),
          "distance_ab": (_BUF, _BUF, _POSE, _POSE), "rigid": (_POSE,), "relative": (_POSE, _POSE)}
 _NO_FACES = np.zeros((0, 3), np.int64)
 _EP = {}
+#: The entry points of :func:`collide`'s thin path, once compiled (a global read is the cheapest lookup).
+_FIRST_B = _ALL_B = None
 
 
 def _entry_point(name):
     """The entry point of the :mod:`._entry` kernel ``name`` for its one signature (:data:`_SIGS`)."""
+    global _FIRST_B, _ALL_B
     try:
         return _EP[name]
     except KeyError:
         ep = _EP[name] = getattr(_entry, name).compile(_SIGS[name])
+        if name == "first_b":
+            _FIRST_B = ep
+        elif name == "all_b":
+            _ALL_B = ep
         return ep
 
 
@@ -178,13 +185,13 @@ class Collider:
     (True, False)
     """
 
-    __slots__ = ("a", "b", "contacts", "_la", "_lb", "_ba", "_bb", "_nb", "_first", "_query")
+    __slots__ = ("a", "b", "contacts", "_la", "_lb", "_ba", "_bb", "_nb", "_first", "_all")
 
     def __init__(self, a, b, contacts="first"):
         self.a, self.b = a, b
         self.contacts = check_choice("contacts", contacts, ("first", "all"))
         self._first = _entry_point("first_b") if contacts == "first" else None
-        self._query = _entry_point("query")
+        self._all = _entry_point("all_b")
         self._refresh()
 
     def _refresh(self):
@@ -208,7 +215,7 @@ class Collider:
                 if code >= 0:
                     return _hit(code, self._nb)
             elif fast:
-                code, pairs = self._query(self._ba, self._bb, _EYE, pose_b, _NO_FACES, _entry.ALL)
+                code, pairs = self._all(self._ba, self._bb, pose_b)
                 if code == -1:
                     return _MISS
                 if code == 0:
@@ -252,13 +259,13 @@ def collide(a, b, pose_a=None, pose_b=None, contacts="first"):
     if pose_a is None and ca is not None and cb is not None and ca[0] is a.layout and cb[0] is b.layout \
             and type(pose_b) is np.ndarray and pose_b.ndim == 2 and pose_b.dtype is _F8:
         if contacts == "first":
-            code = _entry_point("first_b")(ca[1], cb[1], pose_b)
+            code = (_FIRST_B or _entry_point("first_b"))(ca[1], cb[1], pose_b)
             if code == -1:
                 return _MISS
             if code >= 0:
                 return _hit(code, cb[1][3])
         elif contacts == "all":
-            code, pairs = _entry_point("query")(ca[1], cb[1], _EYE, pose_b, _NO_FACES, _entry.ALL)
+            code, pairs = (_ALL_B or _entry_point("all_b"))(ca[1], cb[1], pose_b)
             if code == -1:
                 return _MISS
             if code == 0:

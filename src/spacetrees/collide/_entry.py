@@ -95,15 +95,46 @@ def _walk(buf_a, buf_b, R, t, first, faces, self_mode):
 
 
 @kernel
+def _roots_apart(buf_a, buf_b, pb):
+    """Are the root volumes of the two trees apart (or a tree empty), ``a`` at the identity and ``b``
+    at ``pb``? Read on views of the buffers and of the pose: nothing is allocated, so a call that
+    ends here (the far poses a planner asks most) costs little more than the call itself."""
+    vrefs_a, sph_a, obb_a, _ta, _ia = unpack(buf_a)
+    vrefs_b, sph_b, obb_b, _tb, _ib = unpack(buf_b)
+    ra = vrefs_a.shape[0] - 1
+    rb = vrefs_b.shape[0] - 1
+    if vrefs_a[ra, 1] < 0 or vrefs_b[rb, 1] < 0:
+        return True
+    return not _overlap(sph_a, obb_a, ra, sph_b, obb_b, rb, pb[:3, :3], pb[:3, 3], buf_a[2] != 0 and buf_b[2] != 0)
+
+
+@kernel
 def first_b(buf_a, buf_b, pb):
     """First contact, ``a`` at the identity and ``b`` at ``pb`` (the code, see the module)."""
-    code, R, t = _split(pb)
-    if code:
+    if rigid(pb):
         return BAD_B
+    if _roots_apart(buf_a, buf_b, pb):
+        return MISS
+    code, R, t = _split(pb)
     pairs = _walk(buf_a, buf_b, R, t, np.bool_(True), np.zeros((0, 3), np.int64), np.bool_(False))
     if len(pairs) == 0:
         return MISS
     return pairs[0, 0] * buf_b[3] + pairs[0, 1]
+
+
+@kernel
+def all_b(buf_a, buf_b, pb):
+    """Every contact, ``a`` at the identity and ``b`` at ``pb``: ``(code, pairs)`` as :func:`query`
+    answers ``ALL`` (the roots tested first, with nothing allocated)."""
+    if rigid(pb):
+        return BAD_B, None
+    if _roots_apart(buf_a, buf_b, pb):
+        return MISS, None
+    code, R, t = _split(pb)
+    pairs = _walk(buf_a, buf_b, R, t, np.bool_(False), np.zeros((0, 3), np.int64), np.bool_(False))
+    if len(pairs) == 0:
+        return MISS, None
+    return 0, pairs
 
 
 @kernel

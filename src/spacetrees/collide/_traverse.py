@@ -3,9 +3,9 @@
 Both trees are BVHs with fitted volumes (:class:`spacetrees.bvh._volumes.VolumeLayout`): volume ids,
 ``vrefs`` ``(index, count)`` (leaf of ``tris[index:index+count]``, or children ``4 index + s``),
 spheres and oriented boxes. ``b`` is placed in ``a``'s frame by ``R, t``. A pair of volumes is
-pruned by its bounding spheres, then (``use_obb``) by the 15-axis separating axis test; the larger
-volume (by sphere radius) of a surviving pair is opened, the other kept; two leaves test their
-triangles exactly. Stacks are NumPy arrays that grow by doubling, so no tree depth overflows them.
+pruned by its bounding spheres (when it is pushed), then (``use_obb``) by the 15-axis separating axis
+test (when it is popped); the larger volume (by sphere radius) of a surviving pair is opened, the
+other kept; two leaves test their triangles exactly. Stacks are NumPy arrays that grow by doubling, so no tree depth overflows them.
 
 Flags are passed as run-time booleans (``np.bool_(True)``, never a bare ``True``): Numba compiles a
 separate specialisation of a callee for every literal argument, and the walk is the costliest thing
@@ -88,10 +88,33 @@ def _leaf_pairs(tris_a, ids_a, ia, ca, tris_b, ids_b, ib, cb, R, t, first, pairs
     return pairs, n, False
 
 
+@inline_kernel
+def _push_child(sa, sb, sl, base, sp, sph_a, va, sph_b, vb, R, t):
+    """Push the pair ``(va, vb)`` unless its bounding spheres are apart, keeping the entries pushed
+    since ``base`` sorted by sphere gap, most overlapping on top (popped first). Returns ``sp``."""
+    g = sphere_gap(sph_a, va, sph_b, vb, R, t)
+    if g > 0.0:
+        return sp
+    q = sp
+    while q > base and sl[q - 1] < g:
+        sa[q] = sa[q - 1]
+        sb[q] = sb[q - 1]
+        sl[q] = sl[q - 1]
+        q -= 1
+    sa[q] = va
+    sb[q] = vb
+    sl[q] = g
+    return sp + 1
+
+
 @kernel
 def collide_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, tris_b, ids_b, R, t, use_obb, first,
                   faces, self_mode, sa, sb, sl, pairs):
     """Every pair of intersecting triangles (or the first found), as rows ``(i, j)`` of ``tris_a, tris_b``.
+
+    A pair of children is pushed only when its bounding spheres meet, the pushed siblings ordered by
+    sphere gap (the most overlapping first: a first contact is found after fewer pairs), and its
+    oriented boxes are tested when it is popped (a pair under a first contact is never tested).
 
     With ``self_mode`` the two trees are one (``R = I, t = 0``): a node is paired with itself and its
     children pairs ``i <= j`` only, pairs sharing a vertex (``faces``, per stored triangle) are
@@ -104,6 +127,8 @@ def collide_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, t
     rb = vrefs_b.shape[0] - 1
     if vrefs_a[ra, 1] < 0 or vrefs_b[rb, 1] < 0:
         return n, pairs, sa, sb, sl
+    if not self_mode and not _overlap(sph_a, obb_a, ra, sph_b, obb_b, rb, R, t, use_obb):
+        return n, pairs, sa, sb, sl
     sa[0] = ra
     sb[0] = rb
     sp = 1
@@ -112,7 +137,7 @@ def collide_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, t
         va = sa[sp]
         vb = sb[sp]
         same = self_mode and va == vb
-        if not same and not _overlap(sph_a, obb_a, va, sph_b, obb_b, vb, R, t, use_obb):
+        if use_obb and not same and obb_disjoint(obb_a, va, obb_b, vb, R, t):
             continue
         ia, ca = vrefs_a[va, 0], vrefs_a[va, 1]
         ib, cb = vrefs_b[vb, 0], vrefs_b[vb, 1]
@@ -124,6 +149,7 @@ def collide_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, t
             continue
         if sp + 16 > len(sa):
             sa, sb, sl = _grow_stack(sa, sb, sl)
+        base = sp
         if same:
             for s in range(4):
                 c = 4 * ia + s
@@ -133,23 +159,23 @@ def collide_trees(vrefs_a, sph_a, obb_a, tris_a, ids_a, vrefs_b, sph_b, obb_b, t
                     d = 4 * ia + q
                     if vrefs_a[d, 1] < 0:
                         continue
-                    sa[sp] = c
-                    sb[sp] = d
-                    sp += 1
+                    if c == d:  # a node with itself: no volume test
+                        sa[sp] = c
+                        sb[sp] = d
+                        sl[sp] = np.inf
+                        sp += 1
+                    else:
+                        sp = _push_child(sa, sb, sl, base, sp, sph_a, c, sph_b, d, R, t)
         elif cb > 0 or (ca == 0 and sph_a[va, 3] >= sph_b[vb, 3]):
-            for s in range(3, -1, -1):
+            for s in range(4):
                 c = 4 * ia + s
                 if vrefs_a[c, 1] >= 0:
-                    sa[sp] = c
-                    sb[sp] = vb
-                    sp += 1
+                    sp = _push_child(sa, sb, sl, base, sp, sph_a, c, sph_b, vb, R, t)
         else:
-            for s in range(3, -1, -1):
+            for s in range(4):
                 c = 4 * ib + s
                 if vrefs_b[c, 1] >= 0:
-                    sa[sp] = va
-                    sb[sp] = c
-                    sp += 1
+                    sp = _push_child(sa, sb, sl, base, sp, sph_a, va, sph_b, c, R, t)
     return n, pairs, sa, sb, sl
 
 
