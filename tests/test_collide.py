@@ -312,9 +312,14 @@ def test_refitted_box_tree_collides_where_it_moved(scenes):
     a = st.build(T, "bvh", volume="aabb", dtype="float64")
     b = st.build(S, "bvh", volume="aabb", dtype="float64")
     col = st.Collider(a, b)
+    eye = np.eye(4)  # a plain 4x4 pose: the thin path, which trusts the buffers cached on the trees
+    assert st.collide(a, b, pose_b=eye).hit == bool(len(brute_collide(a, b)))
     b.refit(np.asarray(S.vertices) + [5.0, 0.0, 0.0])
+    assert not st.collide(a, b, pose_b=eye).hit and not st.collide(a, b, pose_b=eye, contacts="all").hit
     assert not st.collide(a, b).hit and not col().hit
     b.refit(np.asarray(S.vertices) + [1.7, 0.0, 0.0])  # back into the tube: the volumes must follow
+    assert st.collide(a, b, pose_b=eye).hit and col(eye).hit  # before any call that refreshes the buffers
     ref = brute_collide(a, b)
     assert len(ref) and st.collide(a, b).hit and col().hit
+    np.testing.assert_array_equal(st.collide(a, b, pose_b=eye, contacts="all").pairs, ref)
     np.testing.assert_array_equal(st.collide(a, b, contacts="all").pairs, ref)

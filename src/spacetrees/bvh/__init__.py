@@ -142,12 +142,19 @@ class BVH(Accelerator):
         self.depth = _row_depth(nodes)
         self._set_volume()
 
+    def _drop_collision_buffers(self):
+        """Forget the collision queries' buffers (:mod:`spacetrees.collide`), made for the old layout:
+        their thin path trusts a tree's cached buffer without comparing layouts."""
+        for stale in ("_collide_pack", "_stored_faces"):
+            self.__dict__.pop(stale, None)
+
     def _set_volume(self):
         """Check the ``volume`` option; fit sphere or OBB volumes over the tree (boxes: on first use)."""
         self.options.setdefault("kernel", "scalar")
         check_choice("kernel", self.options["kernel"], ("scalar", "simd"))
         self._simd = None
         self._volumes = None
+        self._drop_collision_buffers()
         self._mix = _mixed.parse(self.options["volume"], self.options.get("model_volume"),
                                  self.options.get("hierarchy", "flat"))
         if self._mix is not None:  # volume kinds per level (and on the model's levels)
@@ -301,6 +308,7 @@ class BVH(Accelerator):
         root = L.root.copy()
         _refit.refit(root, nodes, nodes.view(_int_type(nodes.dtype)), moved)
         self.layout = BVHLayout(root, nodes, moved, L.prim_ids)
+        self._drop_collision_buffers()
         self._sah = None  # the binary tree's cost is not kept up to date; the wide cost is
         self._volumes = None  # volumes fitted to the old vertices (collision, fit()) are refitted on demand
         return True, "refitted"

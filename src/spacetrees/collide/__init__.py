@@ -148,6 +148,7 @@ def _collide_checked(a, b, pose_a, pose_b, contacts):
     pa = _pose(pose_a, "pose_a")
     pb = _pose(pose_b, "pose_b")
     first = contacts == "first"
+    _entry_point("first_b" if first else "all_b")  # compiled (or loaded) now: the next call takes the thin path
     code, pairs = _entry_point("query")(A, B, pa, pb, _NO_FACES, _entry.FIRST if first else _entry.ALL)
     if first and code >= 0:
         return _hit(code, B[3])
@@ -201,25 +202,22 @@ class Collider:
 
     def __call__(self, pose_b=None, pose_a=None):
         """:class:`Collision` of ``a`` (at ``pose_a``, default identity) and ``b`` at ``pose_b``."""
-        if self.a.layout is not self._la or self.b.layout is not self._lb:
-            self._refresh()
-        if pose_a is None:
-            try:
-                fast = pose_b.ndim == 2 and pose_b.dtype is _F8
-            except AttributeError:
-                fast = False
-            if fast and self._first is not None:
+        if pose_a is None and type(pose_b) is np.ndarray and pose_b.ndim == 2 and pose_b.dtype is _F8 \
+                and self.a.layout is self._la and self.b.layout is self._lb:
+            if self._first is not None:
                 code = self._first(self._ba, self._bb, pose_b)
                 if code == -1:
                     return _MISS
                 if code >= 0:
                     return _hit(code, self._nb)
-            elif fast:
+            else:
                 code, pairs = self._all(self._ba, self._bb, pose_b)
                 if code == -1:
                     return _MISS
                 if code == 0:
                     return Collision(True, _sorted(pairs))
+        elif self.a.layout is not self._la or self.b.layout is not self._lb:
+            self._refresh()
         return _collide_checked(self.a, self.b, pose_a, pose_b, self.contacts)
 
     def distance(self, pose_b=None, pose_a=None):
@@ -254,22 +252,26 @@ def collide(a, b, pose_a=None, pose_b=None, contacts="first"):
     >>> bool(hit.hit), hit.pairs.shape[1]
     (True, 2)
     """
-    ca = getattr(a, "_collide_pack", None)  # the thin path: trees seen before, a plain 4x4 pose of b
-    cb = getattr(b, "_collide_pack", None)
-    if pose_a is None and ca is not None and cb is not None and ca[0] is a.layout and cb[0] is b.layout \
-            and type(pose_b) is np.ndarray and pose_b.ndim == 2 and pose_b.dtype is _F8:
-        if contacts == "first":
-            code = (_FIRST_B or _entry_point("first_b"))(ca[1], cb[1], pose_b)
-            if code == -1:
-                return _MISS
-            if code >= 0:
-                return _hit(code, cb[1][3])
-        elif contacts == "all":
-            code, pairs = (_ALL_B or _entry_point("all_b"))(ca[1], cb[1], pose_b)
-            if code == -1:
-                return _MISS
-            if code == 0:
-                return Collision(True, _sorted(pairs))
+    # the thin path: trees seen before (their buffers are cached on them, and dropped when a refit
+    # replaces the layout) and a plain 2-D float64 pose of b (the compiled call checks it is 4x4 and rigid)
+    if pose_a is None and type(pose_b) is np.ndarray and pose_b.ndim == 2 and pose_b.dtype is _F8:
+        try:
+            ba = a._collide_pack[1]
+            bb = b._collide_pack[1]
+            if contacts == "first":
+                code = _FIRST_B(ba, bb, pose_b)
+                if code == -1:
+                    return _MISS
+                if code >= 0:
+                    return _hit(code, bb[3])
+            elif contacts == "all":
+                code, pairs = _ALL_B(ba, bb, pose_b)
+                if code == -1:
+                    return _MISS
+                if code == 0:
+                    return Collision(True, _sorted(pairs))
+        except (AttributeError, TypeError):  # not packed yet, or that entry point not compiled yet
+            pass
     return _collide_checked(a, b, pose_a, pose_b, contacts)
 
 

@@ -16,7 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._config import kernel
-from ._pack import unpack
+from ._kernels import obb_disjoint_rows, sphere_gap_rows
+from ._pack import root_volume, unpack
 from ._traverse import _overlap, collide_one, distance_trees, touching
 
 #: Largest deviation of ``R^T R`` from the identity accepted in a rigid pose.
@@ -97,15 +98,18 @@ def _walk(buf_a, buf_b, R, t, first, faces, self_mode):
 @kernel
 def _roots_apart(buf_a, buf_b, pb):
     """Are the root volumes of the two trees apart (or a tree empty), ``a`` at the identity and ``b``
-    at ``pb``? Read on views of the buffers and of the pose: nothing is allocated, so a call that
-    ends here (the far poses a planner asks most) costs little more than the call itself."""
-    vrefs_a, sph_a, obb_a, _ta, _ia = unpack(buf_a)
-    vrefs_b, sph_b, obb_b, _tb, _ib = unpack(buf_b)
-    ra = vrefs_a.shape[0] - 1
-    rb = vrefs_b.shape[0] - 1
-    if vrefs_a[ra, 1] < 0 or vrefs_b[rb, 1] < 0:
+    at ``pb``? Read from the buffers' copies of their roots and on views of the pose: nothing is
+    allocated and no buffer is cut into arrays, so a call that ends here (the far poses a planner
+    asks most) costs little more than the call itself."""
+    empty_a, ca, rad_a, box_a = root_volume(buf_a)
+    empty_b, cb, rad_b, box_b = root_volume(buf_b)
+    if empty_a or empty_b:
         return True
-    return not _overlap(sph_a, obb_a, ra, sph_b, obb_b, rb, pb[:3, :3], pb[:3, 3], buf_a[2] != 0 and buf_b[2] != 0)
+    R = pb[:3, :3]
+    t = pb[:3, 3]
+    if sphere_gap_rows(ca, rad_a, cb, rad_b, R, t) > 0.0:
+        return True
+    return buf_a[2] != 0 and buf_b[2] != 0 and obb_disjoint_rows(box_a, box_b, R, t)
 
 
 @kernel

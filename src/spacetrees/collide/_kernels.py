@@ -333,14 +333,24 @@ def _features(v0, v1, v2, u0, u1, u2):
 
 # ---------------------------------------------------------------- oriented boxes
 @inline_kernel
-def obb_rel(obbs_a, va, obbs_b, vb, R, t):
-    """Box ``vb`` of ``b`` (placed by ``R, t`` in ``a``'s frame) relative to box ``va`` of ``a``:
-    ``(T, M)`` with ``T`` the centre offset in ``va``'s axes and ``M[i][j] = A_i . (R B_j)``."""
-    cb = transform(R, t, (obbs_b[vb, 0], obbs_b[vb, 1], obbs_b[vb, 2]))
-    d = (cb[0] - obbs_a[va, 0], cb[1] - obbs_a[va, 1], cb[2] - obbs_a[va, 2])
-    A0 = (obbs_a[va, 3], obbs_a[va, 4], obbs_a[va, 5])
-    A1 = (obbs_a[va, 6], obbs_a[va, 7], obbs_a[va, 8])
-    A2 = (obbs_a[va, 9], obbs_a[va, 10], obbs_a[va, 11])
+def obb_row(obbs, v):
+    """Box ``v`` of an ``(V, 15)`` array as tuples: ``(centre, axis 0, axis 1, axis 2, half-extents)``."""
+    return ((obbs[v, 0], obbs[v, 1], obbs[v, 2]), (obbs[v, 3], obbs[v, 4], obbs[v, 5]),
+            (obbs[v, 6], obbs[v, 7], obbs[v, 8]), (obbs[v, 9], obbs[v, 10], obbs[v, 11]),
+            (obbs[v, 12], obbs[v, 13], obbs[v, 14]))
+
+
+@inline_kernel
+def obb_rel_rows(box_a, box_b, R, t):
+    """Box ``box_b`` (placed by ``R, t`` in ``a``'s frame) relative to ``box_a`` (both as
+    :func:`obb_row` gives them): ``(T, M)`` with ``T`` the centre offset in ``box_a``'s axes and
+    ``M[i][j] = A_i . (R B_j)``."""
+    cb = transform(R, t, box_b[0])
+    ca = box_a[0]
+    d = (cb[0] - ca[0], cb[1] - ca[1], cb[2] - ca[2])
+    A0 = box_a[1]
+    A1 = box_a[2]
+    A2 = box_a[3]
     # rows of R^T A_i: the axes of va in b's frame
     P0 = (R[0, 0] * A0[0] + R[1, 0] * A0[1] + R[2, 0] * A0[2], R[0, 1] * A0[0] + R[1, 1] * A0[1] + R[2, 1] * A0[2],
           R[0, 2] * A0[0] + R[1, 2] * A0[1] + R[2, 2] * A0[2])
@@ -348,9 +358,9 @@ def obb_rel(obbs_a, va, obbs_b, vb, R, t):
           R[0, 2] * A1[0] + R[1, 2] * A1[1] + R[2, 2] * A1[2])
     P2 = (R[0, 0] * A2[0] + R[1, 0] * A2[1] + R[2, 0] * A2[2], R[0, 1] * A2[0] + R[1, 1] * A2[1] + R[2, 1] * A2[2],
           R[0, 2] * A2[0] + R[1, 2] * A2[1] + R[2, 2] * A2[2])
-    B0 = (obbs_b[vb, 3], obbs_b[vb, 4], obbs_b[vb, 5])
-    B1 = (obbs_b[vb, 6], obbs_b[vb, 7], obbs_b[vb, 8])
-    B2 = (obbs_b[vb, 9], obbs_b[vb, 10], obbs_b[vb, 11])
+    B0 = box_b[1]
+    B1 = box_b[2]
+    B2 = box_b[3]
     T = (dot(d, A0), dot(d, A1), dot(d, A2))
     M = ((dot(P0, B0), dot(P0, B1), dot(P0, B2)), (dot(P1, B0), dot(P1, B1), dot(P1, B2)),
          (dot(P2, B0), dot(P2, B1), dot(P2, B2)))
@@ -358,12 +368,18 @@ def obb_rel(obbs_a, va, obbs_b, vb, R, t):
 
 
 @inline_kernel
-def obb_disjoint(obbs_a, va, obbs_b, vb, R, t):
-    """Separating axis test of two oriented boxes (15 axes, Gottschalk et al. 1996): True when an
-    axis separates them."""
-    T, M = obb_rel(obbs_a, va, obbs_b, vb, R, t)
-    ea = (obbs_a[va, 12], obbs_a[va, 13], obbs_a[va, 14])
-    eb = (obbs_b[vb, 12], obbs_b[vb, 13], obbs_b[vb, 14])
+def obb_rel(obbs_a, va, obbs_b, vb, R, t):
+    """:func:`obb_rel_rows` of box ``va`` of ``a`` and box ``vb`` of ``b``."""
+    return obb_rel_rows(obb_row(obbs_a, va), obb_row(obbs_b, vb), R, t)
+
+
+@inline_kernel
+def obb_disjoint_rows(box_a, box_b, R, t):
+    """Separating axis test of two oriented boxes (15 axes, Gottschalk et al. 1996), given as
+    :func:`obb_row` tuples: True when an axis separates them."""
+    T, M = obb_rel_rows(box_a, box_b, R, t)
+    ea = box_a[4]
+    eb = box_b[4]
     Q = ((abs(M[0][0]) + SAT_EPS, abs(M[0][1]) + SAT_EPS, abs(M[0][2]) + SAT_EPS),
          (abs(M[1][0]) + SAT_EPS, abs(M[1][1]) + SAT_EPS, abs(M[1][2]) + SAT_EPS),
          (abs(M[2][0]) + SAT_EPS, abs(M[2][1]) + SAT_EPS, abs(M[2][2]) + SAT_EPS))
@@ -384,6 +400,12 @@ def obb_disjoint(obbs_a, va, obbs_b, vb, R, t):
             if abs(T[i2] * M[i1][j] - T[i1] * M[i2][j]) > ra + rb:
                 return True
     return False
+
+
+@inline_kernel
+def obb_disjoint(obbs_a, va, obbs_b, vb, R, t):
+    """:func:`obb_disjoint_rows` of box ``va`` of ``a`` and box ``vb`` of ``b``."""
+    return obb_disjoint_rows(obb_row(obbs_a, va), obb_row(obbs_b, vb), R, t)
 
 
 @inline_kernel
@@ -418,13 +440,21 @@ def obb_gap(obbs_a, va, obbs_b, vb, R, t):
 
 
 @inline_kernel
+def sphere_gap_rows(ca, ra, cb, rb, R, t):
+    """Distance between two spheres (centres ``ca``, ``cb`` as 3-tuples, ``cb`` placed by ``R, t``;
+    negative when they overlap)."""
+    c = transform(R, t, cb)
+    dx = c[0] - ca[0]
+    dy = c[1] - ca[1]
+    dz = c[2] - ca[2]
+    return np.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-12) - ra - rb
+
+
+@inline_kernel
 def sphere_gap(spheres_a, va, spheres_b, vb, R, t):
     """Distance between the bounding spheres (negative when they overlap)."""
-    c = transform(R, t, (spheres_b[vb, 0], spheres_b[vb, 1], spheres_b[vb, 2]))
-    dx = c[0] - spheres_a[va, 0]
-    dy = c[1] - spheres_a[va, 1]
-    dz = c[2] - spheres_a[va, 2]
-    return np.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-12) - spheres_a[va, 3] - spheres_b[vb, 3]
+    return sphere_gap_rows((spheres_a[va, 0], spheres_a[va, 1], spheres_a[va, 2]), spheres_a[va, 3],
+                           (spheres_b[vb, 0], spheres_b[vb, 1], spheres_b[vb, 2]), spheres_b[vb, 3], R, t)
 
 
 #: The two triangle tests inlined (at the IR level) into the collision and distance walks, where they

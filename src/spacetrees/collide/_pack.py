@@ -15,15 +15,20 @@ Buffer layout (``int64``, header of :data:`HEADER` entries)::
     [2] use_obb 0 for a sphere tree, else 1                  [6] offset of obbs   (V, 15) float64
     [3] n       scene triangles (pairs are encoded i n + j)  [7] offset of tris   (m, 9) float64
                                                               [8] offset of ids    (m,) int64
+    [16:20] the root's sphere and [20:35] its oriented box (float64 bits), [35] the root's count
+            (``-1``: an empty tree): a copy read by :func:`root_volume` without cutting the
+            buffer into arrays (what a call that ends at the roots costs least with)
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .._config import kernel
+from .._config import inline_kernel, kernel
 
-HEADER = 16
+HEADER = 40
+#: Where the copy of the root's sphere, box and count starts in the header.
+ROOT = 16
 
 
 def pack(vrefs, spheres, obbs, tris, ids, use_obb, n_scene):
@@ -37,6 +42,12 @@ def pack(vrefs, spheres, obbs, tris, ids, use_obb, n_scene):
              np.asarray(tris, np.float64), np.asarray(ids, np.int64))
     for off, size, arr in zip(offsets, sizes, parts):
         buf[off: off + size].view(arr.dtype)[:] = arr.reshape(-1)
+    if V:
+        buf[ROOT: ROOT + 4].view(np.float64)[:] = parts[1][V - 1]
+        buf[ROOT + 4: ROOT + 19].view(np.float64)[:] = parts[2][V - 1]
+        buf[ROOT + 19] = parts[0][V - 1, 1]
+    else:
+        buf[ROOT + 19] = -1
     return buf
 
 
@@ -47,6 +58,17 @@ def views(buf):
     return (buf[o[0]: o[0] + 2 * V].reshape(V, 2), buf[o[1]: o[1] + 4 * V].view(np.float64).reshape(V, 4),
             buf[o[2]: o[2] + 15 * V].view(np.float64).reshape(V, 15),
             buf[o[3]: o[3] + 9 * m].view(np.float64).reshape(m, 9), buf[o[4]: o[4] + m])
+
+
+@inline_kernel
+def root_volume(buf):
+    """``(empty, centre, radius, box)`` of a buffer's root (``box`` as
+    :func:`spacetrees.collide._kernels.obb_row` gives it), read from the header's copy."""
+    f = buf.view(np.float64)
+    r = ROOT
+    box = ((f[r + 4], f[r + 5], f[r + 6]), (f[r + 7], f[r + 8], f[r + 9]), (f[r + 10], f[r + 11], f[r + 12]),
+           (f[r + 13], f[r + 14], f[r + 15]), (f[r + 16], f[r + 17], f[r + 18]))
+    return buf[r + 19] < 0, (f[r], f[r + 1], f[r + 2]), f[r + 3], box
 
 
 @kernel
