@@ -266,36 +266,30 @@ def _child_lists(tris, pos, code, off, side, keep, both, nb, ext, cbox, poly, pa
 
 
 @kernel
-def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, cost_i, bonus, ref_cap, pad,
-          hard_depth):
-    """Build a k-d tree over ``tris`` ((m, 9)) from the root events (:func:`initial_events`).
+def _build_nodes(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, cost_i, bonus, ref_cap, pad,
+                 hard_depth, depth0, real0, task_size):
+    """Build the k-d tree (``task_size == 0``) or subtree of a node over the events ``pos0, code0, off0`` in
+    the box ``root`` (the root's: :func:`initial_events`), whose depths are ``depth0, real0``.
 
-    ``max_depth`` bounds the splits that separate triangles; a cut of empty space (a child with no
-    triangle) does not count against it, so a small object deep inside a large empty node costs no
-    depth budget (at most ``hard_depth`` levels in all: the traversal stack).
-
-    Returns
-    -------
-    split : (k,) float64
-        Plane position of each interior node.
-    meta : (k, 2) int32
-        Interior node: ``(axis, left)`` with the right child at ``left + 1``. Leaf:
-        ``(-1 - count, first)``, listing ``leaf_ids[first:first+count]``.
-    leaf_ids : (r,) int32
-        Triangle rows referenced by the leaves.
-    depth : int
-        Depth of the deepest node (root = 0), empty cuts included.
+    With ``task_size > 0``, a node of at most that many triangle references is not built but handed
+    back, as a leaf of no triangle for now, for :func:`build` to build concurrently: ``tasks`` rows
+    ``(node, depth, real depth, box (6), event offsets (4))`` with its event lists in ``task_pos,
+    task_code``. Returns ``(split, meta, leaf_ids, depth, task_pos, task_code, tasks)``, the first four as
+    :func:`build` describes them.
     """
-    m = tris.shape[0]
-    cap = 2 * m + 16
+    n0 = 0
+    for i in range(off0[0], off0[1]):
+        if (code0[i] & 3) != END:
+            n0 += 1
+    cap = 2 * n0 + 16
     split = np.zeros(cap)
     meta = np.zeros((cap, 2), np.int32)
-    rcap = 2 * m + 16
+    rcap = 2 * n0 + 16
     leaf_ids = np.empty(rcap, np.int32)
     n_nodes = 1
     n_refs = 0
     deepest = 0
-    side = np.zeros(m, np.int8)
+    side = np.zeros(tris.shape[0], np.int8)
     poly = np.empty((2, 12, 3))
     ext1 = np.empty(6)
     S = hard_depth + 4
@@ -307,8 +301,12 @@ def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, c
     L_pos = List.empty_list(types.float64[::1])
     L_code = List.empty_list(types.int64[::1])
     st_node[0] = 0
-    st_depth[0] = 0
-    st_real[0] = 0
+    st_depth[0] = depth0
+    st_real[0] = real0
+    task_pos = List.empty_list(types.float64[::1])
+    task_code = List.empty_list(types.int64[::1])
+    tasks = np.empty((16, 13))
+    n_tasks = 0
     st_box[0, :] = root
     st_off[0, :] = off0
     L_pos.append(pos0)
@@ -331,6 +329,24 @@ def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, c
         for i in range(off[0], off[1]):
             if (code[i] & 3) != END:
                 n += 1
+        if task_size > 0 and 0 < n <= task_size and node > 0:
+            if n_tasks == tasks.shape[0]:
+                grown_t = np.empty((2 * n_tasks, 13))
+                grown_t[:n_tasks] = tasks[:n_tasks]
+                tasks = grown_t
+            tasks[n_tasks, 0] = node
+            tasks[n_tasks, 1] = depth
+            tasks[n_tasks, 2] = real
+            for q in range(6):
+                tasks[n_tasks, 3 + q] = box[q]
+            for q in range(4):
+                tasks[n_tasks, 9 + q] = off[q]
+            task_pos.append(pos)
+            task_code.append(code)
+            n_tasks += 1
+            meta[node, 0] = -1
+            meta[node, 1] = 0
+            continue
         leaf = n == 0 or depth >= max_depth or real >= hard_depth or n_refs >= ref_cap
         best_k = -1
         best_p = 0.0
@@ -527,7 +543,99 @@ def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, c
         L_pos.append(posL)
         L_code.append(codeL)
         sp += 1
-    return split[:n_nodes], meta[:n_nodes], leaf_ids[:n_refs], deepest
+    return split[:n_nodes], meta[:n_nodes], leaf_ids[:n_refs], deepest, task_pos, task_code, tasks[:n_tasks]
+
+
+#: Builds over more than this many triangles run in parallel (:func:`build`; tests lower it).
+PARALLEL_MIN = 4096
+#: A parallel build hands subtrees of at most ``1 / TOP_TASKS`` of the triangle references to the pool.
+TOP_TASKS = 16
+
+
+def build(tris, pos0, code0, off0, root, use_sah, max_depth, max_leaf, cost_t, cost_i, bonus, ref_cap, pad,
+          hard_depth, threads=None):
+    """Build a k-d tree over ``tris`` ((m, 9)) from the root events (:func:`initial_events`).
+
+    Over more than :data:`PARALLEL_MIN` triangles the top of the tree is built first, depth first, down to
+    the nodes of at most ``1 /`` :data:`TOP_TASKS` of the references (:func:`_build_nodes`); those
+    subtrees are then built concurrently (compiled, GIL-free calls on a thread pool, largest first) and
+    spliced in. Every node is decided from its own events alone, so the tree is the one the serial build
+    makes (node numbering and leaf order aside), whatever the number of threads; only the safety-net
+    cap ``ref_cap`` on references is shared out between the subtrees in proportion to their size.
+
+    ``max_depth`` bounds the splits that separate triangles; a cut of empty space (a child with no
+    triangle) does not count against it, so a small object deep inside a large empty node costs no
+    depth budget (at most ``hard_depth`` levels in all: the traversal stack).
+
+    Returns
+    -------
+    split : (k,) float64
+        Plane position of each interior node.
+    meta : (k, 2) int32
+        Interior node: ``(axis, left)`` with the right child at ``left + 1``. Leaf:
+        ``(-1 - count, first)``, listing ``leaf_ids[first:first+count]``.
+    leaf_ids : (r,) int32
+        Triangle rows referenced by the leaves.
+    depth : int
+        Depth of the deepest node (root = 0), empty cuts included.
+    """
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numba
+
+    m = tris.shape[0]
+    fixed = (use_sah, max_depth, max_leaf, cost_t, cost_i, bonus)
+    if m <= PARALLEL_MIN:
+        return _build_nodes(tris, pos0, code0, off0, root, *fixed, ref_cap, pad, hard_depth, 0, 0, 0)[:4]
+    n_root = int(off0[1] - off0[0])  # events on axis 0: about one per reference (planar: one, else two)
+    split, meta, leaf_ids, deepest, t_pos, t_code, tasks = _build_nodes(
+        tris, pos0, code0, off0, root, *fixed, ref_cap, pad, hard_depth, 0, 0, max(1, m // TOP_TASKS))
+    nt = len(tasks)
+    if nt == 0:
+        return split, meta, leaf_ids, deepest
+    sizes = np.array([len(t_pos[q]) for q in range(nt)])
+    left_cap = max(ref_cap - len(leaf_ids), 0)
+
+    def one(q):
+        off = tasks[q, 9:13].astype(np.int64)
+        cap_q = int(left_cap * (off[1] - off[0]) // max(n_root, 1)) + (1 << 16)
+        return _build_nodes(tris, t_pos[q], t_code[q], off - off[0], tasks[q, 3:9].copy(), *fixed, cap_q, pad,
+                            hard_depth, int(tasks[q, 1]), int(tasks[q, 2]), 0)[:4]
+
+    workers = max(1, threads or min(numba.get_num_threads(), os.cpu_count() or 1))
+    todo = [int(q) for q in np.argsort(-sizes, kind="stable")]  # largest first: the pool stays balanced
+    if workers > 1:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            done = dict(zip(todo, pool.map(one, todo)))
+    else:
+        done = {q: one(q) for q in todo}
+    # splice: task q's root takes its placeholder's slot, its other nodes and references are appended
+    n_nodes = len(meta) + sum(len(done[q][1]) - 1 for q in range(nt))
+    n_refs = len(leaf_ids) + sum(len(done[q][2]) for q in range(nt))
+    all_split = np.empty(n_nodes)
+    all_meta = np.empty((n_nodes, 2), np.int32)
+    all_ids = np.empty(n_refs, np.int32)
+    k, r = len(meta), len(leaf_ids)
+    all_split[:k] = split
+    all_meta[:k] = meta
+    all_ids[:r] = leaf_ids
+    for q in range(nt):
+        s_q, m_q, ids_q, d_q = done[q]
+        deepest = max(deepest, d_q)
+        m_q = m_q.astype(np.int64)
+        inner = m_q[:, 0] >= 0
+        # local node j > 0 goes to k + j - 1; leaves' first reference moves by r
+        m_q[:, 1] = np.where(inner, m_q[:, 1] + k - 1, m_q[:, 1] + r)
+        node = int(tasks[q, 0])
+        all_split[node] = s_q[0]
+        all_meta[node] = m_q[0]
+        all_split[k:k + len(m_q) - 1] = s_q[1:]
+        all_meta[k:k + len(m_q) - 1] = m_q[1:]
+        all_ids[r:r + len(ids_q)] = ids_q
+        k += len(m_q) - 1
+        r += len(ids_q)
+    return all_split, all_meta, all_ids, deepest
 
 
 @kernel
