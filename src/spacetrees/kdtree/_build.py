@@ -67,17 +67,29 @@ def initial_events(tlo, thi):
     hi32 = np.where(hi32 < thi, np.nextafter(hi32, np.float32(np.inf)), hi32)
     tlo = lo32.astype(np.float64)
     thi = hi32.astype(np.float64)
-    pos_parts, code_parts, off = [], [], [0]
-    for a in range(3):
+    def axis_events(a):
         flat = tlo[:, a] == thi[:, a]
         nf = ~flat
         p = np.concatenate([thi[nf, a], tlo[flat, a], tlo[nf, a]])
         ty = np.concatenate([np.full(nf.sum(), END), np.full(flat.sum(), PLANAR), np.full(nf.sum(), START)])
         tr = np.concatenate([tri[nf], tri[flat], tri[nf]])
-        order = np.lexsort((ty, p))
-        pos_parts.append(p[order])
-        code_parts.append(tr[order] * 4 + ty[order])
-        off.append(off[-1] + len(p))
+        # generated in type order END, PLANAR, START: a stable sort by position gives (pos, type), ties in
+        # triangle order (what a lexsort by (pos, type) gives, in one sort instead of two)
+        order = np.argsort(p, kind="stable")
+        return p[order], tr[order] * 4 + ty[order]
+
+    if m > PARALLEL_MIN:  # numpy's sorts release the GIL: the three axes on a thread pool
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=3) as pool:
+            parts = list(pool.map(axis_events, range(3)))
+    else:
+        parts = [axis_events(a) for a in range(3)]
+    pos_parts = [q[0] for q in parts]
+    code_parts = [q[1] for q in parts]
+    off = [0]
+    for q in pos_parts:
+        off.append(off[-1] + len(q))
     return (np.ascontiguousarray(np.concatenate(pos_parts)), np.ascontiguousarray(np.concatenate(code_parts)),
             np.array(off, np.int64))
 
@@ -209,12 +221,23 @@ def _new_events(tris, both, nb, box, poly, pad, ext, a, pos, code, start):
             pos[k] = ext[q, a]
             code[k] = both[q] * 4 + START
             k += 1
-    if k - start > 1:
+    if k - start > 32:
         order = np.argsort(pos[start:k], kind="mergesort")
         sp = pos[start:k][order]
         sc = code[start:k][order]
         pos[start:k] = sp
         code[start:k] = sc
+    else:  # the usual few straddling triangles: a stable insertion sort in place, no allocation
+        for i in range(start + 1, k):
+            p = pos[i]
+            c = code[i]
+            j = i - 1
+            while j >= start and pos[j] > p:
+                pos[j + 1] = pos[j]
+                code[j + 1] = code[j]
+                j -= 1
+            pos[j + 1] = p
+            code[j + 1] = c
     return k
 
 
