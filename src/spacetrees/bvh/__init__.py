@@ -347,14 +347,17 @@ def _int_type(dtype):
 
 
 def _row_depth(nodes):
-    """Depth of the row tree (root row = 0; leaves below the deepest row count one more)."""
+    """Depth of the row tree (root row = 0; leaves below the deepest row count one more): level by level
+    from the root (one vectorised step per level, not a Python loop over the rows)."""
     if len(nodes) == 0:
         return 0
     W = nodes.shape[1] // 8
     refs = nodes.view(_int_type(nodes.dtype))[:, 6 * W:].reshape(-1, W, 2)
-    depth = np.zeros(len(nodes), np.int64)
-    for r in range(len(nodes)):  # children rows always come after their parent
-        for s in range(W):
-            if refs[r, s, 1] == 0:
-                depth[refs[r, s, 0]] = depth[r] + 1
-    return int(depth.max()) + 1
+    frontier = np.zeros(1, np.int64)
+    depth = 0
+    while True:
+        kids = refs[frontier]
+        frontier = kids[..., 0][kids[..., 1] == 0].astype(np.int64)  # the rows below (unused slots count 1)
+        if frontier.size == 0:
+            return depth + 1
+        depth += 1
