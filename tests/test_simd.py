@@ -210,3 +210,47 @@ def test_generic_cpu_compiles():
                NUMBA_DISABLE_JIT="0")
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "ok" in r.stdout, r.stderr[-2000:]
+
+
+@numba.njit
+def _packet_boxes(R, rows, row, slot, mask, n, out, entry):
+    """The packet node test (8 lanes), its scalar twin, and the one-ray fused test of each lane (its
+    entry distance into ``entry``)."""
+    m0, k0 = S.packet_box8(R, rows, row, slot, 4, mask)
+    m1, k1 = S.packet_box8_scalar(R, rows, row, slot, 4, mask)
+    one = 0
+    for s in range(8):
+        if S.box_test4_scalar(rows, row, n[s, 0], n[s, 1], n[s, 2], R[0, s], R[1, s], R[2, s], R[3, s], R[4, s],
+                              R[5, s], R[6, s], R[7, s], R[8, s], out) >> slot & 1:
+            one |= 1 << s
+        entry[s] = out[slot]
+    return m0, k0, m1, k1, one, S.popcount(mask), S.popcount_scalar(mask)
+
+
+@pytest.mark.parametrize("specials", [False, True])
+def test_packet_box_matches_one_ray_test(specials):
+    """Each lane of the packet test is the one-ray test of that ray (same mask bit; the key is the
+    smallest entry distance of the hit lanes), on rays with +-0/+-inf reciprocal components, origins on box
+    planes, flat and empty boxes, and masked-off lanes."""
+    rng = np.random.default_rng(11 if specials else 12)
+    W = 4
+    for trial in range(300):
+        rows = _rows(rng, W, specials)
+        R = np.zeros((S.PACKET_ROWS, 8), np.float32)
+        n = np.zeros((8, 3), np.int64)
+        for s in range(8):
+            o, d, inv = _ray(rng, specials, rows, W)
+            R[0:3, s] = o
+            R[3:6, s] = inv
+            R[7, s] = rng.choice([np.inf, rng.uniform(0, 4), -0.5])
+            R[8, s] = rng.choice([0.0, 1e-3])
+            n[s] = [0 if R[3, s] >= 0 else 3 * W, W if R[4, s] >= 0 else 4 * W, 2 * W if R[5, s] >= 0 else 5 * W]
+        mask = int(rng.integers(0, 256)) if specials else 255
+        slot = int(rng.integers(W))
+        out = np.zeros(8, np.float32)
+        entry = np.zeros(8, np.float32)
+        m0, k0, m1, k1, one, c0, c1 = _packet_boxes(R, rows, 0, slot, mask, n, out, entry)
+        assert m0 == m1 == one & mask, (trial, m0, m1, one, mask)
+        assert c0 == c1 == bin(mask).count("1")
+        hit = [s for s in range(8) if m0 >> s & 1]
+        assert k0 == k1 == (entry[hit].min() if hit else np.inf), (trial, k0, k1, entry, hit)

@@ -344,3 +344,119 @@ box_test4_scalar = _make_box_test_scalar(4)
 box_test8_scalar = _make_box_test_scalar(8)
 #: The node test the traversal compiles (vector or scalar per :data:`USE_SIMD`).
 box_test = box_test4 if USE_SIMD else box_test4_scalar
+
+
+# ---------------------------------------------------------------------------- packet node test (SIMD over rays)
+#: Rows of the float32 packet state ``R`` (``(PACKET_ROWS, P)``, one column per ray) that
+#: :func:`packet_box8` reads: origin, reciprocal direction, ``tmin``, far limit, pad.
+RX, RY, RZ, RIX, RIY, RIZ, RTMIN, RTLIM, RPAD = range(9)
+PACKET_ROWS = 9
+
+
+def _make_packet_box(P):
+    @intrinsic
+    def packet_box(typingctx, R, rows, row, slot, width, mask):
+        sig = types.Tuple((types.int64, types.float32))(R, rows, row, slot, width, mask)
+
+        def codegen(ctx, b, sig, args):
+            a = sig.args
+            vty = ir.VectorType(_F32, P)
+            pr = ctx.make_array(a[0])(ctx, b, args[0]).data
+            rv = lambda k: ir_load(b, pr, ir.Constant(_I64, k * P), P)  # noqa: E731
+            base = ir_row_ptr(ctx, b, a[1], args[1], _i64(ctx, b, args[2], a[2]))
+            slot_ = _i64(ctx, b, args[3], a[3])
+            w = _i64(ctx, b, args[4], a[4])
+
+            def plane(k):  # splat of rows[row, k * width + slot]
+                return ir_splat(b, b.load(b.gep(base, [b.add(b.mul(ir.Constant(_I64, k), w), slot_)])), P)
+
+            zero = ir.Constant(vty, [0.0] * P)
+            t0 = rv(RTMIN)
+            t1 = rv(RTLIM)
+            for k in range(3):
+                o = rv(RX + k)
+                inv = rv(RIX + k)
+                pos = b.fcmp_ordered(">=", inv, zero)  # the one-ray walk's near-plane rule (``ix >= 0``)
+                lo = plane(k)
+                hi = plane(k + 3)
+                near = b.select(pos, lo, hi)
+                far = b.select(pos, hi, lo)
+                tn = b.fmul(b.fsub(near, o), inv)
+                tf = b.fmul(b.fsub(far, o), inv)
+                t0 = ir_max(b, tn, t0)
+                t1 = ir_min(b, tf, t1)
+            up = b.fmul(t1, ir_splat(b, ir.Constant(_F32, SLAB_UP32), P))
+            down = b.fmul(t1, ir_splat(b, ir.Constant(_F32, SLAB_DOWN32), P))
+            t1 = b.fadd(ir_max(b, up, down), rv(RPAD))
+            hit = b.fcmp_ordered("<=", t0, t1)
+            m = b.and_(ir_mask(b, hit, P), _i64(ctx, b, args[5], a[5]))
+            bits = b.trunc(m, ir.IntType(P))
+            lane_on = b.bitcast(bits, ir.VectorType(ir.IntType(1), P))
+            key = ir_hmin(b, b.select(lane_on, t0, ir_splat(b, ir.Constant(_F32, float("inf")), P)), P)
+            return ctx.make_tuple(b, sig.return_type, (m, key))
+
+        return sig, codegen
+
+    return packet_box
+
+
+def _make_packet_box_scalar(P):
+    @inline_kernel
+    def packet_box_scalar(R, rows, row, slot, width, mask):
+        """Scalar twin of :func:`packet_box8` / :func:`packet_box16` (same float32 arithmetic, same results)."""
+        m = 0
+        key = np.float32(np.inf)
+        for s in range(P):
+            t0 = R[RTMIN, s]
+            t1 = R[RTLIM, s]
+            for k in range(3):
+                o = R[RX + k, s]
+                inv = R[RIX + k, s]
+                lo = rows[row, k * width + slot]
+                hi = rows[row, (k + 3) * width + slot]
+                near = lo if inv >= 0.0 else hi
+                far = hi if inv >= 0.0 else lo
+                tn = (near - o) * inv
+                tf = (far - o) * inv
+                t0 = tn if tn > t0 else t0
+                t1 = tf if tf < t1 else t1
+            up = t1 * np.float32(SLAB_UP32)
+            down = t1 * np.float32(SLAB_DOWN32)
+            t1 = (up if up > down else down) + R[RPAD, s]
+            if t0 <= t1 and (mask >> s) & 1:
+                m |= 1 << s
+                if t0 < key:
+                    key = t0
+        return m, key
+
+    return packet_box_scalar
+
+
+packet_box8 = _make_packet_box(8)
+packet_box16 = _make_packet_box(16)
+packet_box8_scalar = _make_packet_box_scalar(8)
+packet_box16_scalar = _make_packet_box_scalar(16)
+
+
+@intrinsic
+def popcount(typingctx, mask):
+    """Number of set bits of an integer ``mask`` (``llvm.ctpop``: ``popcnt`` on x86), as int64."""
+    sig = types.int64(mask)
+
+    def codegen(ctx, b, sig, args):
+        x = _i64(ctx, b, args[0], sig.args[0])
+        fn = cgutils.get_or_insert_function(b.module, ir.FunctionType(_I64, [_I64]), "llvm.ctpop.i64")
+        return b.call(fn, [x])
+
+    return sig, codegen
+
+
+@inline_kernel
+def popcount_scalar(mask):
+    """Scalar twin of :func:`popcount` (for a non-negative ``mask``)."""
+    n = 0
+    m = np.int64(mask)
+    while m != 0:
+        m &= m - 1
+        n += 1
+    return n

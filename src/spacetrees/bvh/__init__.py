@@ -11,7 +11,8 @@ from .._config import set_threads
 from .._kernels.queries import ANY, CLOSEST
 from .._kernels.triangles import has_spheres, triangle_arrays, triangle_boxes, valid_triangles
 from .._validate import check_choice, check_cost_split, check_int
-from . import _build, _frustum, _mixed, _model, _points, _refit, _traverse, _traverse_simd, _traverse_volumes, _volumes
+from . import (_build, _frustum, _mixed, _model, _points, _refit, _traverse, _traverse_packet, _traverse_simd,
+               _traverse_volumes, _volumes)
 
 
 class BVHLayout(NamedTuple):
@@ -75,8 +76,11 @@ class BVH(Accelerator):
         SAH subtrees below them); ``None``: ``volume`` everywhere.
     kernel : {"scalar", "simd"}
         Ray traversal of closest- and any-hit queries (``volume="aabb"`` only): the scalar float64
-        walk, or the float32 explicit-SIMD node test with Embree-style child ordering
-        (:mod:`spacetrees.bvh._traverse_simd`; same hits). Count and all-hits use the scalar walk.
+        walk, or the float32 explicit-SIMD node tests: packets of 8 coherent rays tested together
+        (:mod:`spacetrees.bvh._traverse_packet`), the one-ray walk with Embree-style child ordering
+        (:mod:`spacetrees.bvh._traverse_simd`) for the others, picked per packet by a coherence test
+        (``last_paths`` says which rays took which path); same hits. Count and all-hits use the
+        scalar walk.
     """
 
     NAME = "bvh"
@@ -96,6 +100,12 @@ class BVH(Accelerator):
     model = None
     #: ``(levels, model_kind)`` of a tree mixing volume kinds (:mod:`._mixed`), else ``None``.
     _mix = None
+    #: With ``kernel="simd"``: how many rays of the last closest/any-hit query took each path,
+    #: ``{"packet": n, "one_ray": n, "scalar": n}`` (:func:`._traverse_packet.query`), else ``None``.
+    last_paths = None
+    #: Coherence policy of the simd kernel (:data:`._traverse_packet.POLICIES`): ``"auto"`` picks per
+    #: packet; ``"off"`` (one-ray walk only) and ``"always"`` (packets everywhere) are for tests and benches.
+    packet_policy = "auto"
     Layout = BVHLayout
     kernels = _traverse
 
@@ -209,7 +219,8 @@ class BVH(Accelerator):
 
     def _run(self, mode, threads, *args):
         """As :meth:`Accelerator._run`; with ``kernel="simd"`` (and boxes), closest and any hit go to
-        :func:`._traverse_simd.query` with the float32 rows (made on first use, again after a refit)."""
+        :func:`._traverse_packet.query` with the float32 rows (made on first use, again after a refit),
+        which records the paths taken in :attr:`last_paths`."""
         if self.options.get("kernel") != "simd" or self.kernels is not _traverse or mode not in (CLOSEST, ANY):
             return super()._run(mode, threads, *args)
         L = self.layout
@@ -218,7 +229,8 @@ class BVH(Accelerator):
         root, nodes, refs, tris, prim_ids = self._kernel_args()
         previous = set_threads(threads)
         try:
-            _traverse_simd.query(root, nodes, refs, self._simd[1], tris, prim_ids, *args[:4], mode, *args[4:])
+            self.last_paths = _traverse_packet.query(root, nodes, refs, self._simd[1], tris, prim_ids, *args[:4], mode,
+                                                     *args[4:], which=self.packet_policy)
         finally:
             if threads is not None:
                 set_threads(previous)

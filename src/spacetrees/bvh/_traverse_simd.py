@@ -137,18 +137,51 @@ def _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty,
         visits += 1
     if not ok:
         return best_t, best_p, bu, bv, visits, tests, True
+    pad = ray_pad(ox, oy, oz, ix, iy, iz, slack)
+    best_t, best_p, bu, bv, tmax, visits, tests = walk_from(
+        rows, refs32, tris, prim_ids, 0, 0, mode, (tmin, tmax, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz, nx, ny, nz),
+        (np.float32(ox), np.float32(oy), np.float32(oz), np.float32(ix), np.float32(iy), np.float32(iz), _down32(tmin),
+         pad), (best_t, best_p, bu, bv, visits, tests), (stack_i, stack_c, stack_t, tn, lanes))
+    return best_t, best_p, bu, bv, visits, tests, True
+
+
+@inline_kernel
+def ray_pad(ox, oy, oz, ix, iy, iz, slack):
+    """The per-ray float32 pad of the far limit: the ray's slack plus 4x the rounding of its origin to
+    float32 (in distance units), rounded up."""
     e = max(_origin_err(ox, ix), max(_origin_err(oy, iy), _origin_err(oz, iz)))
-    pad = _up32((slack + 4.0 * e) * (1.0 + 1e-6))
-    tmin32 = _down32(tmin)
+    return _up32((slack + 4.0 * e) * (1.0 + 1e-6))
+
+
+@inline_kernel
+def walk_from(rows, refs32, tris, prim_ids, idx, cnt, mode, ray, ray32, state, scratch):
+    """The one-ray ordered walk of the subtree ``(idx, cnt)`` (a row, or a leaf when ``cnt > 0``; the
+    whole tree is ``(0, 0)``) from the ray's current state. The packet walk (:mod:`._traverse_packet`)
+    finishes its last few lanes with it. (Tuples keep the call under 30 arguments, beyond which Python
+    3.11 compiles a call as ``f(*args)``, which Numba does not inline.)
+
+    Parameters
+    ----------
+    ray : tuple
+        ``(tmin, tmax, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz, nx, ny, nz)``: the interval (``tmax``
+        already shrunk to the best hit so far), slack, watertight-test constants and near-plane columns.
+    ray32 : tuple of float32
+        ``(ox, oy, oz, ix, iy, iz, tmin, pad)``: origin, reciprocal direction, ``tmin`` rounded down, pad.
+    state : tuple
+        ``(best_t, best_p, bu, bv, visits, tests)`` so far.
+    scratch : tuple of arrays
+        ``(stack_i, stack_c, stack_t, tn, lanes)``.
+
+    Returns
+    -------
+    best_t, best_p, bu, bv, tmax, visits, tests
+        For ``ANY``, ``best_t < inf`` means a hit was found.
+    """
+    tmin, tmax, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz, nx, ny, nz = ray
+    ox32, oy32, oz32, ix32, iy32, iz32, tmin32, pad = ray32
+    best_t, best_p, bu, bv, visits, tests = state
+    stack_i, stack_c, stack_t, tn, lanes = scratch
     tl32 = _up32(widen(tmax, slack))
-    ox32 = np.float32(ox)
-    oy32 = np.float32(oy)
-    oz32 = np.float32(oz)
-    ix32 = np.float32(ix)
-    iy32 = np.float32(iy)
-    iz32 = np.float32(iz)
-    idx = 0
-    cnt = 0
     sp = 0
     ref0 = 6 * W
     while True:
@@ -212,7 +245,7 @@ def _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty,
         found, idx, cnt, sp = _traverse.pop_entry(stack_i, stack_c, stack_t, sp, mode, _limit(tl32, pad), idx, cnt)
         if not found:
             break
-    return best_t, best_p, bu, bv, visits, tests, True
+    return best_t, best_p, bu, bv, tmax, visits, tests
 
 
 @parallel_kernel
