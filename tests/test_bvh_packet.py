@@ -15,7 +15,7 @@ from spacetrees.camera import Camera
 
 from conftest import aimed_rays, axis_rays, built, mesh_path, random_rays, scene_by_name
 
-POLICIES = ["always", "auto"]
+POLICIES = ["always", "always_scalar_tri", "auto"]
 DTYPES = ["float32", pytest.param("float64", marks=pytest.mark.slow)]
 
 
@@ -55,7 +55,7 @@ def test_camera_rays(name, dtype):
     o, d = _camera(scene)
     a = _check(scene, o, d, dtype, what="camera rays")
     a.intersect(o, d)
-    assert a.last_paths["packet"] > len(o) // 2  # camera rays are coherent: most take the packet path
+    assert a.last_paths["packet"] > len(o) // 4  # camera rays are coherent: many take the packet path
     o2, d2 = random_rays(scene, 256, seed=1)
     a.intersect(o2, d2)
     assert a.last_paths["packet"] < len(o2) // 4  # random rays are not

@@ -460,3 +460,99 @@ def popcount_scalar(mask):
         m &= m - 1
         n += 1
     return n
+
+
+# ---------------------------------------------------------------------------- packet triangle test (SIMD over rays)
+#: Rows of the float64 packet state ``L`` (``(LANE_ROWS, P)``) that :func:`packet_tri8` reads: the
+#: interval, then the watertight-test origin and shear constants of each ray (:func:`tri_hit`'s arguments).
+LTMIN, LTMAX, LSLACK, LOKX, LOKY, LOKZ, LSX, LSY, LSZ = range(9)
+
+
+def _make_packet_tri(P):
+    @intrinsic
+    def packet_tri(typingctx, L, tris, j, kx, ky, kz, mask, out):
+        """The watertight test (Woop, Benthin and Wald 2013) of triangle ``j`` against the rays of ``mask``
+        sharing the axis permutation ``(kx, ky, kz)``: :func:`spacetrees._kernels.triangles.tri_hit`'s
+        float64 arithmetic, operation for operation, on ``P`` lanes (so the same ``t, u, v``)."""
+        sig = types.int64(L, tris, j, kx, ky, kz, mask, out)
+
+        def codegen(ctx, b, sig, args):
+            a = sig.args
+            f64 = ir.DoubleType()
+            vty = ir.VectorType(f64, P)
+            pl = ctx.make_array(a[0])(ctx, b, args[0]).data
+            po = ctx.make_array(a[7])(ctx, b, args[7]).data
+
+            def rv(k):
+                return b.load(b.bitcast(b.gep(pl, [ir.Constant(_I64, k * P)]), vty.as_pointer()), align=8)
+
+            trow = ir_row_ptr(ctx, b, a[1], args[1], _i64(ctx, b, args[2], a[2]))
+            ks = [_i64(ctx, b, args[3 + q], a[3 + q]) for q in range(3)]
+
+            def tv(off, k):  # splat of float64(tris[j, off + k])
+                x = b.load(b.gep(trow, [b.add(ir.Constant(_I64, off), k)]))
+                if x.type != f64:
+                    x = b.fpext(x, f64)
+                return ir_splat(b, x, P)
+
+            okx, oky, okz, sx, sy, sz, tmin, tmax = (rv(k) for k in (LOKX, LOKY, LOKZ, LSX, LSY, LSZ, LTMIN, LTMAX))
+            kx, ky, kz = ks
+            akx = b.fsub(tv(0, kx), okx)
+            aky = b.fsub(tv(0, ky), oky)
+            akz = b.fsub(tv(0, kz), okz)
+            bkx = b.fsub(tv(3, kx), okx)
+            bky = b.fsub(tv(3, ky), oky)
+            bkz = b.fsub(tv(3, kz), okz)
+            ckx = b.fsub(tv(6, kx), okx)
+            cky = b.fsub(tv(6, ky), oky)
+            ckz = b.fsub(tv(6, kz), okz)
+            ax = b.fsub(akx, b.fmul(sx, akz))
+            ay = b.fsub(aky, b.fmul(sy, akz))
+            bx = b.fsub(bkx, b.fmul(sx, bkz))
+            by = b.fsub(bky, b.fmul(sy, bkz))
+            cx = b.fsub(ckx, b.fmul(sx, ckz))
+            cy = b.fsub(cky, b.fmul(sy, ckz))
+            e0 = b.fsub(b.fmul(cx, by), b.fmul(cy, bx))
+            e1 = b.fsub(b.fmul(ax, cy), b.fmul(ay, cx))
+            e2 = b.fsub(b.fmul(bx, ay), b.fmul(by, ax))
+            z = ir.Constant(vty, [0.0] * P)
+            neg = b.or_(b.or_(b.fcmp_ordered("<", e0, z), b.fcmp_ordered("<", e1, z)), b.fcmp_ordered("<", e2, z))
+            pos = b.or_(b.or_(b.fcmp_ordered(">", e0, z), b.fcmp_ordered(">", e1, z)), b.fcmp_ordered(">", e2, z))
+            det = b.fadd(b.fadd(e0, e1), e2)
+            num = b.fadd(b.fadd(b.fmul(e0, b.fmul(sz, akz)), b.fmul(e1, b.fmul(sz, bkz))), b.fmul(e2, b.fmul(sz, ckz)))
+            t = b.fdiv(num, det)
+            ok = b.and_(b.not_(b.and_(neg, pos)), b.fcmp_unordered("!=", det, z))
+            ok = b.and_(ok, b.and_(b.fcmp_ordered(">=", t, tmin), b.fcmp_ordered("<=", t, tmax)))
+            b.store(t, b.bitcast(po, vty.as_pointer()), align=8)
+            b.store(b.fdiv(e1, det), b.bitcast(b.gep(po, [ir.Constant(_I64, P)]), vty.as_pointer()), align=8)
+            b.store(b.fdiv(e2, det), b.bitcast(b.gep(po, [ir.Constant(_I64, 2 * P)]), vty.as_pointer()), align=8)
+            return b.and_(ir_mask(b, ok, P), _i64(ctx, b, args[6], a[6]))
+
+        return sig, codegen
+
+    return packet_tri
+
+
+def _make_packet_tri_scalar(P):
+    from .triangles import tri_hit
+
+    @inline_kernel
+    def packet_tri_scalar(L, tris, j, kx, ky, kz, mask, out):
+        """Scalar twin of :func:`packet_tri8` (:func:`tri_hit` per lane; its sphere branch included)."""
+        m = 0
+        for s in range(P):
+            if (mask >> s) & 1:
+                t, u, v = tri_hit(tris, j, L[LOKX, s], L[LOKY, s], L[LOKZ, s], kx, ky, kz, L[LSX, s], L[LSY, s],
+                                  L[LSZ, s], L[LTMIN, s], L[LTMAX, s])
+                out[0, s] = t
+                out[1, s] = u
+                out[2, s] = v
+                if t < np.inf:
+                    m |= 1 << s
+        return m
+
+    return packet_tri_scalar
+
+
+packet_tri8 = _make_packet_tri(8)
+packet_tri8_scalar = _make_packet_tri_scalar(8)

@@ -225,12 +225,12 @@ class BVH(Accelerator):
             return super()._run(mode, threads, *args)
         L = self.layout
         if self._simd is None or self._simd[0] is not L.nodes:
-            self._simd = (L.nodes, _traverse_simd.simd_rows(L.nodes))
+            self._simd = (L.nodes, _traverse_simd.simd_rows(L.nodes), has_spheres(L.tris))
         root, nodes, refs, tris, prim_ids = self._kernel_args()
         previous = set_threads(threads)
         try:
             self.last_paths = _traverse_packet.query(root, nodes, refs, self._simd[1], tris, prim_ids, *args[:4], mode,
-                                                     *args[4:], which=self.packet_policy)
+                                                     *args[4:], which=self.packet_policy, spheres=self._simd[2])
         finally:
             if threads is not None:
                 set_threads(previous)

@@ -10,8 +10,10 @@ Graphics Forum 20(3), 2001; the hybrid switch to single rays of Benthin, Wald, W
 "Combining Single and Packet-Ray Tracing for Arbitrary Ray Distributions on the Intel MIC
 Architecture", IEEE TVCG 18(9), 2012, as Embree's hybrid kernels do). Every ray keeps its own interval:
 a nearer hit shrinks its far limit, and a popped subtree starting beyond every ray's limit is skipped.
-Triangles are tested by the same float64 watertight test as every walk (:func:`tri_hit`, one active
-ray at a time), so hits (``t``, triangle, ``u``, ``v``) are exactly the one-ray and scalar walks'.
+Triangles are tested by the float64 watertight test of every walk, SIMD over the packet's active rays
+when they share its axis permutation (:func:`spacetrees._kernels.simd.packet_tri8`: :func:`tri_hit`'s
+arithmetic lane for lane), else one ray at a time (:func:`tri_hit`; always for scenes with spheres), so
+hits (``t``, triangle, ``u``, ``v``) are exactly the one-ray and scalar walks'.
 
 Which path a packet takes is decided per packet (``P`` consecutive rays in the caller's order, which
 for camera rays is a run of pixels of one image row) by a cheap coherence test
@@ -35,12 +37,13 @@ from numba.cpython.unsafe.numbers import trailing_zeros
 
 from .._config import RAY_CHUNK, chunk_kernel, inline_kernel
 from .._kernels.floats import INF, widen
-from .._kernels.hits import no_hit, take_closer
+from .._kernels.hits import closer, take_closer
 from .._kernels.queries import ANY, CLOSEST, count_work, record
-from .._kernels.simd import (PACKET_ROWS, RIX, RIY, RIZ, RPAD, RTLIM, RTMIN, RX, RY, RZ, USE_SIMD, packet_box8,
-                             packet_box8_scalar, popcount)
-from .._kernels.triangles import tri_hit
-from . import _traverse, _traverse_simd
+from .._kernels.simd import (PACKET_ROWS, RIX, RIY, RIZ, RPAD, RTLIM, RTMIN, RX, RY, RZ, USE_SIMD, LOKX, LOKY, LOKZ,
+                             LSLACK, LSX, LSY, LSZ, LTMAX, LTMIN, packet_box8, packet_box8_scalar, packet_tri8,
+                             packet_tri8_scalar, popcount)
+from .._kernels.triangles import has_spheres, tri_hit
+from . import _traverse
 from ._traverse_simd import _down32, _fits, _limit, _ray_start, _up32, ray_pad, walk_from
 
 W = _traverse.WIDTH
@@ -50,22 +53,29 @@ STACK_SIZE = _traverse.STACK_SIZE
 P = 8
 _ALL = (1 << P) - 1
 _box = packet_box8 if USE_SIMD else packet_box8_scalar
+_tri = packet_tri8 if USE_SIMD else packet_tri8_scalar
 
 #: Path codes per ray (:func:`query`'s ``paths``): the one-ray SIMD walk, a packet, the scalar walk.
 ONE_RAY, PACKET, SCALAR = 0, 2, 1
 
 # float64 lane state (rows of ``L``, one column per ray of the packet)
-_TMIN, _TMAX, _SLACK, _OKX, _OKY, _OKZ, _SX, _SY, _SZ, _BT, _BU, _BV, _DX, _DY, _DZ = range(15)
+# (the first nine are the rows :func:`spacetrees._kernels.simd.packet_tri8` reads)
+_TMIN, _TMAX, _SLACK, _OKX, _OKY, _OKZ, _SX, _SY, _SZ = LTMIN, LTMAX, LSLACK, LOKX, LOKY, LOKZ, LSX, LSY, LSZ
+_BT, _BU, _BV, _DX, _DY, _DZ = range(9, 15)
 _L_ROWS = 15
 # integer lane state (rows of ``K``)
 _KX, _KY, _KZ, _NX, _NY, _NZ, _BP, _VIS, _TST = range(9)
 _K_ROWS = 9
 
-#: Coherence policy (:func:`policy`): ``(min_lanes, cos_min, spread)``. ``auto``: packets of rays in a
-#: cone of about 8 degrees, origins within 1/64 of the scene's extent, finishing subtrees reached by
-#: fewer than 3 of the 8 rays one ray at a time; ``off``: the one-ray walk only; ``always``: every packet
-#: (for tests: the packet path on any ray set).
-POLICIES = {"auto": (3, 0.99, 1.0 / 64), "off": (P + 1, 2.0, 0.0), "always": (1, -2.0, np.inf)}
+#: Coherence policy (:func:`policy`): ``(min_lanes, cos_min, spread, simd_tri)``. ``auto``: packets of
+#: rays in a cone of about 8 degrees, origins within 1/64 of the scene's extent, finishing subtrees
+#: reached by fewer than 2 of the 8 rays one ray at a time (2 measured best of 1-4 on camera rays), leaves tested SIMD over the rays
+#: (:func:`spacetrees._kernels.simd.packet_tri8`) when the packet's rays share the watertight test's axis
+#: permutation and the scene has no spheres; ``auto_scalar_tri``: the same with leaves tested one ray at a
+#: time (for measuring); ``off``: the one-ray walk only; ``always``: every packet (for tests: the packet
+#: path on any ray set); ``always_scalar_tri``.
+POLICIES = {"auto": (2, 0.99, 1.0 / 64, 1), "auto_scalar_tri": (2, 0.99, 1.0 / 64, 0), "off": (P + 1, 2.0, 0.0, 0),
+            "always": (1, -2.0, np.inf, 1), "always_scalar_tri": (1, -2.0, np.inf, 0)}
 
 
 def policy(name):
@@ -192,10 +202,44 @@ def _finish_lane(rows, refs32, tris, prim_ids, idx, cnt, mode, k, R, L, K, stack
 
 
 @inline_kernel
-def _leaf(tris, prim_ids, idx, cnt, mode, m, R, L, K):
-    """Test leaf ``tris[idx:idx+cnt]`` for every ray of ``m``, one ray at a time. Returns the rays that
-    are done (``ANY``: found a hit)."""
+def _leaf(tris, prim_ids, idx, cnt, mode, m, uni, R, L, K, hits):
+    """Test leaf ``tris[idx:idx+cnt]`` for every ray of ``m``: SIMD over the rays when ``uni`` (they share
+    ``kx, ky, kz``; no sphere rows), else one ray at a time. Returns the rays that are done (``ANY``:
+    found a hit)."""
     done = 0
+    if uni:
+        f = trailing_zeros(m)
+        kx = K[_KX, f]
+        ky = K[_KY, f]
+        kz = K[_KZ, f]
+        q = m
+        while q != 0:
+            k = trailing_zeros(q)
+            q &= q - 1
+            K[_TST, k] += cnt
+        for j in range(idx, idx + cnt):
+            hm = _tri(L, tris, j, kx, ky, kz, m, hits)
+            while hm != 0:
+                k = trailing_zeros(hm)
+                hm &= hm - 1
+                t = hits[0, k]
+                p = prim_ids[j]
+                if mode == CLOSEST:
+                    if closer(t, p, L[_BT, k], K[_BP, k]):
+                        L[_BT, k] = t
+                        K[_BP, k] = p
+                        L[_BU, k] = hits[1, k]
+                        L[_BV, k] = hits[2, k]
+                        L[_TMAX, k] = t
+                        R[RTLIM, k] = _up32(widen(t, L[_SLACK, k]))
+                else:
+                    L[_BT, k] = t
+                    K[_BP, k] = p
+                    done |= 1 << k
+                    m &= ~(1 << k)
+            if m == 0:
+                break
+        return done
     while m != 0:
         k = trailing_zeros(m)
         m &= m - 1
@@ -237,7 +281,7 @@ def _leaf(tris, prim_ids, idx, cnt, mode, m, R, L, K):
 
 
 @inline_kernel
-def _packet(rows, refs32, tris, prim_ids, mode, root_mask, min_lanes, stats, R, L, K,
+def _packet(rows, refs32, tris, prim_ids, mode, root_mask, min_lanes, stats, uni, R, L, K, hits,
             pk_i, pk_c, pk_m, pk_t, keys, masks, order, stack_i, stack_c, stack_t, tn, lanes):
     """Walk the tree with the rays of ``root_mask`` as one packet (subtrees reached by fewer than
     ``min_lanes`` of them: one ray at a time)."""
@@ -261,7 +305,7 @@ def _packet(rows, refs32, tris, prim_ids, mode, root_mask, min_lanes, stats, R, 
                         live &= ~(1 << k)
                 changed = True
             elif cnt > 0:
-                live &= ~_leaf(tris, prim_ids, idx, cnt, mode, m, R, L, K)
+                live &= ~_leaf(tris, prim_ids, idx, cnt, mode, m, uni, R, L, K, hits)
                 changed = True
             else:
                 if stats:
@@ -317,7 +361,7 @@ def _packet(rows, refs32, tris, prim_ids, mode, root_mask, min_lanes, stats, R, 
 
 @chunk_kernel
 def _chunks(first, step, root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v,
-            counters, paths, min_lanes, cos_min, spread):
+            counters, paths, min_lanes, cos_min, spread, simd_tri):
     """Rays of chunks ``first, first + step, ...`` (``RAY_CHUNK`` rays each) of :func:`query`, packet by
     packet. Returns how many chunks it did."""
     n = O.shape[0]
@@ -333,6 +377,7 @@ def _chunks(first, step, root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, m
     R = np.empty((PACKET_ROWS, P), np.float32)
     L = np.empty((_L_ROWS, P))
     K = np.empty((_K_ROWS, P), np.int64)
+    hits = np.empty((3, P))
     pk_i = np.empty(STACK_SIZE, np.int64)
     pk_c = np.empty(STACK_SIZE, np.int64)
     pk_m = np.empty(STACK_SIZE, np.int64)
@@ -367,9 +412,18 @@ def _chunks(first, step, root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, m
                         paths[i] = SCALAR
             as_packet = (popcount(root_mask) >= min_lanes and _coherent(L, K, root_mask, cos_min)
                          and _origins_close(R, root_mask, extent, spread))
+            uni = simd_tri != 0 and as_packet
+            if uni:
+                f = trailing_zeros(root_mask)
+                q = root_mask
+                while q != 0:
+                    k = trailing_zeros(q)
+                    q &= q - 1
+                    if K[_KX, k] != K[_KX, f] or K[_KY, k] != K[_KY, f] or K[_KZ, k] != K[_KZ, f]:
+                        uni = False
             if root_mask != 0:
                 _packet(rows, refs32, tris, prim_ids, mode, root_mask, min_lanes if as_packet else P + 1, stats,
-                        R, L, K, pk_i, pk_c, pk_m, pk_t, keys, masks, order, stack_i, stack_c, stack_t, tn, lanes)
+                        uni, R, L, K, hits, pk_i, pk_c, pk_m, pk_t, keys, masks, order, stack_i, stack_c, stack_t, tn, lanes)
             q = took
             while q != 0:
                 k = trailing_zeros(q)
@@ -384,7 +438,7 @@ def _chunks(first, step, root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, m
 
 
 def query_rays(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v,
-               counters, paths, min_lanes, cos_min, spread, threads=None):
+               counters, paths, min_lanes, cos_min, spread, simd_tri, threads=None):
     """``CLOSEST`` or ``ANY`` for every ray: :func:`_chunks` in ``threads`` Python threads (``None``:
     Numba's thread count), thread ``k`` taking chunks ``k, k + threads, ...`` (interleaved, so that
     expensive image regions are shared). Writes each ray's path to ``paths`` (:data:`ONE_RAY`,
@@ -395,7 +449,7 @@ def query_rays(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t
     chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     workers = max(1, min(numba.get_num_threads() if threads is None else int(threads), chunks))
     args = (root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, counters,
-            paths, min_lanes, cos_min, spread)
+            paths, min_lanes, cos_min, spread, simd_tri)
     if workers == 1:
         _chunks(0, 1, *args)
         return
@@ -406,21 +460,23 @@ def query_rays(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t
 
 
 def query(root, nodes, refs, rows, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, offsets,
-          counters, which="auto"):
+          counters, which="auto", spheres=None):
     """The :mod:`spacetrees._kernels.queries` entry point with the float32 ``rows``
     (:func:`._traverse_simd.simd_rows`) added: ``CLOSEST``/``ANY`` by :func:`query_rays` under coherence
     policy ``which`` (rays it does not take, and ``COUNT``/``FILL``, by :func:`._traverse.query`), in
-    Numba's current thread count. Returns ``{"packet": rays, "one_ray": rays, "scalar": rays}``
-    (``None`` for ``COUNT``/``FILL``)."""
+    Numba's current thread count; ``spheres``: whether ``tris`` has sphere rows (``None``: look). Returns
+    ``{"packet": rays, "one_ray": rays, "scalar": rays}`` (``None`` for ``COUNT``/``FILL``)."""
     if mode not in (CLOSEST, ANY):
         _traverse.query(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v,
                         offsets, counters)
         return None
     n = len(O)
     paths = np.zeros(n, np.uint8)
-    min_lanes, cos_min, spread = policy(which)
+    min_lanes, cos_min, spread, simd_tri = policy(which)
+    if simd_tri and (has_spheres(tris) if spheres is None else spheres):  # sphere rows: the one-ray-at-a-time leaf test (tri_hit's sphere branch)
+        simd_tri = 0
     query_rays(root, rows, rows.view(np.int32), tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u,
-               out_v, counters, paths, min_lanes, cos_min, spread)
+               out_v, counters, paths, min_lanes, cos_min, spread, simd_tri)
     rest = np.flatnonzero(paths == SCALAR)
     if len(rest):
         sub = [a[rest] if len(a) else a for a in (out_t, out_prim, out_u, out_v)]
