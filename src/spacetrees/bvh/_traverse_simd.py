@@ -1,4 +1,4 @@
-"""One-ray BVH4 traversal with the explicit-SIMD float32 node test (``kernel="simd"``).
+"""One-ray BVH4 traversal with the explicit-SIMD float32 node test (part of ``kernel="simd"``).
 
 The walk is :mod:`._traverse`'s ordered stack walk with the ``W = 4`` child boxes of a row tested at
 once by :func:`spacetrees._kernels.simd.box_test` (packed float32 slab test) and Embree-style child
@@ -19,19 +19,19 @@ test never culls a box holding a hit the float64 triangle test finds:
 * a ray whose origin or reciprocal direction does not fit float32 comfortably (``|o| > 1e18``,
   ``1e-18 > |1/d| > 1e18`` finite) is answered by the scalar float64 walk instead.
 
-Only ``CLOSEST`` and ``ANY`` use this walk; ``COUNT`` and ``FILL`` go to :func:`._traverse.query`.
+Only ``CLOSEST`` and ``ANY`` use this walk; ``COUNT`` and ``FILL`` go to :func:`._traverse.query`. Its
+entry point is the packet kernel (:mod:`._traverse_packet`), which walks incoherent rays, and the last
+few rays of a packet, one at a time with :func:`walk_from`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from numba import prange
-
-from .._config import RAY_CHUNK, inline_kernel, parallel_kernel
+from .._config import inline_kernel
 from .._kernels.floats import INF, widen
-from .._kernels.hits import no_hit, take_closer
-from .._kernels.queries import ANY, CLOSEST, count_work, record
+from .._kernels.hits import take_closer
+from .._kernels.queries import CLOSEST
 from .._kernels.simd import SLAB_DOWN32, SLAB_UP32, box_test, compress, lowest_bit
 from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
@@ -121,28 +121,6 @@ def _ray_start(root, O, D, TMIN, TMAX, i, scale, empty):
         ok = t0 <= t1
     kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
     return (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz)
-
-
-@inline_kernel
-def _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, mode,
-          stack_i, stack_c, stack_t, tn, lanes):
-    """Ordered walk of ray ``i`` for ``CLOSEST`` or ``ANY``. Returns ``(t, prim, u, v, visits, tests, ok)``;
-    ``ok`` is False when the ray does not fit the float32 walk (nothing was computed)."""
-    best_t, best_p, bu, bv, hits, visits, tests, _ = no_hit()
-    (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack,
-     kx, ky, kz, sx, sy, sz, okx, oky, okz) = _ray_start(root, O, D, TMIN, TMAX, i, scale, empty)
-    if not (_fits(ox, ix) and _fits(oy, iy) and _fits(oz, iz)):
-        return best_t, best_p, bu, bv, visits, tests, False
-    if tmin <= tmax and not empty:
-        visits += 1
-    if not ok:
-        return best_t, best_p, bu, bv, visits, tests, True
-    pad = ray_pad(ox, oy, oz, ix, iy, iz, slack)
-    best_t, best_p, bu, bv, tmax, visits, tests = walk_from(
-        rows, refs32, tris, prim_ids, 0, 0, mode, (tmin, tmax, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz, nx, ny, nz),
-        (np.float32(ox), np.float32(oy), np.float32(oz), np.float32(ix), np.float32(iy), np.float32(iz), _down32(tmin),
-         pad), (best_t, best_p, bu, bv, visits, tests), (stack_i, stack_c, stack_t, tn, lanes))
-    return best_t, best_p, bu, bv, visits, tests, True
 
 
 @inline_kernel
@@ -246,58 +224,3 @@ def walk_from(rows, refs32, tris, prim_ids, idx, cnt, mode, ray, ray32, state, s
         if not found:
             break
     return best_t, best_p, bu, bv, tmax, visits, tests
-
-
-@parallel_kernel
-def query_rays(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v,
-               counters, scalar):
-    """``CLOSEST`` or ``ANY`` for every ray, in parallel chunks of ``RAY_CHUNK`` rays (each chunk with its
-    own stack). Rays the float32 walk does not take are flagged in ``scalar`` (1) for the scalar walk.
-
-    (A parallel kernel although it costs more to compile: the same body as a serial ``@njit`` kernel
-    measured 1.9x slower per camera ray and 8x per root-missing ray on this machine.)"""
-    n = O.shape[0]
-    empty = rows.shape[0] == 0
-    scale = _traverse._scale(root)
-    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
-        stack_i = np.empty(STACK_SIZE, np.int64)
-        stack_c = np.empty(STACK_SIZE, np.int64)
-        stack_t = np.empty(STACK_SIZE, np.float32)
-        tn = np.empty(W, np.float32)
-        lanes = np.empty(W, np.int64)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            t, p, u, v, visits, tests, ok = _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale,
-                                                  empty, mode, stack_i, stack_c, stack_t, tn, lanes)
-            if not ok:
-                scalar[i] = 1
-                continue
-            record(mode, i, t, p, u, v, 0, out_t, out_prim, out_u, out_v)
-            count_work(counters, i, visits, tests, 0)
-
-
-def query(root, nodes, refs, rows, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, offsets,
-          counters):
-    """The :mod:`spacetrees._kernels.queries` entry point with the float32 ``rows`` (:func:`simd_rows`)
-    added: ``CLOSEST``/``ANY`` by the SIMD walk (:func:`query_rays`; rays it does not take, and
-    ``COUNT``/``FILL``, by :func:`._traverse.query`), in Numba's current thread count."""
-    if mode not in (CLOSEST, ANY):
-        _traverse.query(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v,
-                        offsets, counters)
-        return
-    n = len(O)
-    scalar = np.zeros(n, np.uint8)
-    refs32 = rows.view(np.int32)
-
-    query_rays(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, counters,
-               scalar)
-    rest = np.flatnonzero(scalar)
-    if len(rest):
-        sub = [a[rest] if len(a) else a for a in (out_t, out_prim, out_u, out_v)]
-        c = counters[rest] if len(counters) else counters
-        _traverse.query(root, nodes, refs, tris, prim_ids, O[rest], D[rest], TMIN[rest], TMAX[rest], mode, *sub,
-                        offsets, c)
-        for a, s in zip((out_t, out_prim, out_u, out_v), sub):
-            if len(a):
-                a[rest] = s
-        if len(counters):
-            counters[rest] = c
