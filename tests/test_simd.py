@@ -254,3 +254,52 @@ def test_packet_box_matches_one_ray_test(specials):
         assert c0 == c1 == bin(mask).count("1")
         hit = [s for s in range(8) if m0 >> s & 1]
         assert k0 == k1 == (entry[hit].min() if hit else np.inf), (trial, k0, k1, entry, hit)
+
+
+@numba.njit
+def _packet_tris(L, tris, j, kx, ky, kz, mask, out):
+    out2 = np.empty_like(out)
+    m0 = S.packet_tri8(L, tris, j, kx, ky, kz, mask, out)
+    m1 = S.packet_tri8_scalar(L, tris, j, kx, ky, kz, mask, out2)
+    return m0, m1, out2
+
+
+@pytest.mark.parametrize("dtype", [np.float32, pytest.param(np.float64, marks=pytest.mark.slow)])
+def test_packet_tri_matches_tri_hit(dtype):
+    """The SIMD-over-rays watertight test gives :func:`tri_hit`'s mask and ``t, u, v`` bit for bit, on rays
+    aimed at the triangle's vertices and edge midpoints (zero edge functions), through its plane (a flat
+    triangle seen edge-on), with +-0 direction components, limits cutting the hit, and masked-off lanes."""
+    from spacetrees._kernels.rays import ray_setup
+
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        tri = rng.uniform(-1, 1, (3, 3))
+        if trial % 5 == 0:
+            tri[:, 2] = 0.0  # in the plane z = 0
+        tris = tri.reshape(1, 9).astype(dtype)
+        v = tris.reshape(3, 3).astype(np.float64)
+        d0 = rng.normal(size=3)
+        if trial % 7 == 0:
+            d0[rng.integers(3)] = rng.choice([0.0, -0.0])
+        kx, ky, kz, *_ = ray_setup(*d0)
+        L = np.zeros((9, 8))
+        for s in range(8):
+            target = [v[0], v[1], v[2], (v[0] + v[1]) / 2, (v[1] + v[2]) / 2, v.mean(0), v[0] + 2 * (v[1] - v[0]),
+                      rng.uniform(-1, 1, 3)][s]
+            d = d0 + rng.normal(size=3) * 0.01  # same dominant axis and sign as d0 (kept when not)
+            if ray_setup(*d)[:3] != (kx, ky, kz):
+                d = d0.copy()
+            o = target - 2.0 * d
+            _, _, _, sx, sy, sz = ray_setup(*d)
+            k = (kx, ky, kz)
+            L[S.LOKX:S.LOKZ + 1, s] = o[list(k)]
+            L[S.LSX, s], L[S.LSY, s], L[S.LSZ, s] = sx, sy, sz
+            L[S.LTMIN, s] = 0.0
+            L[S.LTMAX, s] = rng.choice([np.inf, 1.0, 3.0])
+        mask = int(rng.integers(0, 256))
+        out = np.zeros((3, 8))
+        m0, m1, ref = _packet_tris(L, tris, 0, kx, ky, kz, mask, out)
+        assert m0 == m1, (trial, m0, m1)
+        for s in range(8):
+            if m0 >> s & 1:
+                np.testing.assert_array_equal(out[:, s], ref[:, s])

@@ -51,7 +51,6 @@ W = _traverse.WIDTH
 STACK_SIZE = _traverse.STACK_SIZE
 #: Rays per packet (float32 lanes of the packet node test).
 P = 8
-_ALL = (1 << P) - 1
 _box = packet_box8 if USE_SIMD else packet_box8_scalar
 _tri = packet_tri8 if USE_SIMD else packet_tri8_scalar
 
