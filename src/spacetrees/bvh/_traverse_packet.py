@@ -27,6 +27,12 @@ The conservative float32 set-up (outward-rounded rows, far distance widened by `
 per-ray pad, rays that do not fit float32 answered by the scalar walk) is the one-ray SIMD walk's
 (:mod:`._traverse_simd`). Only ``CLOSEST`` and ``ANY`` use it; ``COUNT`` and ``FILL`` go to
 :func:`._traverse.query`.
+
+Compilation: one kernel (:func:`_chunks`, a :func:`spacetrees._config.chunk_kernel`) for every mode and
+coherence policy (run-time values), run in Python threads over interleaved chunks of rays (``nogil``).
+The same body under a ``prange`` loop, or called from one, compiled 2-2.5x slower (the callee's code is
+optimised again in the caller's module); bit counts and lowest-bit are intrinsics (``ctpop``,
+``cttz``), not inlined functions, because IR-level inlining dominated the compile time.
 """
 
 from __future__ import annotations
@@ -54,8 +60,9 @@ P = 8
 _box = packet_box8 if USE_SIMD else packet_box8_scalar
 _tri = packet_tri8 if USE_SIMD else packet_tri8_scalar
 
-#: Path codes per ray (:func:`query`'s ``paths``): the one-ray SIMD walk, a packet, the scalar walk.
-ONE_RAY, PACKET, SCALAR = 0, 2, 1
+#: Path codes per ray (:func:`query`'s ``paths``): the one-ray SIMD walk, a packet, the scalar walk, no
+#: walk (the ray misses the root box, or its interval is empty).
+ONE_RAY, PACKET, SCALAR, MISSED = 0, 2, 1, 3
 
 # float64 lane state (rows of ``L``, one column per ray of the packet)
 # (the first nine are the rows :func:`spacetrees._kernels.simd.packet_tri8` reads)
@@ -428,7 +435,7 @@ def _chunks(first, step, root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, m
                 k = trailing_zeros(q)
                 q &= q - 1
                 i = p0 + k
-                paths[i] = PACKET if as_packet else ONE_RAY
+                paths[i] = (PACKET if as_packet else ONE_RAY) if (root_mask >> k) & 1 else MISSED
                 record(mode, i, L[_BT, k], K[_BP, k], L[_BU, k], L[_BV, k], 0, out_t, out_prim, out_u, out_v)
                 count_work(counters, i, K[_VIS, k], K[_TST, k], 0)
     return done
@@ -441,9 +448,9 @@ def query_rays(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t
     """``CLOSEST`` or ``ANY`` for every ray: :func:`_chunks` in ``threads`` Python threads (``None``:
     Numba's thread count), thread ``k`` taking chunks ``k, k + threads, ...`` (interleaved, so that
     expensive image regions are shared). Writes each ray's path to ``paths`` (:data:`ONE_RAY`,
-    :data:`PACKET`, or :data:`SCALAR` for the rays the float32 walks do not take, which the caller gives
-    the scalar walk). ``min_lanes, cos_min, spread``: the coherence policy (:data:`POLICIES`), run-time
-    values."""
+    :data:`PACKET`, :data:`MISSED`, or :data:`SCALAR` for the rays the float32 walks do not take, which
+    the caller gives the scalar walk). ``min_lanes, cos_min, spread, simd_tri``: the coherence policy
+    (:data:`POLICIES`), run-time values (one compiled kernel for every policy)."""
     n = len(O)
     chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     workers = max(1, min(numba.get_num_threads() if threads is None else int(threads), chunks))
@@ -464,7 +471,8 @@ def query(root, nodes, refs, rows, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t
     (:func:`._traverse_simd.simd_rows`) added: ``CLOSEST``/``ANY`` by :func:`query_rays` under coherence
     policy ``which`` (rays it does not take, and ``COUNT``/``FILL``, by :func:`._traverse.query`), in
     Numba's current thread count; ``spheres``: whether ``tris`` has sphere rows (``None``: look). Returns
-    ``{"packet": rays, "one_ray": rays, "scalar": rays}`` (``None`` for ``COUNT``/``FILL``)."""
+    ``{"packet": rays, "one_ray": rays, "scalar": rays, "missed_root": rays}`` (``None`` for
+    ``COUNT``/``FILL``)."""
     if mode not in (CLOSEST, ANY):
         _traverse.query(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v,
                         offsets, counters)
@@ -487,5 +495,6 @@ def query(root, nodes, refs, rows, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t
                 a[rest] = s
         if len(counters):
             counters[rest] = c
-    counts = np.bincount(paths, minlength=3)
-    return {"packet": int(counts[PACKET]), "one_ray": int(counts[ONE_RAY]), "scalar": int(counts[SCALAR])}
+    counts = np.bincount(paths, minlength=4)
+    return {"packet": int(counts[PACKET]), "one_ray": int(counts[ONE_RAY]), "scalar": int(counts[SCALAR]),
+            "missed_root": int(counts[MISSED])}
