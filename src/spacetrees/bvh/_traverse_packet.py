@@ -30,9 +30,10 @@ per-ray pad, rays that do not fit float32 answered by the scalar walk) is the on
 
 Compilation: one kernel (:func:`_chunks`, a :func:`spacetrees._config.chunk_kernel`) for every mode and
 coherence policy (run-time values), run in Python threads over interleaved chunks of rays (``nogil``).
-The same body under a ``prange`` loop, or called from one, compiled 2-2.5x slower (the callee's code is
-optimised again in the caller's module); bit counts and lowest-bit are intrinsics (``ctpop``,
-``cttz``), not inlined functions, because IR-level inlining dominated the compile time.
+The same body under a ``prange`` loop, or called from one (whose module optimises the callee's code
+again), compiled slower: 166-173 s against 137 s (load 5, the latter beside another compile); bit counts
+and lowest bits are intrinsics (``ctpop``, ``cttz``), not inlined functions, which halved the IR-level
+inlining pass, the largest part of the compile (48 s to 25 s).
 """
 
 from __future__ import annotations
