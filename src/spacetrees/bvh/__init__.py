@@ -101,8 +101,7 @@ class BVH(Accelerator):
     #: ``(levels, model_kind)`` of a tree mixing volume kinds (:mod:`._mixed`), else ``None``.
     _mix = None
     #: With ``kernel="simd"``: how many rays of the last closest/any-hit query took each path,
-    #: ``{"packet": n, "one_ray": n, "scalar": n, "missed_root": n}`` (:func:`._traverse_packet.query`),
-    #: else ``None``.
+    #: ``{"packet": n, "one_ray": n, "scalar": n}`` (:func:`._traverse_packet.query`), else ``None``.
     last_paths = None
     #: Coherence policy of the simd kernel (:data:`._traverse_packet.POLICIES`): ``"auto"`` picks per
     #: packet; ``"off"`` (one-ray walk only) and ``"always"`` (packets everywhere) are for tests and benches.

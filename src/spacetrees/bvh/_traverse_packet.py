@@ -61,9 +61,9 @@ P = 8
 _box = packet_box8 if USE_SIMD else packet_box8_scalar
 _tri = packet_tri8 if USE_SIMD else packet_tri8_scalar
 
-#: Path codes per ray (:func:`query`'s ``paths``): the one-ray SIMD walk, a packet, the scalar walk, no
-#: walk (the ray misses the root box, or its interval is empty).
-ONE_RAY, PACKET, SCALAR, MISSED = 0, 2, 1, 3
+#: Path codes per ray (:func:`query`'s ``paths``): the one-ray SIMD walk, a packet, the scalar walk (a
+#: ray of a packet counts under the packet's path even where it misses the root box).
+ONE_RAY, PACKET, SCALAR = 0, 2, 1
 
 # float64 lane state (rows of ``L``, one column per ray of the packet)
 # (the first nine are the rows :func:`spacetrees._kernels.simd.packet_tri8` reads)
@@ -436,7 +436,7 @@ def _chunks(first, step, root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, m
                 k = trailing_zeros(q)
                 q &= q - 1
                 i = p0 + k
-                paths[i] = (PACKET if as_packet else ONE_RAY) if (root_mask >> k) & 1 else MISSED
+                paths[i] = PACKET if as_packet else ONE_RAY
                 record(mode, i, L[_BT, k], K[_BP, k], L[_BU, k], L[_BV, k], 0, out_t, out_prim, out_u, out_v)
                 count_work(counters, i, K[_VIS, k], K[_TST, k], 0)
     return done
@@ -449,7 +449,7 @@ def query_rays(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t
     """``CLOSEST`` or ``ANY`` for every ray: :func:`_chunks` in ``threads`` Python threads (``None``:
     Numba's thread count), thread ``k`` taking chunks ``k, k + threads, ...`` (interleaved, so that
     expensive image regions are shared). Writes each ray's path to ``paths`` (:data:`ONE_RAY`,
-    :data:`PACKET`, :data:`MISSED`, or :data:`SCALAR` for the rays the float32 walks do not take, which
+    :data:`PACKET`, or :data:`SCALAR` for the rays the float32 walks do not take, which
     the caller gives the scalar walk). ``min_lanes, cos_min, spread, simd_tri``: the coherence policy
     (:data:`POLICIES`), run-time values (one compiled kernel for every policy)."""
     n = len(O)
@@ -472,8 +472,7 @@ def query(root, nodes, refs, rows, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t
     (:func:`._traverse_simd.simd_rows`) added: ``CLOSEST``/``ANY`` by :func:`query_rays` under coherence
     policy ``which`` (rays it does not take, and ``COUNT``/``FILL``, by :func:`._traverse.query`), in
     Numba's current thread count; ``spheres``: whether ``tris`` has sphere rows (``None``: look). Returns
-    ``{"packet": rays, "one_ray": rays, "scalar": rays, "missed_root": rays}`` (``None`` for
-    ``COUNT``/``FILL``)."""
+    ``{"packet": rays, "one_ray": rays, "scalar": rays}`` (``None`` for ``COUNT``/``FILL``)."""
     if mode not in (CLOSEST, ANY):
         _traverse.query(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v,
                         offsets, counters)
@@ -496,6 +495,5 @@ def query(root, nodes, refs, rows, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t
                 a[rest] = s
         if len(counters):
             counters[rest] = c
-    counts = np.bincount(paths, minlength=4)
-    return {"packet": int(counts[PACKET]), "one_ray": int(counts[ONE_RAY]), "scalar": int(counts[SCALAR]),
-            "missed_root": int(counts[MISSED])}
+    counts = np.bincount(paths, minlength=3)
+    return {"packet": int(counts[PACKET]), "one_ray": int(counts[ONE_RAY]), "scalar": int(counts[SCALAR])}
