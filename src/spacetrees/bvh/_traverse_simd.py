@@ -1,4 +1,4 @@
-"""One-ray BVH4 traversal with the explicit-SIMD float32 node test (``kernel="simd"``).
+"""One-ray BVH4 traversal with the explicit-SIMD float32 node test (part of ``kernel="simd"``).
 
 The walk is :mod:`._traverse`'s ordered stack walk with the ``W = 4`` child boxes of a row tested at
 once by :func:`spacetrees._kernels.simd.box_test` (packed float32 slab test) and Embree-style child
@@ -19,19 +19,19 @@ test never culls a box holding a hit the float64 triangle test finds:
 * a ray whose origin or reciprocal direction does not fit float32 comfortably (``|o| > 1e18``,
   ``1e-18 > |1/d| > 1e18`` finite) is answered by the scalar float64 walk instead.
 
-Only ``CLOSEST`` and ``ANY`` use this walk; ``COUNT`` and ``FILL`` go to :func:`._traverse.query`.
+Only ``CLOSEST`` and ``ANY`` use this walk; ``COUNT`` and ``FILL`` go to :func:`._traverse.query`. Its
+entry point is the packet kernel (:mod:`._traverse_packet`), which walks incoherent rays, and the last
+few rays of a packet, one at a time with :func:`walk_from`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from numba import prange
-
-from .._config import RAY_CHUNK, inline_kernel, parallel_kernel
+from .._config import inline_kernel
 from .._kernels.floats import INF, widen
-from .._kernels.hits import no_hit, take_closer
-from .._kernels.queries import ANY, CLOSEST, count_work, record
+from .._kernels.hits import take_closer
+from .._kernels.queries import CLOSEST
 from .._kernels.simd import SLAB_DOWN32, SLAB_UP32, box_test, compress, lowest_bit
 from .._kernels.rays import ray_begin, ray_watertight
 from .._kernels.triangles import tri_hit
@@ -124,31 +124,42 @@ def _ray_start(root, O, D, TMIN, TMAX, i, scale, empty):
 
 
 @inline_kernel
-def _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, mode,
-          stack_i, stack_c, stack_t, tn, lanes):
-    """Ordered walk of ray ``i`` for ``CLOSEST`` or ``ANY``. Returns ``(t, prim, u, v, visits, tests, ok)``;
-    ``ok`` is False when the ray does not fit the float32 walk (nothing was computed)."""
-    best_t, best_p, bu, bv, hits, visits, tests, _ = no_hit()
-    (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack,
-     kx, ky, kz, sx, sy, sz, okx, oky, okz) = _ray_start(root, O, D, TMIN, TMAX, i, scale, empty)
-    if not (_fits(ox, ix) and _fits(oy, iy) and _fits(oz, iz)):
-        return best_t, best_p, bu, bv, visits, tests, False
-    if tmin <= tmax and not empty:
-        visits += 1
-    if not ok:
-        return best_t, best_p, bu, bv, visits, tests, True
+def ray_pad(ox, oy, oz, ix, iy, iz, slack):
+    """The per-ray float32 pad of the far limit: the ray's slack plus 4x the rounding of its origin to
+    float32 (in distance units), rounded up."""
     e = max(_origin_err(ox, ix), max(_origin_err(oy, iy), _origin_err(oz, iz)))
-    pad = _up32((slack + 4.0 * e) * (1.0 + 1e-6))
-    tmin32 = _down32(tmin)
+    return _up32((slack + 4.0 * e) * (1.0 + 1e-6))
+
+
+@inline_kernel
+def walk_from(rows, refs32, tris, prim_ids, idx, cnt, mode, ray, ray32, state, scratch):
+    """The one-ray ordered walk of the subtree ``(idx, cnt)`` (a row, or a leaf when ``cnt > 0``; the
+    whole tree is ``(0, 0)``) from the ray's current state. The packet walk (:mod:`._traverse_packet`)
+    finishes its last few lanes with it. (Tuples keep the call under 30 arguments, beyond which Python
+    3.11 compiles a call as ``f(*args)``, which Numba does not inline.)
+
+    Parameters
+    ----------
+    ray : tuple
+        ``(tmin, tmax, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz, nx, ny, nz)``: the interval (``tmax``
+        already shrunk to the best hit so far), slack, watertight-test constants and near-plane columns.
+    ray32 : tuple of float32
+        ``(ox, oy, oz, ix, iy, iz, tmin, pad)``: origin, reciprocal direction, ``tmin`` rounded down, pad.
+    state : tuple
+        ``(best_t, best_p, bu, bv, visits, tests)`` so far.
+    scratch : tuple of arrays
+        ``(stack_i, stack_c, stack_t, tn, lanes)``.
+
+    Returns
+    -------
+    best_t, best_p, bu, bv, tmax, visits, tests
+        For ``ANY``, ``best_t < inf`` means a hit was found.
+    """
+    tmin, tmax, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz, nx, ny, nz = ray
+    ox32, oy32, oz32, ix32, iy32, iz32, tmin32, pad = ray32
+    best_t, best_p, bu, bv, visits, tests = state
+    stack_i, stack_c, stack_t, tn, lanes = scratch
     tl32 = _up32(widen(tmax, slack))
-    ox32 = np.float32(ox)
-    oy32 = np.float32(oy)
-    oz32 = np.float32(oz)
-    ix32 = np.float32(ix)
-    iy32 = np.float32(iy)
-    iz32 = np.float32(iz)
-    idx = 0
-    cnt = 0
     sp = 0
     ref0 = 6 * W
     while True:
@@ -212,59 +223,4 @@ def _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty,
         found, idx, cnt, sp = _traverse.pop_entry(stack_i, stack_c, stack_t, sp, mode, _limit(tl32, pad), idx, cnt)
         if not found:
             break
-    return best_t, best_p, bu, bv, visits, tests, True
-
-
-@parallel_kernel
-def query_rays(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v,
-               counters, scalar):
-    """``CLOSEST`` or ``ANY`` for every ray, in parallel chunks of ``RAY_CHUNK`` rays (each chunk with its
-    own stack). Rays the float32 walk does not take are flagged in ``scalar`` (1) for the scalar walk.
-
-    (A parallel kernel although it costs more to compile: the same body as a serial ``@njit`` kernel
-    measured 1.9x slower per camera ray and 8x per root-missing ray on this machine.)"""
-    n = O.shape[0]
-    empty = rows.shape[0] == 0
-    scale = _traverse._scale(root)
-    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
-        stack_i = np.empty(STACK_SIZE, np.int64)
-        stack_c = np.empty(STACK_SIZE, np.int64)
-        stack_t = np.empty(STACK_SIZE, np.float32)
-        tn = np.empty(W, np.float32)
-        lanes = np.empty(W, np.int64)
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
-            t, p, u, v, visits, tests, ok = _walk(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, i, scale,
-                                                  empty, mode, stack_i, stack_c, stack_t, tn, lanes)
-            if not ok:
-                scalar[i] = 1
-                continue
-            record(mode, i, t, p, u, v, 0, out_t, out_prim, out_u, out_v)
-            count_work(counters, i, visits, tests, 0)
-
-
-def query(root, nodes, refs, rows, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, offsets,
-          counters):
-    """The :mod:`spacetrees._kernels.queries` entry point with the float32 ``rows`` (:func:`simd_rows`)
-    added: ``CLOSEST``/``ANY`` by the SIMD walk (:func:`query_rays`; rays it does not take, and
-    ``COUNT``/``FILL``, by :func:`._traverse.query`), in Numba's current thread count."""
-    if mode not in (CLOSEST, ANY):
-        _traverse.query(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v,
-                        offsets, counters)
-        return
-    n = len(O)
-    scalar = np.zeros(n, np.uint8)
-    refs32 = rows.view(np.int32)
-
-    query_rays(root, rows, refs32, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, counters,
-               scalar)
-    rest = np.flatnonzero(scalar)
-    if len(rest):
-        sub = [a[rest] if len(a) else a for a in (out_t, out_prim, out_u, out_v)]
-        c = counters[rest] if len(counters) else counters
-        _traverse.query(root, nodes, refs, tris, prim_ids, O[rest], D[rest], TMIN[rest], TMAX[rest], mode, *sub,
-                        offsets, c)
-        for a, s in zip((out_t, out_prim, out_u, out_v), sub):
-            if len(a):
-                a[rest] = s
-        if len(counters):
-            counters[rest] = c
+    return best_t, best_p, bu, bv, tmax, visits, tests
