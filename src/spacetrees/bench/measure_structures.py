@@ -269,7 +269,7 @@ def _trace(acc, set_name, O32, D32, occl, repeats, threads, config, limit, ref, 
             acc._run(CLOSEST, threads, *P[:4], *bufs, none_i, none)
     _, ksecs = timed(kern, reps)
     e.update(kernel_seconds=median(ksecs), kernel_seconds_all=ksecs, kernel_mrays_per_s=rate(m, median(ksecs)))
-    del P
+
     # agreement with the reference peer (on the timed rays)
     if ref_name is not None and set_name in ref.get(ref_name, {}):
         e["agreement"] = agree(result, ref[ref_name][set_name], ref_name, subset)
