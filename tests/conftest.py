@@ -196,21 +196,37 @@ def dtype(request):
     return request.param
 
 
+def _compile_lock_dir():
+    """The folder of the compile locks shared by this run's pytest-xdist workers (None without xdist)."""
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    if not run or int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) < 2:
+        return None
+    import tempfile
+
+    return os.path.join(tempfile.gettempdir(), f"spacetrees-compile-locks-{run}")
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _kernels_compiled_once():
-    """Under pytest-xdist, each worker first compiles the ray kernels of every structure and storage
-    dtype (:func:`spacetrees._warmup.precompile_jobs`), worker ``k`` of ``n`` starting at its own ``k/n``
-    of the list (:func:`spacetrees._warmup.share`): each kernel is compiled once, on whichever core
-    reaches it first, the other worker loading it from Numba's disk cache, instead of both workers
-    compiling the shared kernels (the oracle, the BVH, the ray set-up) at the same time at the start.
-    ``SPACETREES_TEST_WARMUP=0`` turns it off."""
+    """Under pytest-xdist, each kernel specialisation is compiled by one worker only: a worker that
+    needs a kernel another is compiling waits for it and loads it from Numba's disk cache
+    (:func:`spacetrees._warmup.share_compiles`). Each worker then first compiles the ray kernels of
+    every structure, storage dtype and query (:func:`spacetrees._warmup.precompile_jobs`), worker ``k``
+    of ``n`` starting at its own ``k/n`` of the list (:func:`spacetrees._warmup.share`) and skipping
+    the jobs another worker is on, so the workers compile different kernels at the same time (the
+    structures' kernels take minutes each to compile on a slow CPU; without this, both workers
+    compiled the same octree and k-d tree kernels side by side). ``SPACETREES_TEST_WARMUP=0`` turns
+    the warm-up off (not the sharing)."""
     worker = os.environ.get("PYTEST_XDIST_WORKER", "")
     workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
-    if workers > 1 and worker.startswith("gw") and os.environ.get("SPACETREES_TEST_WARMUP", "1") != "0":
+    lock_dir = _compile_lock_dir()
+    if lock_dir is not None and worker.startswith("gw"):
         from spacetrees import _warmup
 
-        jobs = [(name, dtype) for name in st.structures() for dtype in DTYPES]
-        _warmup.precompile_jobs(_warmup.share(jobs, int(worker[2:]), workers))
+        _warmup.share_compiles(lock_dir)
+        if os.environ.get("SPACETREES_TEST_WARMUP", "1") != "0":
+            jobs = [(name, dtype) for name in st.structures() for dtype in DTYPES]
+            _warmup.precompile_jobs(_warmup.share(jobs, int(worker[2:]), workers), lock_dir=lock_dir)
     yield
 
 

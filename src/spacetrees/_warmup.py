@@ -14,10 +14,17 @@ same array types), so it compiles exactly the specialisations the job will call.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import hashlib
 import multiprocessing
+import os
 
 import numpy as np
+
+
+#: The queries :func:`precompile` runs, each a separate job of :func:`precompile_jobs`.
+QUERIES = ("intersect", "occluded", "occluder", "blocks", "count", "intersect_all")
 
 
 def precompile(names, dtype="float32", every_query=False):
@@ -34,21 +41,43 @@ def precompile(names, dtype="float32", every_query=False):
     every_query : bool
         Also ``count`` and ``intersect_all`` (the test suite's oracle check asks every query).
     """
+    queries = QUERIES if every_query else QUERIES[:4]
+    for name in names:
+        for query in queries:
+            precompile_query(name, dtype, query)
+
+
+def precompile_query(name, dtype, query):
+    """Compile (or load) the kernels of one query ``query`` (one of :data:`QUERIES`) of structure
+    ``name`` built in ``dtype``, on the helper's camera and random rays (the structure's build kernels
+    too, the first time)."""
+    accel = _built(name, dtype)
+    for origins, directions in _inputs()[1]:
+        n = len(directions)
+        if query == "intersect":
+            accel.intersect(origins, directions)
+            accel.intersect(origins, directions, stats=True)
+        elif query == "occluded":
+            accel.occluded(origins, directions, np.zeros(n), np.ones(n))
+        elif query == "occluder":
+            accel.occluder(origins, directions, np.zeros(n), np.ones(n))
+        elif query == "blocks":
+            hits = accel.intersect(origins, directions)
+            accel.blocks(np.ascontiguousarray(np.broadcast_to(origins, directions.shape)), directions, hits.prim,
+                         np.zeros(n), np.ones(n))
+        elif query == "count":
+            accel.count(origins, directions)
+        elif query == "intersect_all":
+            accel.intersect_all(origins, directions)
+        else:
+            raise ValueError(f"query must be one of {QUERIES}, got {query!r}")
+
+
+@functools.lru_cache(maxsize=None)
+def _built(name, dtype):
     from .accel import build
 
-    scene, ray_sets = _inputs()
-    for name in names:
-        accel = build(scene, name, dtype=dtype)
-        for origins, directions in ray_sets:
-            hits = accel.intersect(origins, directions)
-            accel.intersect(origins, directions, stats=True)
-            accel.occluded(origins, directions, np.zeros(len(directions)), np.ones(len(directions)))
-            accel.occluder(origins, directions, np.zeros(len(directions)), np.ones(len(directions)))
-            accel.blocks(np.ascontiguousarray(np.broadcast_to(origins, directions.shape)), directions, hits.prim,
-                         np.zeros(len(directions)), np.ones(len(directions)))
-            if every_query:
-                accel.count(origins, directions)
-                accel.intersect_all(origins, directions)
+    return build(_inputs()[0], name, dtype=dtype)
 
 
 @functools.lru_cache(maxsize=1)
@@ -88,10 +117,84 @@ def share(jobs, worker, workers):
     return list(jobs[k:]) + list(jobs[:k])
 
 
-def precompile_jobs(jobs, every_query=True):
-    """:func:`precompile` each ``(structure, dtype)`` of ``jobs`` in turn."""
+def precompile_jobs(jobs, every_query=True, lock_dir=None):
+    """:func:`precompile_query` each query of each ``(structure, dtype)`` of ``jobs`` in turn.
+
+    With ``lock_dir`` (several processes compiling the same list, each in its own order, see
+    :func:`share`), each ``(structure, dtype, query)`` job is claimed with a non-blocking file lock in
+    that folder: a job another process is working on is skipped (its kernels will be in the disk
+    cache, or :func:`share_compiles` makes a process that needs them wait for them), so the processes
+    compile different kernels at the same time instead of the same ones. Returns the number of jobs
+    this process ran.
+    """
+    queries = QUERIES if every_query else QUERIES[:4]
+    ran = 0
     for name, dtype in jobs:
-        precompile([name], dtype, every_query)
+        for query in queries:
+            if lock_dir is None:
+                precompile_query(name, dtype, query)
+                ran += 1
+                continue
+            with _file_lock(lock_dir, f"job {name} {dtype} {query}", block=False) as mine:
+                if mine:
+                    precompile_query(name, dtype, query)
+                    ran += 1
+    return ran
+
+
+@contextlib.contextmanager
+def _file_lock(lock_dir, key, block=True):
+    """Hold an exclusive ``flock`` on a file named after ``key`` in ``lock_dir`` (released when the
+    block ends, or when the process dies); yields False, without waiting, where ``block`` is False
+    and another process holds it. Where file locks are not available, yields True (no sharing)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield True
+        return
+    os.makedirs(lock_dir, exist_ok=True)
+    path = os.path.join(lock_dir, hashlib.sha1(key.encode()).hexdigest() + ".lock")
+    with open(path, "a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | (0 if block else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def share_compiles(lock_dir):
+    """Make this process and every other one that calls this with the same ``lock_dir`` compile each
+    cached kernel specialisation once between them: a compile (a Numba disk-cache miss) first takes a
+    file lock named after the kernel and its argument types, then looks in the disk cache again, so a
+    process that needs a kernel another one is compiling waits for it and loads it from the cache
+    instead of compiling it too. Locks nest along the call graph (a kernel's callees are compiled
+    inside its compile), which has no cycles, so they cannot deadlock.
+
+    Patches :meth:`numba.core.dispatcher.Dispatcher.compile` (once per process; for the test suite's
+    pytest-xdist workers, which all start compiling the same kernels at once).
+    """
+    from numba.core import dispatcher, sigutils
+    from numba.core.caching import NullCache
+
+    cls = dispatcher.Dispatcher
+    if getattr(cls.compile, "_spacetrees_shared", False):
+        return
+    plain = cls.compile
+
+    def compile(self, sig):
+        args, _ = sigutils.normalize_signature(sig)
+        if self.overloads.get(tuple(args)) is not None or isinstance(self._cache, NullCache):
+            return plain(self, sig)
+        f = self.py_func
+        with _file_lock(lock_dir, f"kernel {f.__module__}.{f.__qualname__} {args}"):
+            return plain(self, sig)  # (looks in the disk cache first)
+
+    compile._spacetrees_shared = True
+    cls.compile = compile
 
 
 def _child(names, dtype):  # pragma: no cover - runs in the helper process
