@@ -116,6 +116,49 @@ def _install_cache_stamps():
 if CACHE:
     _install_cache_stamps()
 
+
+def _install_faster_inlining():
+    """Make Numba's IR-level inlining (``inline="always"``, every :func:`inline_kernel`) copy a callee's
+    IR in one pass instead of one pass per block.
+
+    Numba's ``InlineWorker.inline_ir`` deep-copies the callee's blocks one at a time, each with its own
+    copy of the function's variable scope (every variable of the function), twice per inlined call: the
+    cost grows with blocks x variables, and it dominated the compile of the big walks (the k-d tree's
+    closest-hit kernel, 52 s, spent about 8 s there on a 2-core EPYC). Copying the blocks dictionary with
+    one ``copy.deepcopy`` keeps one copy of the scope, shared by the copied blocks as it is in the
+    callee's own IR; the machine code is the same (the k-d tree kernel's assembly compared equal).
+    Patched by rewriting that one loop of the method's source; with another Numba version whose source
+    differs, nothing is changed. ``SPACETREES_FAST_INLINE=0`` turns it off.
+    """
+    if os.environ.get("SPACETREES_FAST_INLINE", "1") == "0":
+        return
+    try:
+        import inspect
+        import textwrap
+
+        from numba.core import inline_closurecall as icc
+
+        worker = icc.InlineWorker
+        if getattr(worker.inline_ir, "_spacetrees_patched", False):
+            return
+        src = textwrap.dedent(inspect.getsource(worker.inline_ir))
+        loop = ("        for block_label, block in the_ir.blocks.items():\n"
+                "            new_block = copy.deepcopy(the_ir.blocks[block_label])\n"
+                "            kernel_copy.blocks[block_label] = new_block\n")
+        if src.count(loop) != 1:
+            return
+        src = src.replace(loop, "        kernel_copy.blocks.update(copy.deepcopy(the_ir.blocks))\n")
+        namespace = {}
+        exec(compile(src, icc.__file__, "exec"), icc.__dict__, namespace)
+        patched = namespace["inline_ir"]
+        patched._spacetrees_patched = True
+        worker.inline_ir = patched
+    except Exception:  # pragma: no cover - Numba's internals differ: keep its own method
+        return
+
+
+_install_faster_inlining()
+
 #: Rays are processed in chunks of this many per parallel task, so that per-task scratch memory
 #: (traversal stacks) is allocated once per chunk instead of once per ray.
 RAY_CHUNK = 64
