@@ -117,47 +117,70 @@ if CACHE:
     _install_cache_stamps()
 
 
-def _install_faster_inlining():
-    """Make Numba's IR-level inlining (``inline="always"``, every :func:`inline_kernel`) copy a callee's
-    IR in one pass instead of one pass per block.
+def _rewrite(owner, name, old, new, count=1):
+    """Replace ``owner.name`` (a function, or a method when ``owner`` is a class) by a copy compiled from
+    its source with ``old`` replaced by ``new`` (which must occur ``count`` times), in the namespace of
+    its module; every already imported module that bound the original function by name gets the copy
+    too. Returns False, changing nothing, when the source differs from what is expected."""
+    import inspect
+    import sys
+    import textwrap
 
-    Numba's ``InlineWorker.inline_ir`` deep-copies the callee's blocks one at a time, each with its own
-    copy of the function's variable scope (every variable of the function), twice per inlined call: the
-    cost grows with blocks x variables, and it dominated the compile of the big walks (the k-d tree's
-    closest-hit kernel, 52 s, spent about 8 s there on a 2-core EPYC). Copying the blocks dictionary with
-    one ``copy.deepcopy`` keeps one copy of the scope, shared by the copied blocks as it is in the
-    callee's own IR; the machine code is the same (the k-d tree kernel's assembly compared equal).
-    Patched by rewriting that one loop of the method's source; with another Numba version whose source
-    differs, nothing is changed. ``SPACETREES_FAST_INLINE=0`` turns it off.
+    fn = getattr(owner, name)
+    if getattr(fn, "_spacetrees_patched", False):
+        return True
+    module = sys.modules[fn.__module__]
+    src = textwrap.dedent(inspect.getsource(fn))
+    if src.count(old) != count:
+        return False
+    namespace = {}
+    exec(compile(src.replace(old, new), module.__file__, "exec"), module.__dict__, namespace)
+    patched = namespace[name]
+    patched._spacetrees_patched = True
+    if inspect.isclass(owner):
+        setattr(owner, name, patched)
+        return True
+    for other in list(sys.modules.values()):
+        if getattr(other, "__name__", "").startswith("numba") and getattr(other, name, None) is fn:
+            setattr(other, name, patched)
+    return True
+
+
+def _install_faster_compiles():
+    """Two rewrites of Numba's compiler passes that make the same IR with less copying.
+
+    * IR-level inlining (``inline="always"``, every :func:`inline_kernel`): ``InlineWorker.inline_ir``
+      deep-copies the callee's blocks one at a time, each with its own copy of the function's variable
+      scope (every variable of the function), twice per inlined call, so its cost grows with blocks x
+      variables; it dominated the compile of the big walks. Here the blocks dictionary is copied with
+      one ``copy.deepcopy``: one copy of the scope, shared by the copied blocks as it is in the callee's
+      own IR.
+    * Copy propagation (the parallel pipeline of :func:`chunk_kernel` and :func:`parallel_kernel`):
+      ``ir_utils.copy_propagate`` deep-copies its ``{block: set of (name, name)}`` state on every
+      iteration; a copy of the sets is the same value.
+
+    Measured on a 2-core EPYC, fresh cache, two processes side by side: the octree's closest-hit kernel
+    52.7 s instead of 70.0 s, the BVH's query kernel 172 s instead of 214 s (load 7); the machine code
+    compared equal (only generated symbol names differ). Each rewrite applies only where Numba's source
+    is the expected one (else nothing is changed); ``SPACETREES_FAST_COMPILE=0`` turns them off.
     """
-    if os.environ.get("SPACETREES_FAST_INLINE", "1") == "0":
+    if os.environ.get("SPACETREES_FAST_COMPILE", "1") == "0":
         return
     try:
-        import inspect
-        import textwrap
+        from numba.core import inline_closurecall, ir_utils
 
-        from numba.core import inline_closurecall as icc
-
-        worker = icc.InlineWorker
-        if getattr(worker.inline_ir, "_spacetrees_patched", False):
-            return
-        src = textwrap.dedent(inspect.getsource(worker.inline_ir))
-        loop = ("        for block_label, block in the_ir.blocks.items():\n"
-                "            new_block = copy.deepcopy(the_ir.blocks[block_label])\n"
-                "            kernel_copy.blocks[block_label] = new_block\n")
-        if src.count(loop) != 1:
-            return
-        src = src.replace(loop, "        kernel_copy.blocks.update(copy.deepcopy(the_ir.blocks))\n")
-        namespace = {}
-        exec(compile(src, icc.__file__, "exec"), icc.__dict__, namespace)
-        patched = namespace["inline_ir"]
-        patched._spacetrees_patched = True
-        worker.inline_ir = patched
-    except Exception:  # pragma: no cover - Numba's internals differ: keep its own method
+        _rewrite(inline_closurecall.InlineWorker, "inline_ir",
+                 "        for block_label, block in the_ir.blocks.items():\n"
+                 "            new_block = copy.deepcopy(the_ir.blocks[block_label])\n"
+                 "            kernel_copy.blocks[block_label] = new_block\n",
+                 "        kernel_copy.blocks.update(copy.deepcopy(the_ir.blocks))\n")
+        _rewrite(ir_utils, "copy_propagate", "new_point = copy.deepcopy(out_copies)",
+                 "new_point = {_b: set(_c) for _b, _c in out_copies.items()}", count=2)
+    except Exception:  # pragma: no cover - Numba's internals differ: keep its own code
         return
 
 
-_install_faster_inlining()
+_install_faster_compiles()
 
 #: Rays are processed in chunks of this many per parallel task, so that per-task scratch memory
 #: (traversal stacks) is allocated once per chunk instead of once per ray.
