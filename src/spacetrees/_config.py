@@ -137,8 +137,8 @@ def _rewrite(owner, name, old, new, count=1):
     exec(compile(src.replace(old, new), module.__file__, "exec"), module.__dict__, namespace)
     patched = namespace[name]
     patched._spacetrees_patched = True
+    setattr(owner, name, patched)
     if inspect.isclass(owner):
-        setattr(owner, name, patched)
         return True
     for other in list(sys.modules.values()):
         if getattr(other, "__name__", "").startswith("numba") and getattr(other, name, None) is fn:
