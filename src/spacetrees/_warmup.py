@@ -19,6 +19,7 @@ import functools
 import hashlib
 import multiprocessing
 import os
+import threading
 
 import numpy as np
 
@@ -121,25 +122,47 @@ def precompile_jobs(jobs, every_query=True, lock_dir=None):
     """:func:`precompile_query` each query of each ``(structure, dtype)`` of ``jobs`` in turn.
 
     With ``lock_dir`` (several processes compiling the same list, each in its own order, see
-    :func:`share`), each ``(structure, dtype, query)`` job is claimed with a non-blocking file lock in
-    that folder: a job another process is working on is skipped (its kernels will be in the disk
-    cache, or :func:`share_compiles` makes a process that needs them wait for them), so the processes
-    compile different kernels at the same time instead of the same ones. Returns the number of jobs
-    this process ran.
+    :func:`share`, after :func:`share_compiles` with the same folder), the processes compile different
+    kernels at the same time instead of the same ones: each ``(structure, dtype, query)`` job is
+    claimed with a non-blocking file lock in that folder, a job another process holds is skipped, and
+    a job that reaches a kernel another process is compiling is put off (:class:`Busy`) and tried once
+    more after the others (by then that kernel is in the disk cache). What is still busy then is left
+    to whoever needs it (:func:`share_compiles` makes it wait and load the kernel). Returns the number
+    of jobs this process finished.
     """
     queries = QUERIES if every_query else QUERIES[:4]
+    todo = [(name, dtype, query) for name, dtype in jobs for query in queries]
+    if lock_dir is None:
+        for job in todo:
+            precompile_query(*job)
+        return len(todo)
     ran = 0
-    for name, dtype in jobs:
-        for query in queries:
-            if lock_dir is None:
-                precompile_query(name, dtype, query)
-                ran += 1
-                continue
-            with _file_lock(lock_dir, f"job {name} {dtype} {query}", block=False) as mine:
-                if mine:
-                    precompile_query(name, dtype, query)
-                    ran += 1
+    for attempt in range(2):
+        later = []
+        _state.skip_busy = True
+        try:
+            for job in todo:
+                with _file_lock(lock_dir, "job {} {} {}".format(*job), block=False) as mine:
+                    if not mine:
+                        continue
+                    try:
+                        precompile_query(*job)
+                        ran += 1
+                    except Busy:
+                        later.append(job)
+        finally:
+            _state.skip_busy = False
+        todo = later
     return ran
+
+
+class Busy(RuntimeError):
+    """A kernel that another process is compiling (raised only inside :func:`precompile_jobs`)."""
+
+
+#: Per-thread state of :func:`share_compiles`: compile nesting depth, and whether a busy kernel at
+#: depth 0 raises :class:`Busy` instead of waiting.
+_state = threading.local()
 
 
 @contextlib.contextmanager
@@ -172,7 +195,9 @@ def share_compiles(lock_dir):
     file lock named after the kernel and its argument types, then looks in the disk cache again, so a
     process that needs a kernel another one is compiling waits for it and loads it from the cache
     instead of compiling it too. Locks nest along the call graph (a kernel's callees are compiled
-    inside its compile), which has no cycles, so they cannot deadlock.
+    inside its compile), which has no cycles, so they cannot deadlock. Inside :func:`precompile_jobs`,
+    a kernel called from Python (not a callee) that another process is compiling raises :class:`Busy`
+    instead of waiting.
 
     Patches :meth:`numba.core.dispatcher.Dispatcher.compile` (once per process; for the test suite's
     pytest-xdist workers, which all start compiling the same kernels at once).
@@ -190,8 +215,17 @@ def share_compiles(lock_dir):
         if self.overloads.get(tuple(args)) is not None or isinstance(self._cache, NullCache):
             return plain(self, sig)
         f = self.py_func
-        with _file_lock(lock_dir, f"kernel {f.__module__}.{f.__qualname__} {args}"):
-            return plain(self, sig)  # (looks in the disk cache first)
+        depth = getattr(_state, "depth", 0)
+        wait = depth > 0 or not getattr(_state, "skip_busy", False)
+        key = f"kernel {f.__module__}.{f.__qualname__} {args}"
+        with _file_lock(lock_dir, key, block=wait) as mine:
+            if not mine:
+                raise Busy(key)
+            _state.depth = depth + 1
+            try:
+                return plain(self, sig)  # (looks in the disk cache first)
+            finally:
+                _state.depth = depth
 
     compile._spacetrees_shared = True
     cls.compile = compile
