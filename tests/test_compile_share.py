@@ -115,18 +115,20 @@ def test_rewrite_applies_only_to_the_expected_source():
     assert here._plain() == 2 and here._plain._spacetrees_patched
 
 
-def test_busy_jobs_are_put_off_and_tried_once_more(tmp_path, monkeypatch):
+def test_busy_jobs_are_put_off_and_tried_again(tmp_path, monkeypatch):
     calls = []
 
     def fake(name, dtype, query):
         calls.append((name, query))
         if query in ("count", "blocks") and calls.count((name, query)) == 1:
             raise _warmup.Busy("kernel being compiled elsewhere")
-        if query == "intersect_all":
+        if query == "intersect_all" and calls.count((name, query)) < 4:
             raise _warmup.Busy("still busy")
 
     monkeypatch.setattr(_warmup, "precompile_query", fake)
+    monkeypatch.setattr(_warmup.time, "sleep", lambda s: None)
     ran = _warmup.precompile_jobs([("bvh", "float64")], lock_dir=str(tmp_path))
-    assert ran == len(_warmup.QUERIES) - 1  # intersect_all stayed busy: left to whoever needs it
-    assert calls[-3:] == [("bvh", "blocks"), ("bvh", "count"), ("bvh", "intersect_all")]
+    assert ran == len(_warmup.QUERIES)
+    assert calls[-5:] == [("bvh", "blocks"), ("bvh", "count"), ("bvh", "intersect_all"), ("bvh", "intersect_all"),
+                          ("bvh", "intersect_all")]
     assert not getattr(_warmup._state, "skip_busy", False)

@@ -20,6 +20,7 @@ import hashlib
 import multiprocessing
 import os
 import threading
+import time
 
 import numpy as np
 
@@ -125,10 +126,9 @@ def precompile_jobs(jobs, every_query=True, lock_dir=None):
     :func:`share`, after :func:`share_compiles` with the same folder), the processes compile different
     kernels at the same time instead of the same ones: each ``(structure, dtype, query)`` job is
     claimed with a non-blocking file lock in that folder, a job another process holds is skipped, and
-    a job that reaches a kernel another process is compiling is put off (:class:`Busy`) and tried once
-    more after the others (by then that kernel is in the disk cache). What is still busy then is left
-    to whoever needs it (:func:`share_compiles` makes it wait and load the kernel). Returns the number
-    of jobs this process finished.
+    a job that reaches a kernel another process is compiling is put off (:class:`Busy`) and tried
+    again after the others (by then that kernel is in the disk cache), until every job is done here or
+    claimed elsewhere. Returns the number of jobs this process finished.
     """
     queries = QUERIES if every_query else QUERIES[:4]
     todo = [(name, dtype, query) for name, dtype in jobs for query in queries]
@@ -137,22 +137,26 @@ def precompile_jobs(jobs, every_query=True, lock_dir=None):
             precompile_query(*job)
         return len(todo)
     ran = 0
-    for attempt in range(2):
+    while todo:
         later = []
+        progress = False
         _state.skip_busy = True
         try:
             for job in todo:
                 with _file_lock(lock_dir, "job {} {} {}".format(*job), block=False) as mine:
                     if not mine:
-                        continue
+                        continue  # another process is on it
                     try:
                         precompile_query(*job)
                         ran += 1
+                        progress = True
                     except Busy:
                         later.append(job)
         finally:
             _state.skip_busy = False
         todo = later
+        if todo and not progress:
+            time.sleep(0.5)  # every job left waits for a kernel another process is compiling
     return ran
 
 
