@@ -19,7 +19,7 @@ import numpy as np
 
 from . import _config, _dask
 from ._validate import as_float_array, check_dtype, check_float, check_options
-from ._kernels.hits import package_hits
+from ._kernels.hits import PARALLEL_HITS, package_hits, package_hits_parallel
 from ._kernels.queries import ANY, CLOSEST, COUNT, FILL, no_outputs
 from ._kernels.rays import prepare_rays
 from ._kernels.triangles import pair_crosses, prim_blocks, sphere_normals, triangle_arrays
@@ -392,7 +392,7 @@ class Accelerator:
         if _dask.is_lazy(origins, directions, tmin, tmax):  # Dask arrays in, lazy Dask arrays out
             return _dask.map_rows(self, "intersect", (origins, 1), (directions, 1), (tmin, 0), (tmax, 0), stats=stats, threads=threads)
         t, prim, u, v, counters, shape = self._query(CLOSEST, origins, directions, tmin, tmax, stats, threads)
-        hits = self._package(t, prim, u, v, shape)
+        hits = self._package(t, prim, u, v, shape, threads)
         return (hits, self._stats(counters, shape)) if stats else hits
 
     def occluded(self, origins, directions, tmin=0.0, tmax=np.inf, *, stats=False, threads=None):
@@ -446,7 +446,7 @@ class Accelerator:
         >>> every.t.round(6).tolist()  # floor and ceiling of the room
         [1.0, 3.0]
         """
-        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
+        O, D, TMIN, TMAX, shape = self._prepare(origins, directions, tmin, tmax, threads)
         n = len(O)
         counts = np.zeros(n, np.int64)
         counters = np.zeros((n if stats else 0, 3), np.int64)
@@ -864,19 +864,34 @@ class Accelerator:
     def _query(self, mode, origins, directions, tmin, tmax, stats, threads):
         """Run a per-ray query (``CLOSEST``, ``ANY`` or ``COUNT``) over validated rays; returns the
         output arrays ``t, prim, u, v`` (``prim`` holds the count for ``COUNT``; unused ones are
-        empty), the counters and the ray shape."""
-        O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
-        n = len(O)
-        none_f, none_i = no_outputs()
-        per_ray = mode == CLOSEST
-        t = np.empty(n) if per_ray else none_f
-        u = np.empty(n) if per_ray else none_f
-        v = np.empty(n) if per_ray else none_f
-        prim = np.empty(n, np.int64)
-        counters = np.zeros((n if stats else 0, 3), np.int64)
-        if n:
-            self._run(mode, threads, O, D, TMIN, TMAX, t, prim, u, v, none_i, counters)
+        empty), the counters and the ray shape. The ray set-up runs on ``threads`` threads too."""
+        previous = _config.set_threads(threads)
+        try:
+            O, D, TMIN, TMAX, shape = prepare_rays(origins, directions, tmin, tmax)
+            n = len(O)
+            none_f, none_i = no_outputs()
+            per_ray = mode == CLOSEST
+            t = np.empty(n) if per_ray else none_f
+            u = np.empty(n) if per_ray else none_f
+            v = np.empty(n) if per_ray else none_f
+            prim = np.empty(n, np.int64)
+            counters = np.zeros((n if stats else 0, 3), np.int64)
+            if n:
+                self._run(mode, threads, O, D, TMIN, TMAX, t, prim, u, v, none_i, counters)
+        finally:
+            if threads is not None:
+                _config.set_threads(previous)
         return t, prim, u, v, counters, shape
+
+    @staticmethod
+    def _prepare(origins, directions, tmin, tmax, threads):
+        """:func:`prepare_rays` on ``threads`` threads."""
+        previous = _config.set_threads(threads)
+        try:
+            return prepare_rays(origins, directions, tmin, tmax)
+        finally:
+            if threads is not None:
+                _config.set_threads(previous)
 
     def _run(self, mode, threads, *args):
         """Call the structure's ``query`` kernel with its layout arrays, in ``threads`` threads."""
@@ -887,21 +902,29 @@ class Accelerator:
             if threads is not None:
                 _config.set_threads(previous)
 
-    def _package(self, t, prim, u, v, shape):
+    def _package(self, t, prim, u, v, shape, threads=None):
         scene = self.scene
         if self._normals is None:
             normals = scene.normals()
             if scene.n_spheres:  # sphere normals come from u, v (below)
                 normals = np.concatenate([normals, np.zeros((scene.n_spheres, 3))])
             self._normals = np.ascontiguousarray(normals)
-        geom = np.empty(len(prim), np.int32)
-        normal = np.empty((len(prim), 3))
-        if len(prim):
+        n = len(prim)
+        geom = np.empty(n, np.int32)
+        normal = np.empty((n, 3))
+        if n > PARALLEL_HITS:
+            previous = _config.set_threads(threads)
+            try:
+                package_hits_parallel(prim, self._normals, scene.prim_geom, u, v, geom, normal)
+            finally:
+                if threads is not None:
+                    _config.set_threads(previous)
+        elif n:
             package_hits(prim, self._normals, scene.prim_geom, u, v, geom, normal)
-            if scene.n_spheres:
-                on = np.flatnonzero(prim >= scene.n_triangles)
-                if len(on):
-                    normal[on] = sphere_normals(u[on], v[on])
+        if n and scene.n_spheres:
+            on = np.flatnonzero(prim >= scene.n_triangles)
+            if len(on):
+                normal[on] = sphere_normals(u[on], v[on])
         return Hits(
             t.reshape(shape), prim.reshape(shape), u.reshape(shape), v.reshape(shape),
             geom.reshape(shape), normal.reshape(shape + (3,)),

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._config import inline_kernel, kernel
+from numba import prange
+
+from .._config import inline_kernel, kernel, parallel_kernel
 from .floats import INF
 
 #: Entries of the direct-mapped per-ray mailbox (a power of two).
@@ -116,20 +118,40 @@ def unique_hits(buf_p, buf_t, nh):
     return k
 
 
+@inline_kernel
+def _package_one(i, prim, normals, geom_ids, u, v, geom, normal):
+    p = prim[i]
+    if p < 0:
+        geom[i] = -1
+        normal[i, 0] = 0.0
+        normal[i, 1] = 0.0
+        normal[i, 2] = 0.0
+        u[i] = 0.0
+        v[i] = 0.0
+    else:
+        geom[i] = geom_ids[p]
+        normal[i, 0] = normals[p, 0]
+        normal[i, 1] = normals[p, 1]
+        normal[i, 2] = normals[p, 2]
+
+
 @kernel
 def package_hits(prim, normals, geom_ids, u, v, geom, normal):
     """Geometry id and unit normal per hit (-1 and 0 on a miss, where ``u, v`` are zeroed too)."""
     for i in range(prim.shape[0]):
-        p = prim[i]
-        if p < 0:
-            geom[i] = -1
-            normal[i, 0] = 0.0
-            normal[i, 1] = 0.0
-            normal[i, 2] = 0.0
-            u[i] = 0.0
-            v[i] = 0.0
-        else:
-            geom[i] = geom_ids[p]
-            normal[i, 0] = normals[p, 0]
-            normal[i, 1] = normals[p, 1]
-            normal[i, 2] = normals[p, 2]
+        _package_one(i, prim, normals, geom_ids, u, v, geom, normal)
+
+
+#: Batches of more than this many hits are packaged by :func:`package_hits_parallel`.
+PARALLEL_HITS = 1 << 14
+
+
+@parallel_kernel
+def package_hits_parallel(prim, normals, geom_ids, u, v, geom, normal):
+    """:func:`package_hits` with the hits in parallel blocks (on the current Numba threads), so that
+    packaging a large batch costs no serial time after a parallel query."""
+    n = prim.shape[0]
+    size = PARALLEL_HITS
+    for c in prange((n + size - 1) // size):
+        for i in range(c * size, min(n, (c + 1) * size)):
+            _package_one(i, prim, normals, geom_ids, u, v, geom, normal)

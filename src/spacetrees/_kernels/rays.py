@@ -106,6 +106,19 @@ def ray_begin(O, D, TMIN, TMAX, i, scale):
 
 
 @inline_kernel
+def ray_chunk(n):
+    """Rays per parallel task of a batch of ``n``: ``n / 256`` clipped to ``[RAY_CHUNK, 16 RAY_CHUNK]``.
+
+    A task allocates its traversal scratch (stack, slot buffers) once. Numba splits the tasks of a
+    ``prange`` statically into one contiguous share per thread, so tasks larger than ``RAY_CHUNK``
+    cost no balance as long as there are a few per thread (256 tasks: 4 per thread on 64 threads),
+    and save allocations (6 per 64 rays were ~5 ns of a ray that misses the root box). Not from
+    ``numba.get_num_threads()``: a kernel that calls it cannot be cached.
+    """
+    return max(RAY_CHUNK, min(16 * RAY_CHUNK, n // 256))
+
+
+@inline_kernel
 def ray_watertight(ox, oy, oz, dx, dy, dz):
     """Constants of the watertight test for a ray: :func:`ray_setup`'s ``kx, ky, kz, sx, sy, sz`` and
     the origin permuted by them, ``okx, oky, okz`` (the arguments :func:`tri_hit` takes), picked from
@@ -137,6 +150,12 @@ def prepare_rays(origins, directions, tmin, tmax):
     TMIN, TMAX : (n,) float64
     shape : tuple
         The broadcast ray shape (``...``) for reshaping results.
+
+    Notes
+    -----
+    Batches of more than ``_SERIAL_RAYS`` rays are checked, and copied where they must be (float32 rays,
+    one origin for many directions, invalid rays), by one parallel pass (:func:`_copy_rays`) on the
+    current Numba threads: for float32 rays that pass is the whole cost of the conversion.
     """
     o = _ray_array(origins, "origins")
     d = _ray_array(directions, "directions")
@@ -150,18 +169,26 @@ def prepare_rays(origins, directions, tmin, tmax):
     n = int(np.prod(shape, dtype=np.int64))
     o2 = _rows(o, shape, n, (3,))
     d2 = _rows(d, shape, n, (3,))
-    lo = _rows(_interval(tmin, "tmin", shape), shape, n, ())
-    hi = _rows(_interval(tmax, "tmax", shape), shape, n, ())
+    # intervals as float64 (one compiled signature per kernel): free for a scalar, a copy of a per-ray
+    # float32 array
+    lo = _float64(_rows(_interval(tmin, "tmin", shape), shape, n, ()))
+    hi = _float64(_rows(_interval(tmax, "tmax", shape), shape, n, ()))
     TMIN = np.empty(n)
     TMAX = np.empty(n)
     own = o2.dtype == np.float64 and d2.dtype == np.float64 and len(o2) == n and len(d2) == n
-    intervals = _intervals if n > _SERIAL_RAYS else _intervals_serial
+    big = n > _SERIAL_RAYS
+    intervals = _intervals if big else _intervals_serial
     if own and (n == 0 or intervals(o2, d2, lo, hi, TMIN, TMAX) == 0):
         # float64 rays, one per row, all valid: the kernels read the caller's arrays (never write
         # them), which saves 48 bytes of fresh memory per ray (and its page faults) on every query
         return o2, d2, TMIN, TMAX, shape
     O = np.empty((n, 3))
     D = np.empty((n, 3))
+    if big:
+        if o2.dtype != d2.dtype:  # one compiled signature per ray dtype
+            o2, d2 = _float64(o2), _float64(d2)
+        _copy_rays(o2, d2, lo, hi, O, D, TMIN, TMAX)
+        return O, D, TMIN, TMAX, shape
     O[:] = o2  # one row broadcasts
     D[:] = d2
     if n and intervals(O, D, lo, hi, TMIN, TMAX):
@@ -172,19 +199,18 @@ def prepare_rays(origins, directions, tmin, tmax):
 
 
 @inline_kernel
+def _ray_valid(ox, oy, oz, dx, dy, dz, a, b):
+    """True when the ray ``(o, d)`` with interval ``[a, b]`` is valid: finite components, a non-zero
+    direction and no NaN bound."""
+    finite = (abs(ox) < np.inf and abs(oy) < np.inf and abs(oz) < np.inf
+              and abs(dx) < np.inf and abs(dy) < np.inf and abs(dz) < np.inf)
+    return finite and a == a and b == b and (dx != 0.0 or dy != 0.0 or dz != 0.0)
+
+
+@inline_kernel
 def _ray_ok(o, d, i, a, b):
-    """True when ray ``(o[i], d[i])`` with interval ``[a, b]`` is valid: finite components, a
-    non-zero direction and no NaN bound."""
-    ok = a == a and b == b
-    nonzero = False
-    for q in range(3):
-        x = o[i, q]
-        y = d[i, q]
-        if not (abs(x) < np.inf and abs(y) < np.inf):
-            ok = False
-        if y != 0.0:
-            nonzero = True
-    return ok and nonzero
+    """True when ray ``(o[i], d[i])`` with interval ``[a, b]`` is valid (:func:`_ray_valid`)."""
+    return _ray_valid(o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], a, b)
 
 
 @parallel_kernel
@@ -212,10 +238,59 @@ def _intervals(o, d, lo, hi, TMIN, TMAX):
     return bad
 
 
+@parallel_kernel
+def _copy_rays(o, d, lo, hi, O, D, TMIN, TMAX):
+    """The float64 copy of a batch: ``O, D`` (``n`` rows) from ``o, d`` (float32 or float64, 1 or
+    ``n`` rows each) and ``TMIN, TMAX`` from ``lo, hi`` (1 or ``n`` rows), in one pass; an invalid ray
+    gets the empty interval ``[inf, -inf]``, origin 0 and direction ``+x``. Returns how many rays
+    are invalid."""
+    n = O.shape[0]
+    one_o = o.shape[0] == 1
+    one_d = d.shape[0] == 1
+    one_lo = lo.shape[0] == 1
+    one_hi = hi.shape[0] == 1
+    bad = 0
+    size = RAY_CHUNK * 16
+    for c in prange((n + size - 1) // size):
+        bad_c = 0
+        for i in range(c * size, min(n, (c + 1) * size)):
+            io = 0 if one_o else i
+            jd = 0 if one_d else i
+            ox = np.float64(o[io, 0])
+            oy = np.float64(o[io, 1])
+            oz = np.float64(o[io, 2])
+            dx = np.float64(d[jd, 0])
+            dy = np.float64(d[jd, 1])
+            dz = np.float64(d[jd, 2])
+            a = lo[0 if one_lo else i]
+            b = hi[0 if one_hi else i]
+            if not _ray_valid(ox, oy, oz, dx, dy, dz, a, b):
+                ox = oy = oz = dy = dz = 0.0
+                dx = 1.0
+                a = np.inf
+                b = -np.inf
+                bad_c += 1
+            O[i, 0] = ox
+            O[i, 1] = oy
+            O[i, 2] = oz
+            D[i, 0] = dx
+            D[i, 1] = dy
+            D[i, 2] = dz
+            TMIN[i] = a
+            TMAX[i] = b
+        bad += bad_c
+    return bad
+
+
 #: Batches up to this many rays (one parallel chunk) are set up by the serial twin of ``_intervals``:
 #: waking the thread pool for one chunk costs more than the work (tens of ms on a loaded machine).
 _SERIAL_RAYS = RAY_CHUNK * 16
 _intervals_serial = kernel(_intervals.py_func)
+
+
+def _float64(a):
+    """``a`` as a C-contiguous, writeable float64 array (itself when it already is one)."""
+    return a if a.dtype == np.float64 else np.ascontiguousarray(a, np.float64)
 
 
 def _rows(a, shape, n, tail):

@@ -19,13 +19,13 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .._config import RAY_CHUNK, inline_kernel, kernel, parallel_kernel
+from .._config import inline_kernel, kernel, parallel_kernel
 from .._kernels.floats import INF, SLAB_SCALE, widen
 from .._kernels.hits import no_hit, sort_hits, take_closer
 from .._kernels.queries import ANY, CLOSEST, FILL, count_work, record
-from .._kernels.rays import ray_begin, ray_watertight
+from .._kernels.rays import ray_begin, ray_chunk, ray_watertight
 from .._kernels.triangles import tri_hit
-from .._kernels.volumes import slab
+from .._kernels.volumes import slab_axis
 
 #: Deepest tree the builder makes (``max_depth`` option bound).
 MAX_DEPTH = 100
@@ -107,17 +107,34 @@ def _visit_row(nodes, refs, row, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tlimi
 
 
 @inline_kernel
+def _root_hit(root, ox, oy, oz, ix, iy, iz, tmin, tmax, slack):
+    """The conservative slab test of the root box (Ize 2013), read in place: a ``root.reshape(1, 6)``
+    for :func:`~spacetrees._kernels.volumes.slab` costs a call into Numba's runtime per ray."""
+    t0, t1 = slab_axis(np.float64(root[0]), np.float64(root[3]), ox, ix, tmin, widen(tmax, slack), slack)
+    t0, t1 = slab_axis(np.float64(root[1]), np.float64(root[4]), oy, iy, t0, t1, slack)
+    t0, t1 = slab_axis(np.float64(root[2]), np.float64(root[5]), oz, iz, t0, t1, slack)
+    return t0 <= t1
+
+
+@inline_kernel
+def _near_planes(ix, iy, iz):
+    """Per-ray column offsets of the near planes in a row (SoA: x lows at 0, y lows at ``W``, z lows
+    at ``2 W``, x highs at ``3 W``, ...)."""
+    nx = 0 if ix >= 0.0 else 3 * WIDTH
+    ny = WIDTH if iy >= 0.0 else 4 * WIDTH
+    nz = 2 * WIDTH if iz >= 0.0 else 5 * WIDTH
+    return nx, ny, nz
+
+
+@inline_kernel
 def _ray_start(root, O, D, TMIN, TMAX, i, scale, empty):
     """Per-ray set-up shared by every traversal: interval, reciprocal direction, near-plane offsets,
     rounding slack, the root box test (``ok``) and the watertight-test constants."""
     tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
-    # SoA row columns: x lows at 0, y lows at W, z lows at 2W, x highs at 3W, ...
-    nx = 0 if ix >= 0.0 else 3 * WIDTH
-    ny = WIDTH if iy >= 0.0 else 4 * WIDTH
-    nz = 2 * WIDTH if iz >= 0.0 else 5 * WIDTH
+    nx, ny, nz = _near_planes(ix, iy, iz)
     ok = (tmin <= tmax) and not empty
     if ok:
-        ok, tn = slab(root.reshape(1, 6), 0, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+        ok = _root_hit(root, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
     kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
     return (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack, kx, ky, kz, sx, sy, sz, okx, oky, okz)
 
@@ -133,11 +150,14 @@ def _walk(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, i, scale, empty, 
     """
     W = WIDTH
     best_t, best_p, bu, bv, hits, visits, tests, _ = no_hit()
-    (ok, tmin, tmax, ox, oy, oz, ix, iy, iz, nx, ny, nz, slack,
-     kx, ky, kz, sx, sy, sz, okx, oky, okz) = _ray_start(root, O, D, TMIN, TMAX, i, scale, empty)
+    tmin, tmax, ox, oy, oz, dx, dy, dz, ix, iy, iz, slack = ray_begin(O, D, TMIN, TMAX, i, scale)
+    ok = False
     if tmin <= tmax and not empty:
         visits += 1
-    if ok:
+        ok = _root_hit(root, ox, oy, oz, ix, iy, iz, tmin, tmax, slack)
+    if ok:  # the rest of the set-up only for rays that enter the root box
+        nx, ny, nz = _near_planes(ix, iy, iz)
+        kx, ky, kz, sx, sy, sz, okx, oky, okz = ray_watertight(ox, oy, oz, dx, dy, dz)
         idx = 0
         cnt = 0
         sp = 0
@@ -215,13 +235,14 @@ def _scratch():
 def query(root, nodes, refs, tris, prim_ids, O, D, TMIN, TMAX, mode, out_t, out_prim, out_u, out_v, offsets,
           counters):
     """Every query of :mod:`spacetrees._kernels.queries` (``mode`` a runtime value), rays in parallel
-    chunks of ``RAY_CHUNK``, each chunk with its own stack."""
+    chunks (:func:`~spacetrees._kernels.rays.ray_chunk`), each chunk with its own stack."""
     n = O.shape[0]
     empty = nodes.shape[0] == 0
     scale = _scale(root)
-    for c in prange((n + RAY_CHUNK - 1) // RAY_CHUNK):
+    size = ray_chunk(n)
+    for c in prange((n + size - 1) // size):
         stack_i, stack_c, stack_t, hit_t, hit_i, hit_c = _scratch()
-        for i in range(c * RAY_CHUNK, min(n, (c + 1) * RAY_CHUNK)):
+        for i in range(c * size, min(n, (c + 1) * size)):
             offset = 0
             if mode == FILL:
                 offset = offsets[i]
