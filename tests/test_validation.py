@@ -115,6 +115,59 @@ def test_prepare_rays_broadcasting_and_dtypes():
     for args in ((ro, d, 0.0, 1.0), (o, d, 0.0, np.broadcast_to(1.0, (6,))), (np.broadcast_to(o[0], (6, 3)), d, 0, 1)):
         assert all(x.flags.writeable and x.flags.c_contiguous for x in prepare_rays(*args)[:4])
 
+def test_prepare_rays_large_batches_match_the_small_path():
+    """Batches above ``_SERIAL_RAYS`` are copied by the parallel ``_copy_rays`` (float32 rays, one
+    origin, mixed dtypes, invalid rays, float32 per-ray intervals): the same rows, intervals and
+    sanitised invalid rays as the serial path gives ray by ray."""
+    from spacetrees._kernels import rays as R
+
+    rng = np.random.default_rng(11)
+    n = R._SERIAL_RAYS * 3 + 7
+    o = rng.normal(size=(n, 3)).astype(np.float32)
+    d = rng.normal(size=(n, 3)).astype(np.float32)
+    d[5] = 0.0
+    o[9, 1] = np.nan
+    d[13, 2] = -np.inf
+    tmax = rng.uniform(0.5, 2.0, n).astype(np.float32)
+    tmax[17] = np.nan
+    cases = [(o, d, 0.0, tmax), (o[0], d, 0.25, np.inf), (o, d.astype(np.float64), tmax, 5.0),
+             (o.astype(np.float64), d, 0.0, 1.0)]
+    for case in cases:
+        O, D, TMIN, TMAX, shape = R.prepare_rays(*case)
+        assert shape == (n,) and O.dtype == D.dtype == TMIN.dtype == TMAX.dtype == np.float64
+        for a, b in zip((O, D, TMIN, TMAX), R.prepare_rays(*case[:2], *case[2:])):  # deterministic
+            assert np.array_equal(a, b)
+        parts = [R.prepare_rays(*(np.asarray(x)[k:k + 500] if np.ndim(x) and len(np.asarray(x)) == n else x
+                                  for x in case)) for k in range(0, n, 500)]
+        for got, want in zip((O, D, TMIN, TMAX), zip(*[p[:4] for p in parts])):
+            assert np.array_equal(got, np.concatenate(want))  # as the small (serial) path gives it
+    O, D, TMIN, TMAX, _ = R.prepare_rays(o, d, 0.0, tmax)
+    bad = np.array([5, 9, 13, 17])
+    assert np.all(TMIN[bad] == np.inf) and np.all(TMAX[bad] == -np.inf)
+    assert np.all(O[bad] == 0.0) and np.all(D[bad] == (1.0, 0.0, 0.0))
+    good = np.setdiff1d(np.arange(n), bad)
+    assert np.array_equal(O[good], o[good].astype(np.float64)) and np.array_equal(TMAX[good], tmax[good].astype(np.float64))
+
+
+def test_large_batches_package_hits_in_parallel():
+    """Above ``PARALLEL_HITS`` rays the hits are packaged by the parallel kernel: the same geometry
+    ids, normals and zeroed misses as ray by ray."""
+    from spacetrees._kernels.hits import PARALLEL_HITS
+
+    scene = st.demo_scene("cornell")
+    accel = st.build(scene, "bvh")
+    rng = np.random.default_rng(2)
+    n = PARALLEL_HITS + 1001
+    d = rng.normal(size=(n, 3))
+    o = np.tile([0.3, 0.1, 0.5], (n, 1))
+    o[::7] = 50.0  # misses
+    big = accel.intersect(o, d, threads=2)
+    assert (big.prim < 0).any() and (big.prim >= 0).any()
+    small = [accel.intersect(o[k:k + 1000], d[k:k + 1000]) for k in range(0, n, 1000)]
+    for f in big._fields:
+        assert np.array_equal(getattr(big, f), np.concatenate([getattr(h, f) for h in small])), f
+
+
 def test_load_files_and_errors(tmp_path):
     import trimesh
 
