@@ -446,7 +446,7 @@ class Accelerator:
         >>> every.t.round(6).tolist()  # floor and ceiling of the room
         [1.0, 3.0]
         """
-        O, D, TMIN, TMAX, shape = self._prepare(origins, directions, tmin, tmax, threads)
+        O, D, TMIN, TMAX, shape = _prepare(origins, directions, tmin, tmax, threads)
         n = len(O)
         counts = np.zeros(n, np.int64)
         counters = np.zeros((n if stats else 0, 3), np.int64)
@@ -883,16 +883,6 @@ class Accelerator:
                 _config.set_threads(previous)
         return t, prim, u, v, counters, shape
 
-    @staticmethod
-    def _prepare(origins, directions, tmin, tmax, threads):
-        """:func:`prepare_rays` on ``threads`` threads."""
-        previous = _config.set_threads(threads)
-        try:
-            return prepare_rays(origins, directions, tmin, tmax)
-        finally:
-            if threads is not None:
-                _config.set_threads(previous)
-
     def _run(self, mode, threads, *args):
         """Call the structure's ``query`` kernel with its layout arrays, in ``threads`` threads."""
         previous = _config.set_threads(threads)
@@ -994,6 +984,17 @@ class Accelerator:
 
     def _restore(self):
         """Hook for subclasses that derive attributes from ``self.layout`` after loading."""
+
+
+def _prepare(origins, directions, tmin, tmax, threads):
+    """:func:`prepare_rays` on ``threads`` threads (a function, not a method: :class:`Instances
+    <spacetrees.instances.Instances>` borrows :meth:`Accelerator.intersect_all`)."""
+    previous = _config.set_threads(threads)
+    try:
+        return prepare_rays(origins, directions, tmin, tmax)
+    finally:
+        if threads is not None:
+            _config.set_threads(previous)
 
 
 def check_prims(prims, shape, n_triangles):
