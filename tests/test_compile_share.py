@@ -96,6 +96,9 @@ def test_numba_rewrites_keep_results():
     if os.environ.get("SPACETREES_FAST_COMPILE", "1") != "0" and numba.__version__.startswith("0.68"):
         assert getattr(inline_closurecall.InlineWorker.inline_ir, "_spacetrees_patched", False)
         assert getattr(ir_utils.copy_propagate, "_spacetrees_patched", False)
+        from numba.parfors import array_analysis
+
+        assert getattr(array_analysis.ShapeEquivSet.clone, "_spacetrees_patched", False)
     x = np.random.default_rng(3).random(8)
     want = [_branchy.py_func(x, j + 1) + _branchy.py_func(x[::-1], j + 2) for j in range(4)]
     np.testing.assert_allclose(_uses_branchy(x), want, rtol=0, atol=0)
@@ -109,9 +112,10 @@ def test_rewrite_applies_only_to_the_expected_source():
     import sys
 
     here = sys.modules[__name__]
-    assert _config._rewrite(here, "_plain", "return 7", "return 2") is False
+    assert _config._rewrite(here, "_plain", ("return 7", "return 2", 1)) is False
+    assert _config._rewrite(here, "_plain", ("return 1", "return 2", 1), ("absent", "x", 1)) is False
     assert _plain() == 1
-    assert _config._rewrite(here, "_plain", "return 1", "return 2") is True
+    assert _config._rewrite(here, "_plain", ("return 1", "return 2", 1)) is True
     assert here._plain() == 2 and here._plain._spacetrees_patched
 
 

@@ -117,11 +117,11 @@ if CACHE:
     _install_cache_stamps()
 
 
-def _rewrite(owner, name, old, new, count=1):
+def _rewrite(owner, name, *edits):
     """Replace ``owner.name`` (a function, or a method when ``owner`` is a class) by a copy compiled from
-    its source with ``old`` replaced by ``new`` (which must occur ``count`` times), in the namespace of
-    its module; every already imported module that bound the original function by name gets the copy
-    too. Returns False, changing nothing, when the source differs from what is expected."""
+    its source with each edit ``(old, new, count)`` made (``old`` must occur ``count`` times), in the
+    namespace of its module; every already imported module that bound the original function by name
+    gets the copy too. Returns False, changing nothing, when the source differs from what is expected."""
     import inspect
     import sys
     import textwrap
@@ -131,10 +131,12 @@ def _rewrite(owner, name, old, new, count=1):
         return True
     module = sys.modules[fn.__module__]
     src = textwrap.dedent(inspect.getsource(fn))
-    if src.count(old) != count:
-        return False
+    for old, new, count in edits:
+        if src.count(old) != count:
+            return False
+        src = src.replace(old, new)
     namespace = {}
-    exec(compile(src.replace(old, new), module.__file__, "exec"), module.__dict__, namespace)
+    exec(compile(src, module.__file__, "exec"), module.__dict__, namespace)
     patched = namespace[name]
     patched._spacetrees_patched = True
     setattr(owner, name, patched)
@@ -158,6 +160,9 @@ def _install_faster_compiles():
     * Copy propagation (the parallel pipeline of :func:`chunk_kernel` and :func:`parallel_kernel`):
       ``ir_utils.copy_propagate`` deep-copies its ``{block: set of (name, name)}`` state on every
       iteration; a copy of the sets is the same value.
+    * Array analysis (same pipeline): the equivalence sets' ``clone`` deep-copies ``{name: index}`` and
+      ``{index: [names]}``, whose keys and items are strings, ints and tuples of them (checked on every
+      clone of the octree, BVH and k-d tree kernels); copying the dictionary and the lists is the same.
 
     Measured on a 2-core EPYC, fresh cache, two processes side by side: the octree's closest-hit kernel
     52.7 s instead of 70.0 s, the BVH's query kernel 172 s instead of 214 s (load 7); the machine code
@@ -170,12 +175,19 @@ def _install_faster_compiles():
         from numba.core import inline_closurecall, ir_utils
 
         _rewrite(inline_closurecall.InlineWorker, "inline_ir",
-                 "        for block_label, block in the_ir.blocks.items():\n"
-                 "            new_block = copy.deepcopy(the_ir.blocks[block_label])\n"
-                 "            kernel_copy.blocks[block_label] = new_block\n",
-                 "        kernel_copy.blocks.update(copy.deepcopy(the_ir.blocks))\n")
-        _rewrite(ir_utils, "copy_propagate", "new_point = copy.deepcopy(out_copies)",
-                 "new_point = {_b: set(_c) for _b, _c in out_copies.items()}", count=2)
+                 ("        for block_label, block in the_ir.blocks.items():\n"
+                  "            new_block = copy.deepcopy(the_ir.blocks[block_label])\n"
+                  "            kernel_copy.blocks[block_label] = new_block\n",
+                  "        kernel_copy.blocks.update(copy.deepcopy(the_ir.blocks))\n", 1))
+        _rewrite(ir_utils, "copy_propagate",
+                 ("new_point = copy.deepcopy(out_copies)", "new_point = {_b: set(_c) for _b, _c in out_copies.items()}", 2))
+        from numba.parfors import array_analysis
+
+        for cls in (array_analysis.EquivSet, array_analysis.ShapeEquivSet, array_analysis.SymbolicEquivSet):
+            if "clone" in cls.__dict__:
+                _rewrite(cls, "clone", ("obj_to_ind=copy.deepcopy(self.obj_to_ind),", "obj_to_ind=dict(self.obj_to_ind),", 1),
+                         ("ind_to_obj=copy.deepcopy(self.ind_to_obj),",
+                          "ind_to_obj={_i: list(_o) for _i, _o in self.ind_to_obj.items()},", 1))
     except Exception:  # pragma: no cover - Numba's internals differ: keep its own code
         return
 
