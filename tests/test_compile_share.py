@@ -91,17 +91,16 @@ def _uses_branchy(x):
 def test_numba_rewrites_keep_results():
     """With this project's Numba (0.68) both rewrites apply; an inlined multi-block function in a
     parallel kernel (inlining + copy propagation) computes what the plain Python does."""
-    from numba.core import inline_closurecall, ir_utils
+    x = np.random.default_rng(3).random(8)
+    want = [_branchy.py_func(x, j + 1) + _branchy.py_func(x[::-1], j + 2) for j in range(4)]
+    np.testing.assert_allclose(_uses_branchy(x), want, rtol=0, atol=0)
+    from numba.core import inline_closurecall, ir_utils  # (rewritten at the first compile of the process)
+    from numba.parfors import array_analysis
 
     if os.environ.get("SPACETREES_FAST_COMPILE", "1") != "0" and numba.__version__.startswith("0.68"):
         assert getattr(inline_closurecall.InlineWorker.inline_ir, "_spacetrees_patched", False)
         assert getattr(ir_utils.copy_propagate, "_spacetrees_patched", False)
-        from numba.parfors import array_analysis
-
         assert getattr(array_analysis.ShapeEquivSet.clone, "_spacetrees_patched", False)
-    x = np.random.default_rng(3).random(8)
-    want = [_branchy.py_func(x, j + 1) + _branchy.py_func(x[::-1], j + 2) for j in range(4)]
-    np.testing.assert_allclose(_uses_branchy(x), want, rtol=0, atol=0)
 
 
 def _plain():

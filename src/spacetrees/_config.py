@@ -192,7 +192,32 @@ def _install_faster_compiles():
         return
 
 
-_install_faster_compiles()
+def _install_on_first_compile():
+    """Apply :func:`_install_faster_compiles` when Numba first compiles something in this process (its
+    ``numba:compile`` event fires before the pipeline runs), not at import: the inlining module it
+    rewrites costs ~75 ms to import, which a run that loads every kernel from the disk cache never pays."""
+    if os.environ.get("SPACETREES_FAST_COMPILE", "1") == "0":
+        return
+    try:
+        from numba.core import event
+    except ImportError:  # pragma: no cover
+        return
+
+    class _FirstCompile(event.Listener):
+        done = False
+
+        def on_start(self, ev):
+            if not _FirstCompile.done:
+                _FirstCompile.done = True
+                _install_faster_compiles()
+
+        def on_end(self, ev):
+            pass
+
+    event.register("numba:compile", _FirstCompile())
+
+
+_install_on_first_compile()
 
 #: Rays are processed in chunks of this many per parallel task, so that per-task scratch memory
 #: (traversal stacks) is allocated once per chunk instead of once per ray.
